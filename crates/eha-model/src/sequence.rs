@@ -1,0 +1,364 @@
+//! Preflight test sequences as data: what either model (and later the nodes) runs.
+//!
+//! A [`TestSequence`] turns simulated time into the model [`Input`] (command, load, supply pressure). The
+//! paper's preflight checks are the closed-loop position step, the open-loop current step and the open-loop
+//! current sine; ramps and closed-loop sines serve the model's validation (paper Figs 8, 11, 12).
+
+use crate::error::ModelError;
+use serde::Deserialize;
+use std::f64::consts::TAU;
+
+/// What the servo-amplifier is asked to do at one instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Command {
+    /// Closed loop: commanded jack position, m.
+    Position(f64),
+    /// Open loop: servovalve current commanded directly, A.
+    Current(f64),
+}
+
+/// The inputs of one integration step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Input {
+    /// Position or current command.
+    pub command: Command,
+    /// External load FR on the jack, N (positive opposes positive motion).
+    pub load: f64,
+    /// Supply pressure as a fraction of the unit's nominal PSR, dimensionless (1 = nominal).
+    pub supply_ratio: f64,
+}
+
+/// The shape of a test's command.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Excitation {
+    /// Closed-loop position step of `amplitude` m at `start` s.
+    Step {
+        /// Step height, m.
+        amplitude: f64,
+    },
+    /// Closed-loop ramp at `slope` m/s from `start` until the position reaches `amplitude` m, then held.
+    Ramp {
+        /// Ramp rate, m/s (sign gives direction).
+        slope: f64,
+        /// Final position, m (magnitude).
+        amplitude: f64,
+    },
+    /// Closed-loop position sine, `amplitude` m at `frequency` Hz.
+    Sine {
+        /// Amplitude, m.
+        amplitude: f64,
+        /// Frequency, Hz.
+        frequency: f64,
+    },
+    /// Open-loop current step of `amplitude` A.
+    OlStep {
+        /// Current step, A.
+        amplitude: f64,
+    },
+    /// Open-loop current sine, `amplitude` A at `frequency` Hz.
+    OlSine {
+        /// Current amplitude, A.
+        amplitude: f64,
+        /// Frequency, Hz.
+        frequency: f64,
+    },
+}
+
+/// Supply pressure over time.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Supply {
+    /// Mean supply as a fraction of nominal, dimensionless.
+    pub mean: f64,
+    /// Ripple amplitude as a fraction of nominal, dimensionless.
+    pub ripple: f64,
+    /// Ripple frequency, Hz.
+    pub ripple_frequency: f64,
+}
+
+impl Default for Supply {
+    fn default() -> Self {
+        Supply {
+            mean: 1.0,
+            ripple: 0.0,
+            ripple_frequency: 0.0,
+        }
+    }
+}
+
+/// One test: an excitation, when it starts, how long the test lasts, and its boundary conditions.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TestSequence {
+    /// The command shape.
+    pub excitation: Excitation,
+    /// Time at which the excitation starts, s (before it: zero command).
+    #[serde(default)]
+    pub start: f64,
+    /// Total duration of the test, s.
+    pub duration: f64,
+    /// Constant external load, N (preflight checks run unloaded: 0).
+    #[serde(default)]
+    pub load: f64,
+    /// Supply pressure profile.
+    #[serde(default)]
+    pub supply: Supply,
+}
+
+impl TestSequence {
+    /// A sequence with zero load, nominal supply and the excitation starting at t = 0.
+    pub fn new(excitation: Excitation, duration: f64) -> Self {
+        TestSequence {
+            excitation,
+            start: 0.0,
+            duration,
+            load: 0.0,
+            supply: Supply::default(),
+        }
+    }
+
+    /// The paper's closed-loop step: 5 mm, no load, 0.5 s.
+    pub fn default_step() -> Self {
+        TestSequence::new(Excitation::Step { amplitude: 5e-3 }, 0.5)
+    }
+
+    /// Open-loop current step: 5 mA (5 % of rated), 0.5 s.
+    pub fn default_ol_step() -> Self {
+        TestSequence::new(Excitation::OlStep { amplitude: 5e-3 }, 0.5)
+    }
+
+    /// The paper's open-loop current sine: 5 mA at `frequency` Hz for `cycles` whole periods.
+    pub fn ol_sine(frequency: f64, cycles: f64) -> Self {
+        TestSequence::new(
+            Excitation::OlSine {
+                amplitude: 5e-3,
+                frequency,
+            },
+            cycles / frequency,
+        )
+    }
+
+    /// Checks that every number is finite and in range, naming the offending field.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        let bad = |field: &str, value: f64, reason: &str| {
+            Err(ModelError::OutOfRange {
+                field: field.into(),
+                value,
+                reason: reason.into(),
+            })
+        };
+        if !(self.duration > 0.0 && self.duration.is_finite()) {
+            return bad("duration", self.duration, "must be > 0");
+        }
+        if !(self.start >= 0.0 && self.start.is_finite()) {
+            return bad("start", self.start, "must be >= 0");
+        }
+        if !self.load.is_finite() {
+            return bad("load", self.load, "must be finite");
+        }
+        let s = self.supply;
+        if !(s.mean > 0.0 && s.ripple >= 0.0 && s.ripple < s.mean && s.ripple_frequency >= 0.0) {
+            return bad(
+                "supply.ripple",
+                s.ripple,
+                "need mean > 0, 0 <= ripple < mean, frequency >= 0",
+            );
+        }
+        let (amplitude, frequency, slope) = match self.excitation {
+            Excitation::Step { amplitude } | Excitation::OlStep { amplitude } => {
+                (amplitude, 1.0, 1.0)
+            }
+            Excitation::Sine {
+                amplitude,
+                frequency,
+            }
+            | Excitation::OlSine {
+                amplitude,
+                frequency,
+            } => (amplitude, frequency, 1.0),
+            Excitation::Ramp { slope, amplitude } => (amplitude, 1.0, slope),
+        };
+        if !amplitude.is_finite() {
+            return bad("amplitude", amplitude, "must be finite");
+        }
+        if !(frequency > 0.0 && frequency.is_finite()) {
+            return bad("frequency", frequency, "must be > 0");
+        }
+        if !(slope != 0.0 && slope.is_finite()) {
+            return bad("slope", slope, "must be non-zero");
+        }
+        Ok(())
+    }
+
+    /// True when the servo-amplifier runs open loop (current commanded directly).
+    pub fn is_open_loop(&self) -> bool {
+        matches!(
+            self.excitation,
+            Excitation::OlStep { .. } | Excitation::OlSine { .. }
+        )
+    }
+
+    /// The model input at time `t` s.
+    #[inline]
+    pub fn input_at(&self, t: f64) -> Input {
+        let tau = t - self.start;
+        let on = tau >= 0.0;
+        let command = match self.excitation {
+            Excitation::Step { amplitude } => Command::Position(if on { amplitude } else { 0.0 }),
+            Excitation::Ramp { slope, amplitude } => {
+                let x = if on {
+                    (slope * tau).clamp(-amplitude.abs(), amplitude.abs())
+                } else {
+                    0.0
+                };
+                Command::Position(x)
+            }
+            Excitation::Sine {
+                amplitude,
+                frequency,
+            } => Command::Position(if on {
+                amplitude * (TAU * frequency * tau).sin()
+            } else {
+                0.0
+            }),
+            Excitation::OlStep { amplitude } => Command::Current(if on { amplitude } else { 0.0 }),
+            Excitation::OlSine {
+                amplitude,
+                frequency,
+            } => Command::Current(if on {
+                amplitude * (TAU * frequency * tau).sin()
+            } else {
+                0.0
+            }),
+        };
+        let s = self.supply;
+        let supply_ratio = if s.ripple == 0.0 {
+            s.mean
+        } else {
+            s.mean + s.ripple * (TAU * s.ripple_frequency * t).sin()
+        };
+        Input {
+            command,
+            load: self.load,
+            supply_ratio,
+        }
+    }
+}
+
+/// A full preflight check: the three checks the paper's precursors need.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Preflight {
+    /// Closed-loop position step (FFT precursor).
+    pub step: TestSequence,
+    /// Open-loop current step (correlation coefficient C).
+    pub ol_step: TestSequence,
+    /// Open-loop current sines at several frequencies (correlation function E(tau)).
+    pub ol_sines: Vec<TestSequence>,
+}
+
+/// The embedded `configs/preflight.toml`.
+pub const PREFLIGHT_TOML: &str = include_str!("../../../configs/preflight.toml");
+
+impl Preflight {
+    /// Parses a preflight definition (format of `configs/preflight.toml`) and validates every test.
+    pub fn from_toml_str(text: &str) -> Result<Self, ModelError> {
+        let p: Preflight = toml::from_str(text).map_err(|e| ModelError::Toml {
+            message: e.to_string(),
+        })?;
+        p.validate()?;
+        Ok(p)
+    }
+
+    /// Checks each test, and that each is of the kind its slot needs.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        let kind = |field: &str, ok: bool| {
+            if ok {
+                Ok(())
+            } else {
+                Err(ModelError::MalformedField {
+                    field: field.into(),
+                    reason: "wrong excitation kind for this check".into(),
+                })
+            }
+        };
+        self.step.validate()?;
+        kind(
+            "step",
+            matches!(self.step.excitation, Excitation::Step { .. }),
+        )?;
+        self.ol_step.validate()?;
+        kind(
+            "ol_step",
+            matches!(self.ol_step.excitation, Excitation::OlStep { .. }),
+        )?;
+        if self.ol_sines.is_empty() {
+            return Err(ModelError::MissingField {
+                field: "ol_sines".into(),
+            });
+        }
+        for s in &self.ol_sines {
+            s.validate()?;
+            kind(
+                "ol_sines",
+                matches!(s.excitation, Excitation::OlSine { .. }),
+            )?;
+        }
+        Ok(())
+    }
+}
+
+impl Default for Preflight {
+    fn default() -> Self {
+        Preflight::from_toml_str(PREFLIGHT_TOML).expect("embedded configs/preflight.toml is valid")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ramp_is_rate_limited_then_held() {
+        let s = TestSequence::new(
+            Excitation::Ramp {
+                slope: 0.01,
+                amplitude: 0.002,
+            },
+            1.0,
+        );
+        assert_eq!(s.input_at(0.1).command, Command::Position(0.001));
+        assert_eq!(s.input_at(0.5).command, Command::Position(0.002));
+    }
+
+    #[test]
+    fn validation_names_the_field() {
+        let mut s = TestSequence::default_step();
+        s.duration = 0.0;
+        assert!(
+            matches!(s.validate(), Err(ModelError::OutOfRange { field, .. }) if field == "duration")
+        );
+        let s = TestSequence::new(
+            Excitation::OlSine {
+                amplitude: 5e-3,
+                frequency: -1.0,
+            },
+            1.0,
+        );
+        assert!(
+            matches!(s.validate(), Err(ModelError::OutOfRange { field, .. }) if field == "frequency")
+        );
+    }
+
+    #[test]
+    fn embedded_preflight_is_the_papers() {
+        let p = Preflight::default();
+        assert_eq!(p.step.excitation, Excitation::Step { amplitude: 5e-3 });
+        assert!(p.ol_sines.iter().any(|s| s.excitation
+            == Excitation::OlSine {
+                amplitude: 5e-3,
+                frequency: 5.0
+            }));
+    }
+}

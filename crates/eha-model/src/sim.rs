@@ -1,0 +1,179 @@
+//! Running a test sequence on a model and recording its outputs.
+
+use crate::error::ModelError;
+use crate::faults::FaultLevels;
+use crate::params::Params;
+use crate::sequence::TestSequence;
+use crate::{Actuator, DetailedModel, MonitorModel};
+use rayon::prelude::*;
+
+/// A recorded response, one column per signal, sampled at a fixed output rate. SI units.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Trace {
+    /// Time, s.
+    pub t: Vec<f64>,
+    /// Command: position m (closed loop) or current A (open loop).
+    pub com: Vec<f64>,
+    /// Servovalve current, A.
+    pub cor: Vec<f64>,
+    /// Spool position (LVDT), m.
+    pub xs: Vec<f64>,
+    /// Jack position (transducer), m.
+    pub xj: Vec<f64>,
+    /// True spool position, m.
+    pub xs_true: Vec<f64>,
+    /// True jack position, m.
+    pub xj_true: Vec<f64>,
+    /// Flapper position, m.
+    pub xf: Vec<f64>,
+    /// Jack differential pressure, Pa.
+    pub p12: Vec<f64>,
+}
+
+impl Trace {
+    fn with_capacity(n: usize) -> Self {
+        let v = || Vec::with_capacity(n);
+        Trace {
+            t: v(),
+            com: v(),
+            cor: v(),
+            xs: v(),
+            xj: v(),
+            xs_true: v(),
+            xj_true: v(),
+            xf: v(),
+            p12: v(),
+        }
+    }
+
+    fn push(&mut self, o: &crate::Outputs) {
+        self.t.push(o.t);
+        self.com.push(o.com);
+        self.cor.push(o.cor);
+        self.xs.push(o.xs);
+        self.xj.push(o.xj);
+        self.xs_true.push(o.xs_true);
+        self.xj_true.push(o.xj_true);
+        self.xf.push(o.xf);
+        self.p12.push(o.p12);
+    }
+
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.t.len()
+    }
+
+    /// True when no sample was recorded.
+    pub fn is_empty(&self) -> bool {
+        self.t.is_empty()
+    }
+
+    /// Column names, in CSV order, with their units.
+    pub const COLUMNS: [(&'static str, &'static str); 9] = [
+        ("t", "s"),
+        ("com", "m or A"),
+        ("cor", "A"),
+        ("xs", "m"),
+        ("xj", "m"),
+        ("xs_true", "m"),
+        ("xj_true", "m"),
+        ("xf", "m"),
+        ("p12", "Pa"),
+    ];
+
+    /// The columns in [`Trace::COLUMNS`] order.
+    pub fn columns(&self) -> [&[f64]; 9] {
+        [
+            &self.t,
+            &self.com,
+            &self.cor,
+            &self.xs,
+            &self.xj,
+            &self.xs_true,
+            &self.xj_true,
+            &self.xf,
+            &self.p12,
+        ]
+    }
+}
+
+/// Runs `seq` on `model` from its current state, recording outputs at `rate` Hz (including t = 0).
+///
+/// `rate` must not exceed the model's integration rate. A numerical blow-up aborts with
+/// [`ModelError::NonFinite`].
+pub fn simulate(
+    model: &mut impl Actuator,
+    seq: &TestSequence,
+    rate: f64,
+) -> Result<Trace, ModelError> {
+    seq.validate()?;
+    let dt = model.dt();
+    if !(rate > 0.0 && rate.is_finite() && rate * dt <= 1.0 + 1e-9) {
+        return Err(ModelError::OutOfRange {
+            field: "rate".into(),
+            value: rate,
+            reason: format!(
+                "must be > 0 and at most the integration rate {} Hz",
+                1.0 / dt
+            ),
+        });
+    }
+    let decimation = ((1.0 / (rate * dt)).round() as u64).max(1);
+    let steps = (seq.duration / dt).round() as u64;
+    let mut trace = Trace::with_capacity((steps / decimation + 1) as usize);
+    trace.push(&model.outputs());
+    let t0 = model.outputs().t;
+    for k in 1..=steps {
+        let input = seq.input_at(t0 + (k - 1) as f64 * dt);
+        model.step(&input)?;
+        if k % decimation == 0 {
+            trace.push(&model.outputs());
+        }
+    }
+    model.check_finite()?;
+    Ok(trace)
+}
+
+/// Which model a [`RunSpec`] runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Which {
+    /// The detailed model, faults applied.
+    Detailed,
+    /// The monitoring model (faults ignored).
+    Monitor,
+}
+
+/// One run of a batch: a unit, its faults, a sequence.
+#[derive(Debug, Clone)]
+pub struct RunSpec {
+    /// The unit's parameters (nominal or with variability drawn).
+    pub params: Params,
+    /// Fault levels (ignored by the monitoring model).
+    pub faults: FaultLevels,
+    /// Noise seed of the sensors.
+    pub noise_seed: u64,
+    /// Which model.
+    pub model: Which,
+    /// The test.
+    pub sequence: TestSequence,
+    /// Output rate, Hz.
+    pub rate: f64,
+}
+
+/// Runs many independent simulations on all cores (rayon), results in input order.
+///
+/// This is how failure maps over thousands of fault combinations are built.
+pub fn simulate_batch(runs: &[RunSpec]) -> Vec<Result<Trace, ModelError>> {
+    runs.par_iter()
+        .map(|r| match r.model {
+            Which::Detailed => {
+                let mut m = DetailedModel::new(&r.params, &r.faults, r.noise_seed)?;
+                simulate(&mut m, &r.sequence, r.rate)
+            }
+            Which::Monitor => {
+                let mut m = MonitorModel::nominal(&r.params);
+                simulate(&mut m, &r.sequence, r.rate)
+            }
+        })
+        .collect()
+}

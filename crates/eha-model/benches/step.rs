@@ -6,8 +6,8 @@
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use eha_model::{
-    simulate, simulate_batch, Actuator, DetailedModel, FaultLevels, MonitorModel, Params, RunSpec,
-    TestSequence, Tolerances, Which,
+    simulate, simulate_batch, Actuator, DetailedModel, FaultLevels, MonitorModel, Params, RunSpec, TestSequence,
+    Tolerances, Which,
 };
 use std::hint::black_box;
 
@@ -15,26 +15,18 @@ use std::hint::black_box;
 fn every_effect() -> (Params, FaultLevels, TestSequence) {
     let p = Params::nominal().with_variability(&Tolerances::default(), 7);
     let faults = FaultLevels::from_array([0.5; 6]).unwrap();
-    let mut seq = TestSequence::new(
-        eha_model::Excitation::Sine {
-            amplitude: 2e-3,
-            frequency: 2.0,
-        },
-        1.0,
-    );
+    let mut seq = TestSequence::new(eha_model::Excitation::Sine { amplitude: 2e-3, frequency: 2.0 }, 1.0);
     seq.load = 2000.0;
     seq.supply.ripple = 0.02;
     seq.supply.ripple_frequency = 400.0;
     (p, faults, seq)
 }
 
+/// Runs `duration` s of `seq`, recording only 10 samples per second (the cost is the stepping itself).
 fn run_steps(m: &mut impl Actuator, seq: &TestSequence, duration: f64) {
-    let dt = m.dt();
-    let n = (duration / dt).round() as u64;
-    for k in 0..n {
-        m.step(&seq.input_at(k as f64 * dt)).unwrap();
-    }
-    black_box(m.outputs());
+    let mut seq = *seq;
+    seq.duration = duration;
+    black_box(simulate(m, &seq, 10.0).unwrap());
 }
 
 fn models(c: &mut Criterion) {
@@ -102,9 +94,7 @@ fn models(c: &mut Criterion) {
     let mut g = c.benchmark_group("batch_32_steps");
     g.sample_size(10);
     g.throughput(Throughput::Elements(runs.len() as u64));
-    g.bench_function("simulate_batch_all_cores", |b| {
-        b.iter(|| black_box(simulate_batch(&runs)))
-    });
+    g.bench_function("simulate_batch_all_cores", |b| b.iter(|| black_box(simulate_batch(&runs))));
     g.bench_function("sequential_one_core", |b| {
         b.iter(|| {
             for r in &runs {

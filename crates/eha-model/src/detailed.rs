@@ -51,8 +51,6 @@ pub struct State {
     pub xs_meas: f64,
     /// Last jack transducer sample, m.
     pub xj_meas: f64,
-    /// Last differential pressure P12, Pa.
-    pub p12: f64,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -65,12 +63,7 @@ struct Adc {
 
 impl Adc {
     fn new(offset: f64, noise: f64, range: f64, bits: f64) -> Self {
-        Adc {
-            offset,
-            noise,
-            lsb: 2.0 * range / 2f64.powf(bits),
-            range,
-        }
+        Adc { offset, noise, lsb: 2.0 * range / 2f64.powf(bits), range }
     }
 
     #[inline]
@@ -89,6 +82,12 @@ pub struct DetailedModel {
     rng: Pcg64Mcg,
     steps_per_sample: u64,
     step_index: u64,
+    /// Steps left until the next servo-amplifier sample.
+    countdown: u64,
+    /// External load held since the last sample, N.
+    load: f64,
+    /// Jack friction for that load.
+    jack_friction: Friction,
     flapper: Mass,
     spool: Mass,
     jack: Mass,
@@ -112,27 +111,12 @@ impl DetailedModel {
         let dt = p.dt;
         let steps_per_sample = ((1.0 / (p.control_rate * dt)).round() as u64).max(1);
         let mut m = DetailedModel {
-            flapper: Mass {
-                dt_over_m: dt / p.jf,
-                dt,
-                b: p.cf,
-                c: 0.0,
-                x_max: p.xfm,
-            },
-            spool: Mass {
-                dt_over_m: dt / p.ms,
-                dt,
-                b: p.asv * p.asv * p.gpf / e.gqf,
-                c: p.cs,
-                x_max: p.xsm,
-            },
-            jack: Mass {
-                dt_over_m: dt / p.mj,
-                dt,
-                b: 0.0,
-                c: p.cj,
-                x_max: p.xjm,
-            },
+            flapper: Mass::new(p.jf, dt, p.cf, 0.0, p.xfm),
+            spool: Mass::new(p.ms, dt, p.asv * p.asv * p.gpf / e.gqf, p.cs, p.xsm),
+            jack: Mass::new(p.mj, dt, 0.0, p.cj, p.xjm),
+            jack_friction: Friction::symmetric(e.fdj, e.fdj * p.fsd),
+            load: 0.0,
+            countdown: 0,
             spool_friction: Friction::symmetric(e.fds, e.fss),
             lvdt: Adc::new(p.lvdt_offset, p.lvdt_noise, p.lvdt_range, p.lvdt_bits),
             jack_adc: Adc::new(p.jack_offset, p.jack_noise, p.jack_range, p.jack_bits),
@@ -177,7 +161,7 @@ impl DetailedModel {
         self.pf_max = self.e.pf_max * ratio;
         let gp = self.e.gp * ratio.sqrt();
         self.gpe = gp / (1.0 + gp * self.p.clk / self.gq);
-        self.jack.b = self.p.aj * self.p.aj * self.gpe / self.gq;
+        self.jack.set_b(self.p.aj * self.p.aj * self.gpe / self.gq);
     }
 
     /// Metering opening with the rounded-corner underlap `u`: both edges meter inside +/-u.
@@ -190,58 +174,68 @@ impl DetailedModel {
         }
     }
 
+    /// One servo-amplifier sample: hold the inputs, read both ADCs, update the control law.
+    fn sample(&mut self, input: &Input) -> Result<(), ModelError> {
+        let s = &self.state;
+        if !(s.xf + s.vf + s.xs + s.vs + s.xj + s.vj).is_finite() {
+            return Err(self.blow_up());
+        }
+        if input.supply_ratio != self.supply_ratio {
+            self.set_supply(input.supply_ratio);
+        }
+        if input.load != self.load {
+            self.load = input.load;
+            let p = &self.p;
+            self.jack_friction = Friction::with_load(self.e.fdj, p.fsd, p.eta_opposing, p.eta_aiding, input.load);
+        }
+        let z1: f64 = StandardNormal.sample(&mut self.rng);
+        let z2: f64 = StandardNormal.sample(&mut self.rng);
+        let p = &self.p;
+        let s = &mut self.state;
+        s.xj_meas = self.jack_adc.sample(s.xj, z1);
+        s.xs_meas = self.lvdt.sample(s.xs, z2);
+        let (com, demand) = match input.command {
+            Command::Position(com) => (com, p.gap * (com - s.xj_meas)),
+            Command::Current(cur) => (cur, cur),
+        };
+        s.com = com;
+        s.cor = demand.clamp(-p.rated_current, p.rated_current);
+        Ok(())
+    }
+
+    /// Differential pressure across the jack for the current state, Pa.
+    pub fn p12(&self) -> f64 {
+        let s = &self.state;
+        let x_eff = Self::opening(s.xs, self.e.underlap);
+        (self.gpe * (x_eff - self.p.aj * s.vj / self.gq)).clamp(-self.psr, self.psr)
+    }
+
     #[cold]
     fn blow_up(&self) -> ModelError {
         let s = &self.state;
-        let (state, value) = [
-            ("xf", s.xf),
-            ("vf", s.vf),
-            ("xs", s.xs),
-            ("vs", s.vs),
-            ("xj", s.xj),
-            ("vj", s.vj),
-        ]
-        .into_iter()
-        .find(|(_, v)| !v.is_finite())
-        .unwrap_or(("cor", s.cor));
-        ModelError::NonFinite {
-            time_s: s.t,
-            state,
-            value,
-            dt_s: self.p.dt,
-        }
+        let (state, value) = [("xf", s.xf), ("vf", s.vf), ("xs", s.xs), ("vs", s.vs), ("xj", s.xj), ("vj", s.vj)]
+            .into_iter()
+            .find(|(_, v)| !v.is_finite())
+            .unwrap_or(("cor", s.cor));
+        ModelError::NonFinite { time_s: s.t, state, value, dt_s: self.p.dt }
     }
 }
 
 impl Actuator for DetailedModel {
     #[inline]
     fn step(&mut self, input: &Input) -> Result<(), ModelError> {
-        if input.supply_ratio != self.supply_ratio {
-            self.set_supply(input.supply_ratio);
+        // 1. Servo-amplifier: inputs, sensors and control law sampled with zero-order hold.
+        if self.countdown == 0 {
+            self.sample(input)?;
+            self.countdown = self.steps_per_sample;
         }
-        let p = &self.p;
-        // 1. Servo-amplifier, sampled with zero-order hold.
-        if self.step_index % self.steps_per_sample == 0 {
-            let s = &self.state;
-            if !(s.xf + s.vf + s.xs + s.vs + s.xj + s.vj).is_finite() {
-                return Err(self.blow_up());
-            }
-            let z1: f64 = StandardNormal.sample(&mut self.rng);
-            let z2: f64 = StandardNormal.sample(&mut self.rng);
-            let s = &mut self.state;
-            s.xj_meas = self.jack_adc.sample(s.xj, z1);
-            s.xs_meas = self.lvdt.sample(s.xs, z2);
-            let (com, demand) = match input.command {
-                Command::Position(com) => (com, p.gap * (com - s.xj_meas)),
-                Command::Current(cur) => (cur, cur),
-            };
-            s.com = com;
-            s.cor = demand.clamp(-p.rated_current, p.rated_current);
-        }
+        self.countdown -= 1;
         self.step_index += 1;
+        let p = &self.p;
         let s = &mut self.state;
 
-        // 2-3. Torque motor, feedback spring through the backlash, first stage.
+        // 2-3. Torque motor, feedback spring through the backlash, first stage (no friction, no saturation of
+        // the drive: the flapper is stopped by its hard stops only).
         let gap = s.xs - s.xs_fb;
         if gap > self.half_backlash {
             s.xs_fb = s.xs - self.half_backlash;
@@ -249,43 +243,24 @@ impl Actuator for DetailedModel {
             s.xs_fb = s.xs + self.half_backlash;
         }
         let torque = self.e.gm * (s.cor + p.null_bias) - p.ksf * (s.xs_fb + s.xf) - p.kf * s.xf;
-        let frictionless = Friction::symmetric(0.0, 0.0);
-        friction::step(
-            &mut s.xf,
-            &mut s.vf,
-            &self.flapper,
-            torque,
-            f64::INFINITY,
-            0.0,
-            &frictionless,
-        );
+        let f = &self.flapper;
+        let mut vf = (s.vf + f.dt_over_m * torque) / (1.0 + f.dt_over_m * f.b);
+        let mut xf = s.xf + vf * f.dt;
+        if xf.abs() >= f.x_max {
+            xf = f.x_max.copysign(xf);
+            vf = 0.0;
+        }
+        s.xf = xf;
+        s.vf = vf;
 
         // 4. Spool: pilot pressure on the end areas, hydraulic damping from the pilot flow, dry friction.
         let f0 = p.asv * p.gpf * s.xf;
-        friction::step(
-            &mut s.xs,
-            &mut s.vs,
-            &self.spool,
-            f0,
-            p.asv * self.pf_max,
-            0.0,
-            &self.spool_friction,
-        );
+        friction::step(&mut s.xs, &mut s.vs, &self.spool, f0, p.asv * self.pf_max, 0.0, &self.spool_friction);
 
         // 5-6. Valve and jack.
         let x_eff = Self::opening(s.xs, self.e.underlap);
         let f0 = p.aj * self.gpe * x_eff;
-        let fr = Friction::with_load(self.e.fdj, p.fsd, p.eta_opposing, p.eta_aiding, input.load);
-        friction::step(
-            &mut s.xj,
-            &mut s.vj,
-            &self.jack,
-            f0,
-            p.aj * self.psr,
-            input.load,
-            &fr,
-        );
-        s.p12 = (self.gpe * (x_eff - p.aj * s.vj / self.gq)).clamp(-self.psr, self.psr);
+        friction::step(&mut s.xj, &mut s.vj, &self.jack, f0, p.aj * self.psr, self.load, &self.jack_friction);
         s.t = self.step_index as f64 * p.dt;
         Ok(())
     }
@@ -301,7 +276,7 @@ impl Actuator for DetailedModel {
             xs_true: s.xs,
             xj_true: s.xj,
             xf: s.xf,
-            p12: s.p12,
+            p12: self.p12(),
         }
     }
 
@@ -309,9 +284,13 @@ impl Actuator for DetailedModel {
         self.p.dt
     }
 
+    fn reads_input_next_step(&self) -> bool {
+        self.countdown == 0
+    }
+
     fn check_finite(&self) -> Result<(), ModelError> {
         let s = &self.state;
-        if (s.xf + s.vf + s.xs + s.vs + s.xj + s.vj + s.p12).is_finite() {
+        if (s.xf + s.vf + s.xs + s.vs + s.xj + s.vj).is_finite() {
             Ok(())
         } else {
             Err(self.blow_up())

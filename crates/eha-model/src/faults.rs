@@ -62,10 +62,7 @@ impl fmt::Display for Fault {
 impl FromStr for Fault {
     type Err = ModelError;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Fault::ALL
-            .into_iter()
-            .find(|f| f.as_str() == s)
-            .ok_or_else(|| ModelError::UnknownFault { name: s.to_owned() })
+        Fault::ALL.into_iter().find(|f| f.as_str() == s).ok_or_else(|| ModelError::UnknownFault { name: s.to_owned() })
     }
 }
 
@@ -90,10 +87,7 @@ impl FaultLevels {
     /// Sets one level, rejecting values outside [0, 1] (and NaN) without changing anything.
     pub fn set(&mut self, fault: Fault, level: f64) -> Result<(), ModelError> {
         if !(0.0..=1.0).contains(&level) {
-            return Err(ModelError::FaultLevelOutOfRange {
-                name: fault.as_str().to_owned(),
-                level,
-            });
+            return Err(ModelError::FaultLevelOutOfRange { name: fault.as_str().to_owned(), level });
         }
         self.0[fault.index()] = level;
         Ok(())
@@ -117,20 +111,15 @@ impl FaultLevels {
 
     /// Parses `NAME=LEVEL` (the CLI and operator syntax) and applies it.
     pub fn apply_assignment(&mut self, text: &str) -> Result<(), ModelError> {
-        let (name, level) = text
-            .split_once('=')
-            .ok_or_else(|| ModelError::MalformedField {
-                field: "fault".into(),
-                reason: format!("`{text}` is not NAME=LEVEL"),
-            })?;
+        let (name, level) = text.split_once('=').ok_or_else(|| ModelError::MalformedField {
+            field: "fault".into(),
+            reason: format!("`{text}` is not NAME=LEVEL"),
+        })?;
         let fault: Fault = name.trim().parse()?;
-        let level: f64 = level
-            .trim()
-            .parse()
-            .map_err(|_| ModelError::MalformedField {
-                field: format!("fault {}", fault.as_str()),
-                reason: format!("level `{}` is not a number", level.trim()),
-            })?;
+        let level: f64 = level.trim().parse().map_err(|_| ModelError::MalformedField {
+            field: format!("fault {}", fault.as_str()),
+            reason: format!("level `{}` is not a number", level.trim()),
+        })?;
         self.set(fault, level)
     }
 }
@@ -164,9 +153,6 @@ mod tests {
         assert_eq!(l.get(Fault::JackFriction), 0.25);
         assert!(l.apply_assignment("jack_friction").is_err());
         assert!(l.apply_assignment("jack_friction=abc").is_err());
-        assert!(matches!(
-            l.apply_assignment("foo=0.1"),
-            Err(ModelError::UnknownFault { .. })
-        ));
+        assert!(matches!(l.apply_assignment("foo=0.1"), Err(ModelError::UnknownFault { .. })));
     }
 }

@@ -22,6 +22,32 @@ pub struct Mass {
     pub c: f64,
     /// Half travel between the end stops, m.
     pub x_max: f64,
+    /// `1/(1 + dt/m*(b + c))`, cached by [`Mass::new`] and [`Mass::set_b`].
+    inv_unsat: f64,
+    /// `1/(1 + dt/m*c)`, cached.
+    inv_sat: f64,
+}
+
+impl Mass {
+    /// A mass `m` kg integrated with step `dt` s, drive damping `b` N*s/m, viscous `c` N*s/m, stops at `x_max` m.
+    pub fn new(m: f64, dt: f64, b: f64, c: f64, x_max: f64) -> Self {
+        let dt_over_m = dt / m;
+        Mass {
+            dt_over_m,
+            dt,
+            b,
+            c,
+            x_max,
+            inv_unsat: 1.0 / (1.0 + dt_over_m * (b + c)),
+            inv_sat: 1.0 / (1.0 + dt_over_m * c),
+        }
+    }
+
+    /// Changes the drive damping (e.g. when the supply pressure changes).
+    pub fn set_b(&mut self, b: f64) {
+        self.b = b;
+        self.inv_unsat = 1.0 / (1.0 + self.dt_over_m * (b + self.c));
+    }
 }
 
 /// Dry-friction levels for one step, all magnitudes in N.
@@ -40,12 +66,7 @@ pub struct Friction {
 impl Friction {
     /// Load-independent friction (the spool).
     pub fn symmetric(dynamic: f64, stat: f64) -> Self {
-        Friction {
-            dyn_pos: dynamic,
-            dyn_neg: dynamic,
-            stat_pos: stat,
-            stat_neg: stat,
-        }
+        Friction { dyn_pos: dynamic, dyn_neg: dynamic, stat_pos: stat, stat_neg: stat }
     }
 
     /// Load-dependent friction of a transmission with efficiencies `eta_o` (opposing) and `eta_a` (aiding) under
@@ -55,19 +76,9 @@ impl Friction {
         let opposing = fd + (1.0 / eta_o - 1.0) * l;
         let aiding = fd + (1.0 - eta_a) * l;
         if load > 0.0 {
-            Friction {
-                dyn_pos: opposing,
-                dyn_neg: aiding,
-                stat_pos: fsd * opposing,
-                stat_neg: fsd * aiding,
-            }
+            Friction { dyn_pos: opposing, dyn_neg: aiding, stat_pos: fsd * opposing, stat_neg: fsd * aiding }
         } else {
-            Friction {
-                dyn_pos: aiding,
-                dyn_neg: opposing,
-                stat_pos: fsd * aiding,
-                stat_neg: fsd * opposing,
-            }
+            Friction { dyn_pos: aiding, dyn_neg: opposing, stat_pos: fsd * aiding, stat_neg: fsd * opposing }
         }
     }
 }
@@ -93,12 +104,12 @@ pub fn step(x: &mut f64, v: &mut f64, m: &Mass, f0: f64, fmax: f64, load: f64, f
     } else {
         -fr.dyn_neg
     };
-    let mut v1 = (*v + m.dt_over_m * (f0 - load - ff)) / (1.0 + m.dt_over_m * (m.b + m.c));
+    let mut v1 = (*v + m.dt_over_m * (f0 - load - ff)) * m.inv_unsat;
     let drive = f0 - m.b * v1;
     if drive > fmax {
-        v1 = (*v + m.dt_over_m * (fmax - load - ff)) / (1.0 + m.dt_over_m * m.c);
+        v1 = (*v + m.dt_over_m * (fmax - load - ff)) * m.inv_sat;
     } else if drive < -fmax {
-        v1 = (*v + m.dt_over_m * (-fmax - load - ff)) / (1.0 + m.dt_over_m * m.c);
+        v1 = (*v + m.dt_over_m * (-fmax - load - ff)) * m.inv_sat;
     }
     // Velocity reversal inside the step: the mass stops (and is tested for sticking next step).
     if *v != 0.0 && *v * v1 < 0.0 {
@@ -123,13 +134,7 @@ mod tests {
 
     fn demo_mass() -> Mass {
         // Borello's demo values [S7]: M = 2 kg, C = 50 N*s/m, dt = 1e-5 s, XM = 1.25.
-        Mass {
-            dt_over_m: 1e-5 / 2.0,
-            dt: 1e-5,
-            b: 0.0,
-            c: 50.0,
-            x_max: 1.25,
-        }
+        Mass::new(2.0, 1e-5, 0.0, 50.0, 1.25)
     }
 
     #[test]
@@ -140,11 +145,7 @@ mod tests {
         for _ in 0..10_000 {
             step(&mut x, &mut v, &m, 1.9, f64::INFINITY, 0.0, &fr);
         }
-        assert_eq!(
-            (x, v),
-            (0.0, 0.0),
-            "1.9 N < FSD*FDJ = 2 N must not move the mass"
-        );
+        assert_eq!((x, v), (0.0, 0.0), "1.9 N < FSD*FDJ = 2 N must not move the mass");
         for _ in 0..10_000 {
             step(&mut x, &mut v, &m, 2.1, f64::INFINITY, 0.0, &fr);
         }
@@ -159,13 +160,7 @@ mod tests {
     #[test]
     fn spring_mass_comes_to_rest_off_centre() {
         // A mass on a spring released from 0.1 m stops inside the static band |x| <= FSD*FDJ/K and stays there.
-        let m = Mass {
-            dt_over_m: 1e-5 / 2.0,
-            dt: 1e-5,
-            b: 0.0,
-            c: 5.0,
-            x_max: 1.25,
-        };
+        let m = Mass::new(2.0, 1e-5, 0.0, 5.0, 1.25);
         let fr = Friction::symmetric(1.0, 2.0);
         let (mut x, mut v) = (0.1_f64, 0.0);
         for _ in 0..500_000 {
@@ -200,13 +195,7 @@ mod tests {
     #[test]
     fn stiff_hydraulic_damping_is_stable() {
         // dt*b/m = 20: an explicit update would diverge; the implicit one settles on f0/b.
-        let m = Mass {
-            dt_over_m: 1e-5 / 0.005,
-            dt: 1e-5,
-            b: 10_000.0,
-            c: 0.0,
-            x_max: 1.0,
-        };
+        let m = Mass::new(0.005, 1e-5, 10_000.0, 0.0, 1.0);
         let fr = Friction::symmetric(0.0, 0.0);
         let (mut x, mut v) = (0.0, 0.0);
         for _ in 0..100 {

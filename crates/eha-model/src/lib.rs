@@ -39,6 +39,11 @@ pub trait Actuator {
     fn outputs(&self) -> Outputs;
     /// Integration step, s.
     fn dt(&self) -> f64;
+    /// Whether the next [`Actuator::step`] reads its [`Input`]. A model that samples its inputs with zero-order
+    /// hold (the servo-amplifier's sample rate) ignores them in between, so a driver may skip evaluating them.
+    fn reads_input_next_step(&self) -> bool {
+        true
+    }
     /// Checks the whole state for NaN or infinity.
     fn check_finite(&self) -> Result<(), ModelError>;
 }

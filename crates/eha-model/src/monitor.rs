@@ -27,6 +27,17 @@ pub struct MonitorModel {
     step_index: u64,
     /// 1 - exp(-dt/tau_f): exact discretisation of the first-order first stage.
     alpha_f: f64,
+    /// GM/(KF+KSF), m/A, and KSF/(KF+KSF): the first stage's torque balance.
+    xf_per_amp: f64,
+    xf_per_xs: f64,
+    /// dt*GQF/ASV: spool travel per step per unit flapper opening.
+    xs_gain: f64,
+    /// Valve and jack coefficients at nominal supply (see [`Actuator::step`] for the supply scaling).
+    gpe: f64,
+    k: f64,
+    inv_unsat: f64,
+    inv_sat: f64,
+    b: f64,
     t: f64,
     xf: f64,
     xs: f64,
@@ -34,7 +45,7 @@ pub struct MonitorModel {
     vj: f64,
     cor: f64,
     com: f64,
-    p12: f64,
+    supply_ratio: f64,
 }
 
 impl MonitorModel {
@@ -48,11 +59,22 @@ impl MonitorModel {
             });
         }
         let tau_f = p.cf / (p.kf + p.ksf);
+        let gpe = p.gp / (1.0 + p.gp * p.clk / p.gq);
+        let b = p.aj * p.aj * gpe / p.gq;
+        let k = dt / p.mj;
         Ok(MonitorModel {
             p: p.clone(),
             dt,
             step_index: 0,
             alpha_f: 1.0 - (-dt / tau_f).exp(),
+            xf_per_amp: p.gm / (p.kf + p.ksf),
+            xf_per_xs: p.ksf / (p.kf + p.ksf),
+            xs_gain: dt * p.gqf / p.asv,
+            gpe,
+            k,
+            inv_unsat: 1.0 / (1.0 + k * (b + p.cj)),
+            inv_sat: 1.0 / (1.0 + k * p.cj),
+            b,
             t: 0.0,
             xf: 0.0,
             xs: 0.0,
@@ -60,7 +82,7 @@ impl MonitorModel {
             vj: 0.0,
             cor: 0.0,
             com: 0.0,
-            p12: 0.0,
+            supply_ratio: 1.0,
         })
     }
 
@@ -68,48 +90,49 @@ impl MonitorModel {
     pub fn nominal(p: &Params) -> Self {
         MonitorModel::new(p, MONITOR_DT).expect("default monitor step is valid")
     }
+
+    fn p12(&self) -> f64 {
+        let r = self.supply_ratio;
+        let psr = self.p.psr * r;
+        (self.gpe * (self.xs - self.p.aj * self.vj / self.p.gq)).clamp(-psr, psr)
+    }
 }
 
 impl Actuator for MonitorModel {
+    /// One step. The supply pressure only scales the pressure limit (linearised: the flow and pressure gains are
+    /// taken at the nominal supply, a second-order effect for the few-percent variations of a healthy supply).
     #[inline]
     fn step(&mut self, input: &Input) -> Result<(), ModelError> {
         let p = &self.p;
-        let dt = self.dt;
         let (com, demand) = match input.command {
             Command::Position(com) => (com, p.gap * (com - self.xj)),
             Command::Current(cur) => (cur, cur),
         };
         self.com = com;
         self.cor = demand.clamp(-p.rated_current, p.rated_current);
-        let psr = p.psr * input.supply_ratio;
-        let gq = p.gq * input.supply_ratio.sqrt();
-        let gp = p.gp * input.supply_ratio.sqrt();
-        let gpe = gp / (1.0 + gp * p.clk / gq);
+        self.supply_ratio = input.supply_ratio;
 
-        let xf_eq = (p.gm * self.cor - p.ksf * self.xs) / (p.kf + p.ksf);
+        let xf_eq = self.xf_per_amp * self.cor - self.xf_per_xs * self.xs;
         self.xf = (self.xf + self.alpha_f * (xf_eq - self.xf)).clamp(-p.xfm, p.xfm);
-        self.xs = (self.xs + dt * p.gqf * self.xf / p.asv).clamp(-p.xsm, p.xsm);
+        self.xs = (self.xs + self.xs_gain * self.xf).clamp(-p.xsm, p.xsm);
 
         // Jack with the pressure damping integrated implicitly (see crate::friction), viscous friction only.
-        let f0 = p.aj * gpe * self.xs;
-        let b = p.aj * p.aj * gpe / gq;
-        let k = dt / p.mj;
-        let fmax = p.aj * psr;
-        let mut v = (self.vj + k * (f0 - input.load)) / (1.0 + k * (b + p.cj));
-        let drive = f0 - b * v;
+        let f0 = p.aj * self.gpe * self.xs;
+        let fmax = p.aj * p.psr * input.supply_ratio;
+        let mut v = (self.vj + self.k * (f0 - input.load)) * self.inv_unsat;
+        let drive = f0 - self.b * v;
         if drive.abs() > fmax {
-            v = (self.vj + k * (fmax.copysign(drive) - input.load)) / (1.0 + k * p.cj);
+            v = (self.vj + self.k * (fmax.copysign(drive) - input.load)) * self.inv_sat;
         }
-        let mut x = self.xj + v * dt;
+        let mut x = self.xj + v * self.dt;
         if x.abs() >= p.xjm {
             x = p.xjm.copysign(x);
             v = 0.0;
         }
         self.xj = x;
         self.vj = v;
-        self.p12 = (gpe * (self.xs - p.aj * v / gq)).clamp(-psr, psr);
         self.step_index += 1;
-        self.t = self.step_index as f64 * dt;
+        self.t = self.step_index as f64 * self.dt;
         Ok(())
     }
 
@@ -123,7 +146,7 @@ impl Actuator for MonitorModel {
             xs_true: self.xs,
             xj_true: self.xj,
             xf: self.xf,
-            p12: self.p12,
+            p12: self.p12(),
         }
     }
 
@@ -132,19 +155,9 @@ impl Actuator for MonitorModel {
     }
 
     fn check_finite(&self) -> Result<(), ModelError> {
-        for (state, value) in [
-            ("xf", self.xf),
-            ("xs", self.xs),
-            ("xj", self.xj),
-            ("vj", self.vj),
-        ] {
+        for (state, value) in [("xf", self.xf), ("xs", self.xs), ("xj", self.xj), ("vj", self.vj)] {
             if !value.is_finite() {
-                return Err(ModelError::NonFinite {
-                    time_s: self.t,
-                    state,
-                    value,
-                    dt_s: self.dt,
-                });
+                return Err(ModelError::NonFinite { time_s: self.t, state, value, dt_s: self.dt });
             }
         }
         Ok(())

@@ -176,10 +176,7 @@ impl Range {
             Range::Any => (true, ""),
             Range::AtLeastOne => (v >= 1.0, "must be >= 1"),
             Range::Fraction => (v > 0.0 && v <= 1.0, "must be in (0, 1]"),
-            Range::Bits => (
-                (1.0..=32.0).contains(&v) && v.fract() == 0.0,
-                "must be a whole number of bits in 1..=32",
-            ),
+            Range::Bits => ((1.0..=32.0).contains(&v) && v.fract() == 0.0, "must be a whole number of bits in 1..=32"),
         };
         if ok && v.is_finite() {
             Ok(())
@@ -187,11 +184,7 @@ impl Range {
             Err(ModelError::OutOfRange {
                 field: field.to_owned(),
                 value: v,
-                reason: if reason.is_empty() {
-                    "must be finite".into()
-                } else {
-                    reason.into()
-                },
+                reason: if reason.is_empty() { "must be finite".into() } else { reason.into() },
             })
         }
     }
@@ -286,23 +279,15 @@ const TOLERANCE_SPECS: &[Spec<Tolerances>] = &[
 
 /// Parses `text` and fills `target` from `specs`, rejecting unknown keys, wrong units and out-of-range values.
 fn load<T>(text: &str, specs: &[Spec<T>], target: &mut T) -> Result<(), ModelError> {
-    let doc: toml::Table = text
-        .parse()
-        .map_err(|e: toml::de::Error| ModelError::Toml {
-            message: e.to_string(),
-        })?;
+    let doc: toml::Table = text.parse().map_err(|e: toml::de::Error| ModelError::Toml { message: e.to_string() })?;
     for (section, entries) in &doc {
-        let table = entries
-            .as_table()
-            .ok_or_else(|| ModelError::MalformedField {
-                field: section.clone(),
-                reason: "expected a [section] of parameters".into(),
-            })?;
+        let table = entries.as_table().ok_or_else(|| ModelError::MalformedField {
+            field: section.clone(),
+            reason: "expected a [section] of parameters".into(),
+        })?;
         for key in table.keys() {
             if !specs.iter().any(|s| s.section == section && s.key == key) {
-                return Err(ModelError::UnknownField {
-                    field: format!("{section}.{key}"),
-                });
+                return Err(ModelError::UnknownField { field: format!("{section}.{key}") });
             }
         }
     }
@@ -311,57 +296,31 @@ fn load<T>(text: &str, specs: &[Spec<T>], target: &mut T) -> Result<(), ModelErr
         let entry = doc
             .get(spec.section)
             .and_then(|s| s.get(spec.key))
-            .ok_or_else(|| ModelError::MissingField {
-                field: field.clone(),
-            })?;
+            .ok_or_else(|| ModelError::MissingField { field: field.clone() })?;
         let entry = entry.as_table().ok_or_else(|| ModelError::MalformedField {
             field: field.clone(),
             reason: "expected { value = ..., unit = \"...\", source = \"...\" }".into(),
         })?;
         for key in entry.keys() {
             if !matches!(key.as_str(), "value" | "unit" | "source") {
-                return Err(ModelError::UnknownField {
-                    field: format!("{field}.{key}"),
-                });
+                return Err(ModelError::UnknownField { field: format!("{field}.{key}") });
             }
         }
         let value = match entry.get("value") {
             Some(toml::Value::Float(v)) => *v,
             Some(toml::Value::Integer(v)) => *v as f64,
-            Some(_) => {
-                return Err(ModelError::MalformedField {
-                    field,
-                    reason: "`value` must be a number".into(),
-                })
-            }
-            None => {
-                return Err(ModelError::MissingField {
-                    field: format!("{field}.value"),
-                })
-            }
+            Some(_) => return Err(ModelError::MalformedField { field, reason: "`value` must be a number".into() }),
+            None => return Err(ModelError::MissingField { field: format!("{field}.value") }),
         };
-        let unit =
-            entry
-                .get("unit")
-                .and_then(|u| u.as_str())
-                .ok_or_else(|| ModelError::MissingField {
-                    field: format!("{field}.unit"),
-                })?;
+        let unit = entry
+            .get("unit")
+            .and_then(|u| u.as_str())
+            .ok_or_else(|| ModelError::MissingField { field: format!("{field}.unit") })?;
         if unit != spec.unit {
-            return Err(ModelError::WrongUnit {
-                field,
-                expected: spec.unit.into(),
-                found: unit.into(),
-            });
+            return Err(ModelError::WrongUnit { field, expected: spec.unit.into(), found: unit.into() });
         }
-        if entry
-            .get("source")
-            .and_then(|s| s.as_str())
-            .is_none_or(|s| s.trim().is_empty())
-        {
-            return Err(ModelError::MissingField {
-                field: format!("{field}.source"),
-            });
+        if entry.get("source").and_then(|s| s.as_str()).is_none_or(|s| s.trim().is_empty()) {
+            return Err(ModelError::MissingField { field: format!("{field}.source") });
         }
         spec.range.check(&field, value)?;
         *(spec.slot)(target) = value;
@@ -381,16 +340,9 @@ impl FaultMapping {
             filter_kintas: 0.0,
         };
         load(text, FAULT_SPECS, &mut m)?;
-        for (field, v) in [
-            ("torque_motor.loss", m.torque_motor_loss),
-            ("filter_clogging.kintas", m.filter_kintas),
-        ] {
+        for (field, v) in [("torque_motor.loss", m.torque_motor_loss), ("filter_clogging.kintas", m.filter_kintas)] {
             if v >= 1.0 {
-                return Err(ModelError::OutOfRange {
-                    field: field.into(),
-                    value: v,
-                    reason: "must be < 1".into(),
-                });
+                return Err(ModelError::OutOfRange { field: field.into(), value: v, reason: "must be < 1".into() });
             }
         }
         Ok(m)
@@ -414,31 +366,15 @@ impl Params {
 
     /// The built-in nominal actuator: `configs/nominal.toml` and `configs/faults.toml`.
     pub fn nominal() -> Self {
-        Params::from_toml_str(NOMINAL_TOML, FaultMapping::default())
-            .expect("embedded configs/nominal.toml is valid")
+        Params::from_toml_str(NOMINAL_TOML, FaultMapping::default()).expect("embedded configs/nominal.toml is valid")
     }
 
     /// Cross-field checks that one field's range cannot express.
     pub fn validate(&self) -> Result<(), ModelError> {
         let checks = [
-            (
-                "spool.fss",
-                self.fss,
-                self.fss >= self.fds,
-                "static spool friction must be >= dynamic (spool.fds)",
-            ),
-            (
-                "sensors.lvdt_range",
-                self.lvdt_range,
-                self.lvdt_range >= self.xsm,
-                "must cover the spool stroke",
-            ),
-            (
-                "sensors.jack_range",
-                self.jack_range,
-                self.jack_range >= self.xjm,
-                "must cover the jack stroke",
-            ),
+            ("spool.fss", self.fss, self.fss >= self.fds, "static spool friction must be >= dynamic (spool.fds)"),
+            ("sensors.lvdt_range", self.lvdt_range, self.lvdt_range >= self.xsm, "must cover the spool stroke"),
+            ("sensors.jack_range", self.jack_range, self.jack_range >= self.xjm, "must cover the jack stroke"),
             (
                 "simulation.control_rate",
                 self.control_rate,
@@ -448,11 +384,7 @@ impl Params {
         ];
         for (field, value, ok, reason) in checks {
             if !ok {
-                return Err(ModelError::OutOfRange {
-                    field: field.into(),
-                    value,
-                    reason: reason.into(),
-                });
+                return Err(ModelError::OutOfRange { field: field.into(), value, reason: reason.into() });
             }
         }
         Ok(())
@@ -569,8 +501,7 @@ impl Tolerances {
 
 impl Default for Tolerances {
     fn default() -> Self {
-        Tolerances::from_toml_str(VARIABILITY_TOML)
-            .expect("embedded configs/variability.toml is valid")
+        Tolerances::from_toml_str(VARIABILITY_TOML).expect("embedded configs/variability.toml is valid")
     }
 }
 
@@ -593,7 +524,9 @@ pub struct Effective {
     pub fdj: f64,
     /// Null pressure gain of the second stage, Pa/m.
     pub gp: f64,
-    /// Equivalent underlap produced by rounded land corners, m.
+    /// Land corner radius, m.
+    pub corner_radius: f64,
+    /// Equivalent underlap produced by the corner rounding beyond a new valve's, m.
     pub underlap: f64,
     /// Radial clearance, m.
     pub radial_clearance: f64,
@@ -606,16 +539,15 @@ impl Params {
         let lerp = |lvl: f64, one: f64| 1.0 + (one - 1.0) * lvl;
         let spool = lerp(faults.get(Fault::SpoolFriction), m.spool_friction_factor);
         let jack = lerp(faults.get(Fault::JackFriction), m.jack_friction_factor);
-        let clearance = lerp(
-            faults.get(Fault::RadialClearance),
-            m.radial_clearance_factor,
-        );
-        let corner = self.corner_radius
-            + (m.corner_radius_level_one - self.corner_radius) * faults.get(Fault::CornerRadius);
+        let clearance = lerp(faults.get(Fault::RadialClearance), m.radial_clearance_factor);
+        let corner =
+            self.corner_radius + (m.corner_radius_level_one - self.corner_radius) * faults.get(Fault::CornerRadius);
         let kintas = m.filter_kintas * faults.get(Fault::FilterClogging);
-        // Kp0 ~ 1/hr^2 (Merritt). A rounded corner acts as an underlap u in series: Kp0(underlap) = 2*PSR/u.
+        // Kp0 ~ 1/hr^2 (Merritt). Rounding beyond the new valve's own corner radius (whose effect is already in the
+        // nominal GQ and GP) acts as an underlap u in series: Kp0(underlap) = 2*PSR/u.
         let gp_clearance = self.gp / (clearance * clearance);
-        let gp = 1.0 / (1.0 / gp_clearance + corner / (2.0 * self.psr));
+        let underlap = corner - self.corner_radius;
+        let gp = 1.0 / (1.0 / gp_clearance + underlap / (2.0 * self.psr));
         Effective {
             gm: self.gm * (1.0 - m.torque_motor_loss * faults.get(Fault::TorqueMotor)),
             gqf: self.gqf * (1.0 - kintas),
@@ -624,7 +556,8 @@ impl Params {
             fss: self.fss * spool,
             fdj: self.fdj * jack,
             gp,
-            underlap: corner,
+            underlap,
+            corner_radius: corner,
             radial_clearance: self.radial_clearance * clearance,
         }
     }
@@ -638,54 +571,31 @@ mod tests {
     fn embedded_files_load() {
         let p = Params::nominal();
         assert_eq!(p.dt, 1e-5);
-        assert!(
-            (p.gm - p.ksf * p.xsm / p.rated_current).abs() < 1e-9,
-            "GM is derived from KSF*XSM/Imax"
-        );
+        assert!((p.gm - p.ksf * p.xsm / p.rated_current).abs() < 1e-9, "GM is derived from KSF*XSM/Imax");
         Tolerances::default();
     }
 
     #[test]
     fn wrong_unit_is_rejected_with_field_name() {
-        let text = NOMINAL_TOML.replace(
-            "gap = { value = 40.0, unit = \"A/m\"",
-            "gap = { value = 40.0, unit = \"mA/mm\"",
-        );
+        let text =
+            NOMINAL_TOML.replace("gap = { value = 40.0, unit = \"A/m\"", "gap = { value = 40.0, unit = \"mA/mm\"");
         let err = Params::from_toml_str(&text, FaultMapping::default()).unwrap_err();
-        assert!(
-            matches!(&err, ModelError::WrongUnit { field, .. } if field == "controller.gap"),
-            "{err}"
-        );
+        assert!(matches!(&err, ModelError::WrongUnit { field, .. } if field == "controller.gap"), "{err}");
     }
 
     #[test]
     fn unknown_missing_and_negative_fields_are_rejected() {
-        let extra = format!(
-            "{NOMINAL_TOML}\n[jack2]\nfoo = {{ value = 1.0, unit = \"m\", source = \"x\" }}\n"
-        );
+        let extra = format!("{NOMINAL_TOML}\n[jack2]\nfoo = {{ value = 1.0, unit = \"m\", source = \"x\" }}\n");
         let err = Params::from_toml_str(&extra, FaultMapping::default()).unwrap_err();
-        assert!(
-            matches!(&err, ModelError::UnknownField { field } if field == "jack2.foo"),
-            "{err}"
-        );
+        assert!(matches!(&err, ModelError::UnknownField { field } if field == "jack2.foo"), "{err}");
 
-        let missing: String = NOMINAL_TOML
-            .lines()
-            .filter(|l| !l.starts_with("mj ="))
-            .collect::<Vec<_>>()
-            .join("\n");
+        let missing: String = NOMINAL_TOML.lines().filter(|l| !l.starts_with("mj =")).collect::<Vec<_>>().join("\n");
         let err = Params::from_toml_str(&missing, FaultMapping::default()).unwrap_err();
-        assert!(
-            matches!(&err, ModelError::MissingField { field } if field == "jack.mj"),
-            "{err}"
-        );
+        assert!(matches!(&err, ModelError::MissingField { field } if field == "jack.mj"), "{err}");
 
         let negative = NOMINAL_TOML.replace("mj = { value = 7400.0", "mj = { value = -7400.0");
         let err = Params::from_toml_str(&negative, FaultMapping::default()).unwrap_err();
-        assert!(
-            matches!(&err, ModelError::OutOfRange { field, .. } if field == "jack.mj"),
-            "{err}"
-        );
+        assert!(matches!(&err, ModelError::OutOfRange { field, .. } if field == "jack.mj"), "{err}");
     }
 
     #[test]
@@ -711,16 +621,11 @@ mod tests {
         let e1 = p.effective(&all);
         assert!((e1.fds / e0.fds - p.faults.spool_friction_factor).abs() < 1e-12);
         assert!((e1.fdj / e0.fdj - p.faults.jack_friction_factor).abs() < 1e-12);
-        assert!(
-            (e1.radial_clearance / e0.radial_clearance - p.faults.radial_clearance_factor).abs()
-                < 1e-12
-        );
-        assert!((e1.underlap - p.faults.corner_radius_level_one).abs() < 1e-15);
+        assert!((e1.radial_clearance / e0.radial_clearance - p.faults.radial_clearance_factor).abs() < 1e-12);
+        assert!((e1.corner_radius - p.faults.corner_radius_level_one).abs() < 1e-15);
+        assert_eq!(e0.underlap, 0.0, "a new valve's own corner radius is in its nominal gains");
         assert!((e1.gm / e0.gm - (1.0 - p.faults.torque_motor_loss)).abs() < 1e-12);
         assert!((e1.gqf / e0.gqf - (1.0 - p.faults.filter_kintas)).abs() < 1e-12);
-        assert!(
-            e1.gp < e0.gp / 10.0,
-            "a 4x clearance divides the pressure gain by ~16"
-        );
+        assert!(e1.gp < e0.gp / 10.0, "a 4x clearance divides the pressure gain by ~16");
     }
 }

@@ -79,11 +79,7 @@ pub struct Supply {
 
 impl Default for Supply {
     fn default() -> Self {
-        Supply {
-            mean: 1.0,
-            ripple: 0.0,
-            ripple_frequency: 0.0,
-        }
+        Supply { mean: 1.0, ripple: 0.0, ripple_frequency: 0.0 }
     }
 }
 
@@ -109,13 +105,7 @@ pub struct TestSequence {
 impl TestSequence {
     /// A sequence with zero load, nominal supply and the excitation starting at t = 0.
     pub fn new(excitation: Excitation, duration: f64) -> Self {
-        TestSequence {
-            excitation,
-            start: 0.0,
-            duration,
-            load: 0.0,
-            supply: Supply::default(),
-        }
+        TestSequence { excitation, start: 0.0, duration, load: 0.0, supply: Supply::default() }
     }
 
     /// The paper's closed-loop step: 5 mm, no load, 0.5 s.
@@ -130,23 +120,13 @@ impl TestSequence {
 
     /// The paper's open-loop current sine: 5 mA at `frequency` Hz for `cycles` whole periods.
     pub fn ol_sine(frequency: f64, cycles: f64) -> Self {
-        TestSequence::new(
-            Excitation::OlSine {
-                amplitude: 5e-3,
-                frequency,
-            },
-            cycles / frequency,
-        )
+        TestSequence::new(Excitation::OlSine { amplitude: 5e-3, frequency }, cycles / frequency)
     }
 
     /// Checks that every number is finite and in range, naming the offending field.
     pub fn validate(&self) -> Result<(), ModelError> {
         let bad = |field: &str, value: f64, reason: &str| {
-            Err(ModelError::OutOfRange {
-                field: field.into(),
-                value,
-                reason: reason.into(),
-            })
+            Err(ModelError::OutOfRange { field: field.into(), value, reason: reason.into() })
         };
         if !(self.duration > 0.0 && self.duration.is_finite()) {
             return bad("duration", self.duration, "must be > 0");
@@ -159,24 +139,13 @@ impl TestSequence {
         }
         let s = self.supply;
         if !(s.mean > 0.0 && s.ripple >= 0.0 && s.ripple < s.mean && s.ripple_frequency >= 0.0) {
-            return bad(
-                "supply.ripple",
-                s.ripple,
-                "need mean > 0, 0 <= ripple < mean, frequency >= 0",
-            );
+            return bad("supply.ripple", s.ripple, "need mean > 0, 0 <= ripple < mean, frequency >= 0");
         }
         let (amplitude, frequency, slope) = match self.excitation {
-            Excitation::Step { amplitude } | Excitation::OlStep { amplitude } => {
-                (amplitude, 1.0, 1.0)
+            Excitation::Step { amplitude } | Excitation::OlStep { amplitude } => (amplitude, 1.0, 1.0),
+            Excitation::Sine { amplitude, frequency } | Excitation::OlSine { amplitude, frequency } => {
+                (amplitude, frequency, 1.0)
             }
-            Excitation::Sine {
-                amplitude,
-                frequency,
-            }
-            | Excitation::OlSine {
-                amplitude,
-                frequency,
-            } => (amplitude, frequency, 1.0),
             Excitation::Ramp { slope, amplitude } => (amplitude, 1.0, slope),
         };
         if !amplitude.is_finite() {
@@ -193,10 +162,7 @@ impl TestSequence {
 
     /// True when the servo-amplifier runs open loop (current commanded directly).
     pub fn is_open_loop(&self) -> bool {
-        matches!(
-            self.excitation,
-            Excitation::OlStep { .. } | Excitation::OlSine { .. }
-        )
+        matches!(self.excitation, Excitation::OlStep { .. } | Excitation::OlSine { .. })
     }
 
     /// The model input at time `t` s.
@@ -207,42 +173,21 @@ impl TestSequence {
         let command = match self.excitation {
             Excitation::Step { amplitude } => Command::Position(if on { amplitude } else { 0.0 }),
             Excitation::Ramp { slope, amplitude } => {
-                let x = if on {
-                    (slope * tau).clamp(-amplitude.abs(), amplitude.abs())
-                } else {
-                    0.0
-                };
+                let x = if on { (slope * tau).clamp(-amplitude.abs(), amplitude.abs()) } else { 0.0 };
                 Command::Position(x)
             }
-            Excitation::Sine {
-                amplitude,
-                frequency,
-            } => Command::Position(if on {
-                amplitude * (TAU * frequency * tau).sin()
-            } else {
-                0.0
-            }),
+            Excitation::Sine { amplitude, frequency } => {
+                Command::Position(if on { amplitude * (TAU * frequency * tau).sin() } else { 0.0 })
+            }
             Excitation::OlStep { amplitude } => Command::Current(if on { amplitude } else { 0.0 }),
-            Excitation::OlSine {
-                amplitude,
-                frequency,
-            } => Command::Current(if on {
-                amplitude * (TAU * frequency * tau).sin()
-            } else {
-                0.0
-            }),
+            Excitation::OlSine { amplitude, frequency } => {
+                Command::Current(if on { amplitude * (TAU * frequency * tau).sin() } else { 0.0 })
+            }
         };
         let s = self.supply;
-        let supply_ratio = if s.ripple == 0.0 {
-            s.mean
-        } else {
-            s.mean + s.ripple * (TAU * s.ripple_frequency * t).sin()
-        };
-        Input {
-            command,
-            load: self.load,
-            supply_ratio,
-        }
+        let supply_ratio =
+            if s.ripple == 0.0 { s.mean } else { s.mean + s.ripple * (TAU * s.ripple_frequency * t).sin() };
+        Input { command, load: self.load, supply_ratio }
     }
 }
 
@@ -264,9 +209,7 @@ pub const PREFLIGHT_TOML: &str = include_str!("../../../configs/preflight.toml")
 impl Preflight {
     /// Parses a preflight definition (format of `configs/preflight.toml`) and validates every test.
     pub fn from_toml_str(text: &str) -> Result<Self, ModelError> {
-        let p: Preflight = toml::from_str(text).map_err(|e| ModelError::Toml {
-            message: e.to_string(),
-        })?;
+        let p: Preflight = toml::from_str(text).map_err(|e| ModelError::Toml { message: e.to_string() })?;
         p.validate()?;
         Ok(p)
     }
@@ -284,26 +227,15 @@ impl Preflight {
             }
         };
         self.step.validate()?;
-        kind(
-            "step",
-            matches!(self.step.excitation, Excitation::Step { .. }),
-        )?;
+        kind("step", matches!(self.step.excitation, Excitation::Step { .. }))?;
         self.ol_step.validate()?;
-        kind(
-            "ol_step",
-            matches!(self.ol_step.excitation, Excitation::OlStep { .. }),
-        )?;
+        kind("ol_step", matches!(self.ol_step.excitation, Excitation::OlStep { .. }))?;
         if self.ol_sines.is_empty() {
-            return Err(ModelError::MissingField {
-                field: "ol_sines".into(),
-            });
+            return Err(ModelError::MissingField { field: "ol_sines".into() });
         }
         for s in &self.ol_sines {
             s.validate()?;
-            kind(
-                "ol_sines",
-                matches!(s.excitation, Excitation::OlSine { .. }),
-            )?;
+            kind("ol_sines", matches!(s.excitation, Excitation::OlSine { .. }))?;
         }
         Ok(())
     }
@@ -321,13 +253,7 @@ mod tests {
 
     #[test]
     fn ramp_is_rate_limited_then_held() {
-        let s = TestSequence::new(
-            Excitation::Ramp {
-                slope: 0.01,
-                amplitude: 0.002,
-            },
-            1.0,
-        );
+        let s = TestSequence::new(Excitation::Ramp { slope: 0.01, amplitude: 0.002 }, 1.0);
         assert_eq!(s.input_at(0.1).command, Command::Position(0.001));
         assert_eq!(s.input_at(0.5).command, Command::Position(0.002));
     }
@@ -336,29 +262,15 @@ mod tests {
     fn validation_names_the_field() {
         let mut s = TestSequence::default_step();
         s.duration = 0.0;
-        assert!(
-            matches!(s.validate(), Err(ModelError::OutOfRange { field, .. }) if field == "duration")
-        );
-        let s = TestSequence::new(
-            Excitation::OlSine {
-                amplitude: 5e-3,
-                frequency: -1.0,
-            },
-            1.0,
-        );
-        assert!(
-            matches!(s.validate(), Err(ModelError::OutOfRange { field, .. }) if field == "frequency")
-        );
+        assert!(matches!(s.validate(), Err(ModelError::OutOfRange { field, .. }) if field == "duration"));
+        let s = TestSequence::new(Excitation::OlSine { amplitude: 5e-3, frequency: -1.0 }, 1.0);
+        assert!(matches!(s.validate(), Err(ModelError::OutOfRange { field, .. }) if field == "frequency"));
     }
 
     #[test]
     fn embedded_preflight_is_the_papers() {
         let p = Preflight::default();
         assert_eq!(p.step.excitation, Excitation::Step { amplitude: 5e-3 });
-        assert!(p.ol_sines.iter().any(|s| s.excitation
-            == Excitation::OlSine {
-                amplitude: 5e-3,
-                frequency: 5.0
-            }));
+        assert!(p.ol_sines.iter().any(|s| s.excitation == Excitation::OlSine { amplitude: 5e-3, frequency: 5.0 }));
     }
 }

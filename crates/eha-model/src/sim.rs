@@ -33,17 +33,7 @@ pub struct Trace {
 impl Trace {
     fn with_capacity(n: usize) -> Self {
         let v = || Vec::with_capacity(n);
-        Trace {
-            t: v(),
-            com: v(),
-            cor: v(),
-            xs: v(),
-            xj: v(),
-            xs_true: v(),
-            xj_true: v(),
-            xf: v(),
-            p12: v(),
-        }
+        Trace { t: v(), com: v(), cor: v(), xs: v(), xj: v(), xs_true: v(), xj_true: v(), xf: v(), p12: v() }
     }
 
     fn push(&mut self, o: &crate::Outputs) {
@@ -83,17 +73,7 @@ impl Trace {
 
     /// The columns in [`Trace::COLUMNS`] order.
     pub fn columns(&self) -> [&[f64]; 9] {
-        [
-            &self.t,
-            &self.com,
-            &self.cor,
-            &self.xs,
-            &self.xj,
-            &self.xs_true,
-            &self.xj_true,
-            &self.xf,
-            &self.p12,
-        ]
+        [&self.t, &self.com, &self.cor, &self.xs, &self.xj, &self.xs_true, &self.xj_true, &self.xf, &self.p12]
     }
 }
 
@@ -101,21 +81,14 @@ impl Trace {
 ///
 /// `rate` must not exceed the model's integration rate. A numerical blow-up aborts with
 /// [`ModelError::NonFinite`].
-pub fn simulate(
-    model: &mut impl Actuator,
-    seq: &TestSequence,
-    rate: f64,
-) -> Result<Trace, ModelError> {
+pub fn simulate(model: &mut impl Actuator, seq: &TestSequence, rate: f64) -> Result<Trace, ModelError> {
     seq.validate()?;
     let dt = model.dt();
     if !(rate > 0.0 && rate.is_finite() && rate * dt <= 1.0 + 1e-9) {
         return Err(ModelError::OutOfRange {
             field: "rate".into(),
             value: rate,
-            reason: format!(
-                "must be > 0 and at most the integration rate {} Hz",
-                1.0 / dt
-            ),
+            reason: format!("must be > 0 and at most the integration rate {} Hz", 1.0 / dt),
         });
     }
     let decimation = ((1.0 / (rate * dt)).round() as u64).max(1);
@@ -123,11 +96,17 @@ pub fn simulate(
     let mut trace = Trace::with_capacity((steps / decimation + 1) as usize);
     trace.push(&model.outputs());
     let t0 = model.outputs().t;
-    for k in 1..=steps {
-        let input = seq.input_at(t0 + (k - 1) as f64 * dt);
+    let mut input = seq.input_at(t0);
+    let mut to_record = decimation;
+    for k in 0..steps {
+        if model.reads_input_next_step() {
+            input = seq.input_at(t0 + k as f64 * dt);
+        }
         model.step(&input)?;
-        if k % decimation == 0 {
+        to_record -= 1;
+        if to_record == 0 {
             trace.push(&model.outputs());
+            to_record = decimation;
         }
     }
     model.check_finite()?;

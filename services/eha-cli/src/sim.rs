@@ -3,8 +3,8 @@
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
 use eha_model::{
-    simulate, DetailedModel, Excitation, FaultLevels, FaultMapping, MonitorModel, Params,
-    TestSequence, Tolerances, Trace,
+    simulate, DetailedModel, Excitation, FaultLevels, FaultMapping, MonitorModel, Params, TestSequence, Tolerances,
+    Trace,
 };
 use std::io::{BufWriter, Write};
 
@@ -48,13 +48,13 @@ pub struct SimArgs {
     #[arg(long, value_enum, default_value = "step")]
     test: TestKind,
     /// Amplitude: metres for closed-loop tests, amperes for open-loop ones
-    /// [defaults: step 0.005 m, ramp 0.005 m, sine 0.001 m, ol-step 0.005 A, ol-sine 0.005 A].
+    /// [defaults: step 0.005 m, ramp 0.0002 m, sine 0.001 m, ol-step 0.005 A, ol-sine 0.005 A].
     #[arg(long, allow_negative_numbers = true)]
     amplitude: Option<f64>,
     /// Frequency of the sine tests, Hz [defaults: sine 2, ol-sine 5].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     frequency: Option<f64>,
-    /// Ramp rate, m/s [default 0.001: slow enough for stick-slip; try 0.5 for the speed limit].
+    /// Ramp rate, m/s [default 5e-5: slow enough for stick-slip; try 0.5 with --amplitude 0.02 for the speed limit].
     #[arg(long, allow_negative_numbers = true)]
     slope: Option<f64>,
     /// Simulated duration, s [defaults: 0.5; ramp: time to reach the amplitude plus 0.5 s; sines: 1].
@@ -100,10 +100,7 @@ fn positive(name: &str, v: f64) -> anyhow::Result<f64> {
 }
 
 fn sequence(args: &SimArgs) -> anyhow::Result<TestSequence> {
-    let frequency = args
-        .frequency
-        .map(|f| positive("frequency", f))
-        .transpose()?;
+    let frequency = args.frequency.map(|f| positive("frequency", f)).transpose()?;
     if let Some(s) = args.slope {
         if s == 0.0 || !s.is_finite() {
             bail!("--slope must be a non-zero number, got {s}");
@@ -115,40 +112,19 @@ fn sequence(args: &SimArgs) -> anyhow::Result<TestSequence> {
         }
     }
     let (excitation, default_duration) = match args.test {
-        TestKind::Step => (
-            Excitation::Step {
-                amplitude: args.amplitude.unwrap_or(5e-3),
-            },
-            0.5,
-        ),
+        TestKind::Step => (Excitation::Step { amplitude: args.amplitude.unwrap_or(5e-3) }, 0.5),
         TestKind::Ramp => {
-            let amplitude = args.amplitude.unwrap_or(5e-3);
-            let slope = args.slope.unwrap_or(1e-3);
-            (
-                Excitation::Ramp { slope, amplitude },
-                amplitude.abs() / slope.abs() + 0.5,
-            )
+            let amplitude = args.amplitude.unwrap_or(0.2e-3);
+            let slope = args.slope.unwrap_or(5e-5);
+            (Excitation::Ramp { slope, amplitude }, amplitude.abs() / slope.abs() + 0.5)
         }
-        TestKind::Sine => (
-            Excitation::Sine {
-                amplitude: args.amplitude.unwrap_or(1e-3),
-                frequency: frequency.unwrap_or(2.0),
-            },
-            1.0,
-        ),
-        TestKind::OlStep => (
-            Excitation::OlStep {
-                amplitude: args.amplitude.unwrap_or(5e-3),
-            },
-            0.5,
-        ),
-        TestKind::OlSine => (
-            Excitation::OlSine {
-                amplitude: args.amplitude.unwrap_or(5e-3),
-                frequency: frequency.unwrap_or(5.0),
-            },
-            1.0,
-        ),
+        TestKind::Sine => {
+            (Excitation::Sine { amplitude: args.amplitude.unwrap_or(1e-3), frequency: frequency.unwrap_or(2.0) }, 1.0)
+        }
+        TestKind::OlStep => (Excitation::OlStep { amplitude: args.amplitude.unwrap_or(5e-3) }, 0.5),
+        TestKind::OlSine => {
+            (Excitation::OlSine { amplitude: args.amplitude.unwrap_or(5e-3), frequency: frequency.unwrap_or(5.0) }, 1.0)
+        }
     };
     let duration = positive("duration", args.duration.unwrap_or(default_duration))?;
     if !(args.start >= 0.0 && args.start.is_finite()) {
@@ -169,16 +145,13 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
     let rate = positive("rate", args.rate)?;
     let mut faults = FaultLevels::NONE;
     for f in &args.faults {
-        faults
-            .apply_assignment(f)
-            .with_context(|| format!("invalid --fault `{f}`"))?;
+        faults.apply_assignment(f).with_context(|| format!("invalid --fault `{f}`"))?;
     }
     let seq = sequence(&args)?;
     let mut params = match &args.params {
         None => Params::nominal(),
         Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("reading --params {}", path.display()))?;
+            let text = std::fs::read_to_string(path).with_context(|| format!("reading --params {}", path.display()))?;
             Params::from_toml_str(&text, FaultMapping::default())
                 .with_context(|| format!("invalid --params {}", path.display()))?
         }
@@ -201,8 +174,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
     tracing::info!(test = ?args.test, model = ?args.model, ?faults, seed = args.seed, "simulating");
     let trace = match args.model {
         ModelKind::Detailed => {
-            let mut m = DetailedModel::new(&params, &faults, args.seed)
-                .context("building the detailed model")?;
+            let mut m = DetailedModel::new(&params, &faults, args.seed).context("building the detailed model")?;
             simulate(&mut m, &seq, rate)
         }
         ModelKind::Monitor => simulate(&mut MonitorModel::nominal(&params), &seq, rate),
@@ -247,10 +219,8 @@ fn write_json(
         columns.insert((*name).into(), serde_json::json!(col));
         units.insert((*name).into(), serde_json::json!(unit));
     }
-    let fault_map: serde_json::Map<String, serde_json::Value> = eha_model::Fault::ALL
-        .iter()
-        .map(|f| (f.as_str().to_owned(), serde_json::json!(faults.get(*f))))
-        .collect();
+    let fault_map: serde_json::Map<String, serde_json::Value> =
+        eha_model::Fault::ALL.iter().map(|f| (f.as_str().to_owned(), serde_json::json!(faults.get(*f)))).collect();
     let doc = serde_json::json!({
         "test": format!("{:?}", args.test).to_lowercase(),
         "model": format!("{:?}", args.model).to_lowercase(),

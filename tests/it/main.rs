@@ -1,0 +1,4 @@
+//! System tests: the real `eha` binary as a separate process, as a user runs it.
+
+mod cli_sim;
+mod util;

@@ -1,0 +1,33 @@
+//! Helpers for running the `eha` binary.
+
+use std::process::{Command, Output};
+
+/// Runs `eha` with `args`, returning its output (never panics on a non-zero exit).
+pub fn eha(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_eha")).args(args).output().expect("the eha binary runs")
+}
+
+/// Runs `eha` and asserts success, returning stdout.
+#[track_caller]
+pub fn eha_ok(args: &[&str]) -> String {
+    let out = eha(args);
+    assert!(out.status.success(), "eha {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// Runs `eha`, asserts failure and returns stderr.
+#[track_caller]
+pub fn eha_err(args: &[&str]) -> String {
+    let out = eha(args);
+    assert!(!out.status.success(), "eha {args:?} should fail");
+    assert!(out.stdout.is_empty(), "nothing on stdout when failing");
+    String::from_utf8(out.stderr).unwrap()
+}
+
+/// Parses the CSV printed by `eha sim` into its header and rows.
+pub fn parse_csv(text: &str) -> (Vec<String>, Vec<Vec<f64>>) {
+    let mut lines = text.lines();
+    let header = lines.next().unwrap().split(',').map(str::to_owned).collect();
+    let rows = lines.map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
+    (header, rows)
+}

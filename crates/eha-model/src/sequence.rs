@@ -100,12 +100,17 @@ pub struct TestSequence {
     /// Supply pressure profile.
     #[serde(default)]
     pub supply: Supply,
+    /// Null trim added to open-loop current commands, A: the current that held the jack still in closed loop just
+    /// before the open-loop checks, so that they excite the valve around its real hydraulic null (0 for the
+    /// monitoring model, which has no null bias).
+    #[serde(default)]
+    pub trim: f64,
 }
 
 impl TestSequence {
     /// A sequence with zero load, nominal supply and the excitation starting at t = 0.
     pub fn new(excitation: Excitation, duration: f64) -> Self {
-        TestSequence { excitation, start: 0.0, duration, load: 0.0, supply: Supply::default() }
+        TestSequence { excitation, start: 0.0, duration, load: 0.0, supply: Supply::default(), trim: 0.0 }
     }
 
     /// The paper's closed-loop step: 5 mm, no load, 0.5 s.
@@ -136,6 +141,9 @@ impl TestSequence {
         }
         if !self.load.is_finite() {
             return bad("load", self.load, "must be finite");
+        }
+        if !self.trim.is_finite() {
+            return bad("trim", self.trim, "must be finite");
         }
         let s = self.supply;
         if !(s.mean > 0.0 && s.ripple >= 0.0 && s.ripple < s.mean && s.ripple_frequency >= 0.0) {
@@ -179,9 +187,9 @@ impl TestSequence {
             Excitation::Sine { amplitude, frequency } => {
                 Command::Position(if on { amplitude * (TAU * frequency * tau).sin() } else { 0.0 })
             }
-            Excitation::OlStep { amplitude } => Command::Current(if on { amplitude } else { 0.0 }),
+            Excitation::OlStep { amplitude } => Command::Current(self.trim + if on { amplitude } else { 0.0 }),
             Excitation::OlSine { amplitude, frequency } => {
-                Command::Current(if on { amplitude * (TAU * frequency * tau).sin() } else { 0.0 })
+                Command::Current(self.trim + if on { amplitude * (TAU * frequency * tau).sin() } else { 0.0 })
             }
         };
         let s = self.supply;
@@ -201,6 +209,9 @@ pub struct Preflight {
     pub ol_step: TestSequence,
     /// Open-loop current sines at several frequencies (correlation function E(tau)).
     pub ol_sines: Vec<TestSequence>,
+    /// Optional slow closed-loop ramp (beyond the paper: the jack-friction signature of its Fig. 12).
+    #[serde(default)]
+    pub ramp: Option<TestSequence>,
 }
 
 /// The embedded `configs/preflight.toml`.
@@ -236,6 +247,10 @@ impl Preflight {
         for s in &self.ol_sines {
             s.validate()?;
             kind("ol_sines", matches!(s.excitation, Excitation::OlSine { .. }))?;
+        }
+        if let Some(r) = &self.ramp {
+            r.validate()?;
+            kind("ramp", matches!(r.excitation, Excitation::Ramp { .. }))?;
         }
         Ok(())
     }

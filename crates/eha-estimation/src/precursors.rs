@@ -1,0 +1,182 @@
+//! The failure precursors of one preflight: the paper's three families, each compared with the monitoring model.
+//!
+//! - **FFT spectral analysis of the closed-loop step** (paper Figs 13, 15). The step response does not decay to
+//!   zero, so it is detrended by analysing what does: the spool position `XS` (it returns to null) and the jack
+//!   tracking error `Com - XJ`. No window (transients that decay inside the record), mean removed, zero-padded.
+//!   Features, each actual vs monitor: the relative spectral distance over 0-100 Hz and the log energy ratio in three
+//!   bands chosen from the loop's dynamics — below 10 Hz (settling, friction limit cycles), 10-40 Hz (the position
+//!   loop's closed-loop mode, where a slower or faster servovalve shows), 40-200 Hz (servovalve and jack modes).
+//! - **Correlation coefficient C** (eq. 1) on the open-loop current step, for the spool LVDT position (the paper's
+//!   P2) and for the jack position.
+//! - **Correlation function E(tau)** (eq. 2) on each open-loop current sine, reported raw (m^2) and as the ratio to
+//!   the monitoring model's E(tau) at the same frequency (dimensionless), which removes the nominal level.
+//!
+//! Which of these are monotonic and how far they move against healthy scatter is measured by the sensitivity study
+//! (`eha maps sensitivity`), not assumed.
+
+use crate::error::EstimationError;
+use crate::preflight::PreflightTraces;
+use eha_dsp::{correlation_coefficient, correlation_function, Spectrum};
+use eha_model::Trace;
+
+/// Frequency bands of the step-spectrum features, Hz.
+pub const BANDS: [(f64, f64, &str); 3] = [(0.0, 10.0, "lo"), (10.0, 40.0, "mid"), (40.0, 200.0, "hi")];
+
+/// Upper frequency of the spectral distance, Hz.
+pub const DISTANCE_MAX_HZ: f64 = 100.0;
+
+/// The precursor vector of one preflight, with names in a fixed order given by the preflight definition.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Precursors {
+    /// Precursor names (`fft_xs_distance`, ..., `c_xs`, `c_xj`, `e_ratio_5hz`, ...).
+    pub names: Vec<String>,
+    /// Values, dimensionless, same order as `names`.
+    pub values: Vec<f64>,
+    /// The raw correlation function E(tau) per open-loop sine: frequency Hz, value m^2.
+    pub e_raw: Vec<(f64, f64)>,
+}
+
+impl Precursors {
+    /// The value of the precursor `name`.
+    pub fn get(&self, name: &str) -> Option<f64> {
+        self.names.iter().position(|n| n == name).map(|i| self.values[i])
+    }
+}
+
+fn same_shape(check: &str, a: &Trace, m: &Trace) -> Result<(), EstimationError> {
+    if a.len() != m.len() || a.len() < 8 {
+        return Err(EstimationError::MismatchedRecords {
+            check: check.into(),
+            reason: format!("{} vs {} samples", a.len(), m.len()),
+        });
+    }
+    if (a.t[1] - a.t[0] - (m.t[1] - m.t[0])).abs() > 1e-12 {
+        return Err(EstimationError::MismatchedRecords { check: check.into(), reason: "sample rates differ".into() });
+    }
+    Ok(())
+}
+
+fn dsp<T>(precursor: &'static str, r: Result<T, eha_dsp::DspError>) -> Result<T, EstimationError> {
+    r.map_err(|source| EstimationError::Dsp { precursor, source })
+}
+
+/// Computes the precursors of `actual` against the monitoring model's `expected` responses to the same preflight.
+pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<Precursors, EstimationError> {
+    let mut names = Vec::new();
+    let mut values = Vec::new();
+    let mut push = |n: String, v: f64| {
+        names.push(n);
+        values.push(v);
+    };
+
+    // FFT spectral analysis of the step.
+    let (a, m) = (&actual.step, &expected.step);
+    same_shape("step", a, m)?;
+    let dt = a.t[1] - a.t[0];
+    let err = |t: &Trace| -> Vec<f64> { t.com.iter().zip(&t.xj).map(|(c, x)| c - x).collect() };
+    let xs_a = dsp("fft_xs", Spectrum::of(&a.xs, dt))?;
+    let xs_m = dsp("fft_xs", Spectrum::of(&m.xs, dt))?;
+    let xj_a = dsp("fft_xj", Spectrum::of(&err(a), dt))?;
+    let xj_m = dsp("fft_xj", Spectrum::of(&err(m), dt))?;
+    push("fft_xs_distance".into(), dsp("fft_xs_distance", xs_a.distance(&xs_m, 0.0, DISTANCE_MAX_HZ))?);
+    push("fft_xj_distance".into(), dsp("fft_xj_distance", xj_a.distance(&xj_m, 0.0, DISTANCE_MAX_HZ))?);
+    for (signal, sa, sm) in [("xs", &xs_a, &xs_m), ("xj", &xj_a, &xj_m)] {
+        for (lo, hi, band) in BANDS {
+            let ea = sa.band_energy(lo, hi);
+            let em = sm.band_energy(lo, hi);
+            if em <= 0.0 || ea <= 0.0 {
+                return Err(EstimationError::Dsp {
+                    precursor: "fft_band",
+                    source: eha_dsp::DspError::ZeroEnergy { what: "band" },
+                });
+            }
+            push(format!("fft_{signal}_{band}"), (ea / em).ln());
+        }
+    }
+
+    // Correlation coefficient C on the open-loop current step.
+    let (a, m) = (&actual.ol_step, &expected.ol_step);
+    same_shape("ol_step", a, m)?;
+    push("c_xs".into(), dsp("c_xs", correlation_coefficient(&a.xs, &m.xs))?);
+    push("c_xj".into(), dsp("c_xj", correlation_coefficient(&a.xj, &m.xj))?);
+    // Beyond the paper: the valve's velocity gain at this opening, jack travel per integrated spool opening,
+    // actual over expected. Flow gain, leakage, pressure droop under friction all show here, the torque motor not.
+    let dt = a.t[1] - a.t[0];
+    let gain = |t: &Trace| (t.xj[t.len() - 1] - t.xj[0]) / (t.xs.iter().sum::<f64>() * dt).max(f64::MIN_POSITIVE);
+    push("ol_flow_gain".into(), gain(a) / gain(m));
+
+    // Correlation function E(tau) on each open-loop sine.
+    if actual.ol_sines.len() != expected.ol_sines.len() {
+        return Err(EstimationError::MismatchedRecords {
+            check: "ol_sines".into(),
+            reason: format!("{} vs {} sines", actual.ol_sines.len(), expected.ol_sines.len()),
+        });
+    }
+    let mut e_raw = Vec::new();
+    for ((fa, a), (fm, m)) in actual.ol_sines.iter().zip(&expected.ol_sines) {
+        if fa != fm {
+            return Err(EstimationError::MismatchedRecords {
+                check: "ol_sines".into(),
+                reason: format!("frequencies {fa} vs {fm} Hz"),
+            });
+        }
+        same_shape("ol_sine", a, m)?;
+        let dt = a.t[1] - a.t[0];
+        let ea = dsp("e_tau", correlation_function(&a.xs, &a.xj, dt, *fa))?;
+        let em = dsp("e_tau", correlation_function(&m.xs, &m.xj, dt, *fa))?;
+        if em == 0.0 {
+            return Err(EstimationError::Dsp {
+                precursor: "e_tau",
+                source: eha_dsp::DspError::ZeroEnergy { what: "monitor E(tau)" },
+            });
+        }
+        e_raw.push((*fa, ea));
+        push(format!("e_ratio_{}hz", fa), ea / em);
+        // Beyond the paper: E(tau) per unit spool power, which removes the torque-motor gain and leaves the valve's
+        // velocity gain around null (corner rounding, clearance, jack friction); and the shape of the spool
+        // response (Pearson correlation with the expected one: 1 for a pure gain change, lower for dead band or lag).
+        let power = |x: &[f64]| x.iter().map(|v| v * v).sum::<f64>() / x.len() as f64;
+        push(format!("e_norm_{}hz", fa), (ea / power(&a.xs)) / (em / power(&m.xs)));
+        push(format!("rho_xs_{}hz", fa), pearson(&a.xs, &m.xs));
+    }
+
+    // Slow ramp: mean tracking lag over the second half of the ramp less the mean error over the second half of the
+    // hold that precedes it (null bias / GAP), actual over expected.
+    match (&actual.ramp, &expected.ramp) {
+        (Some(a), Some(m)) => {
+            same_shape("ramp", a, m)?;
+            let lag = |t: &Trace| {
+                let n = t.len();
+                let start = t.com.iter().position(|c| *c != 0.0).unwrap_or(n);
+                let end = t.com.iter().position(|c| *c >= t.com[n - 1]).unwrap_or(n).max(start + 2);
+                let mean_err = |r: std::ops::Range<usize>| {
+                    let len = r.len().max(1) as f64;
+                    r.map(|i| t.com[i] - t.xj[i]).sum::<f64>() / len
+                };
+                mean_err((start + end) / 2..end) - mean_err(start / 2..start)
+            };
+            push("ramp_lag_ratio".into(), lag(a) / lag(m));
+        }
+        (None, None) => {}
+        _ => {
+            return Err(EstimationError::MismatchedRecords { check: "ramp".into(), reason: "present in one record only".into() })
+        }
+    }
+    Ok(Precursors { names, values, e_raw })
+}
+
+fn pearson(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len() as f64;
+    let (ma, mb) = (a.iter().sum::<f64>() / n, b.iter().sum::<f64>() / n);
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (x, y) in a.iter().zip(b) {
+        sab += (x - ma) * (y - mb);
+        saa += (x - ma) * (x - ma);
+        sbb += (y - mb) * (y - mb);
+    }
+    if saa == 0.0 || sbb == 0.0 {
+        0.0
+    } else {
+        sab / (saa * sbb).sqrt()
+    }
+}

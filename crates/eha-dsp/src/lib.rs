@@ -147,12 +147,13 @@ impl Spectrum {
     /// Frequency of the largest amplitude above `lo` Hz, Hz.
     pub fn peak_frequency(&self, lo: f64) -> f64 {
         let k0 = (lo / self.df).ceil() as usize;
-        let (k, _) = self
-            .amplitude
-            .iter()
-            .enumerate()
-            .skip(k0.max(1))
-            .fold((k0, f64::MIN), |best, (k, a)| if *a > best.1 { (k, *a) } else { best });
+        let (k, _) = self.amplitude.iter().enumerate().skip(k0.max(1)).fold((k0, f64::MIN), |best, (k, a)| {
+            if *a > best.1 {
+                (k, *a)
+            } else {
+                best
+            }
+        });
         k as f64 * self.df
     }
 

@@ -72,12 +72,12 @@ pub struct MapSet {
 pub const MAP_FORMAT: u32 = 1;
 
 /// The mapping from a precursor record to the values the maps and estimator use.
-pub fn precursor_vector(
-    traces: &PreflightTraces,
-    expected: &PreflightTraces,
-) -> Result<Precursors, EstimationError> {
+pub fn precursor_vector(traces: &PreflightTraces, expected: &PreflightTraces) -> Result<Precursors, EstimationError> {
     precursors::compute(traces, expected)
 }
+
+/// Precursor names with their healthy-unit mean and standard deviation.
+pub type Scatter = (Vec<String>, Vec<f64>, Vec<f64>);
 
 /// Healthy-unit statistics (mean, sd) of each precursor over `n` units drawn from `seed`.
 pub fn healthy_scatter(
@@ -87,7 +87,7 @@ pub fn healthy_scatter(
     expected: &PreflightTraces,
     n: usize,
     seed: u64,
-) -> Result<(Vec<String>, Vec<f64>, Vec<f64>), EstimationError> {
+) -> Result<Scatter, EstimationError> {
     let runs: Vec<Precursors> = (0..n as u64)
         .into_par_iter()
         .map(|i| {
@@ -172,7 +172,14 @@ pub fn build(
             }
             let usability: Vec<Usability> = (0..k).map(|kk| usability(&values[kk], healthy_sd[kk])).collect();
             let chosen = choose_independent(&values, &usability, &healthy_sd, 3);
-            FailureMap { g1: f1.as_str().into(), g2: f2.as_str().into(), levels: levels.clone(), values, usability, chosen }
+            FailureMap {
+                g1: f1.as_str().into(),
+                g2: f2.as_str().into(),
+                levels: levels.clone(),
+                values,
+                usability,
+                chosen,
+            }
         })
         .collect();
     Ok(MapSet { format: MAP_FORMAT, key, precursors: names, healthy_mean, healthy_sd, maps })
@@ -287,7 +294,10 @@ fn interp(m: &[Vec<f64>], g1: f64, g2: f64) -> f64 {
     let y = (g2 * n as f64).clamp(0.0, n as f64);
     let (i, j) = ((x.floor() as usize).min(n - 1), (y.floor() as usize).min(n - 1));
     let (fx, fy) = (x - i as f64, y - j as f64);
-    m[i][j] * (1.0 - fx) * (1.0 - fy) + m[i + 1][j] * fx * (1.0 - fy) + m[i][j + 1] * (1.0 - fx) * fy + m[i + 1][j + 1] * fx * fy
+    m[i][j] * (1.0 - fx) * (1.0 - fy)
+        + m[i + 1][j] * fx * (1.0 - fy)
+        + m[i][j + 1] * (1.0 - fx) * fy
+        + m[i + 1][j + 1] * fx * fy
 }
 
 /// Width of the dispersion band of one map: `pct` of the largest variation between its curves (the paper's rule),

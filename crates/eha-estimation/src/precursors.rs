@@ -99,6 +99,11 @@ pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<P
     same_shape("ol_step", a, m)?;
     push("c_xs".into(), dsp("c_xs", correlation_coefficient(&a.xs, &m.xs))?);
     push("c_xj".into(), dsp("c_xj", correlation_coefficient(&a.xj, &m.xj))?);
+    // Beyond the paper: the same integrals normalised by the expected response instead of the actual one,
+    // a = int x_T x_M dt / int x_M^2 dt, the actual amplitude relative to the expected. Unlike C it stays bounded
+    // and smooth when the actual response vanishes (a seized spool), which the estimator's surrogate needs.
+    push("a_xs".into(), dsp("a_xs", correlation_coefficient(&m.xs, &a.xs))?);
+    push("a_xj".into(), dsp("a_xj", correlation_coefficient(&m.xj, &a.xj))?);
     // Beyond the paper: the valve's velocity gain at this opening, jack travel per integrated spool opening,
     // actual over expected. Flow gain, leakage, pressure droop under friction all show here, the torque motor not.
     let dt = a.t[1] - a.t[0];
@@ -159,7 +164,10 @@ pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<P
         }
         (None, None) => {}
         _ => {
-            return Err(EstimationError::MismatchedRecords { check: "ramp".into(), reason: "present in one record only".into() })
+            return Err(EstimationError::MismatchedRecords {
+                check: "ramp".into(),
+                reason: "present in one record only".into(),
+            })
         }
     }
     Ok(Precursors { names, values, e_raw })

@@ -68,8 +68,7 @@ pub fn study(
                     up || down
                 })
                 .collect();
-            let shift_sigma =
-                (0..k).map(|j| (values[values.len() - 1][j] - values[0][j]) / healthy_sd[j]).collect();
+            let shift_sigma = (0..k).map(|j| (values[values.len() - 1][j] - values[0][j]) / healthy_sd[j]).collect();
             Ok(FaultSensitivity { fault: f.as_str().into(), values, monotonic, shift_sigma })
         })
         .collect::<Result<_, EstimationError>>()?;

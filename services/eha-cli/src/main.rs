@@ -2,6 +2,7 @@
 //!
 //! Only argument parsing, logging set-up and output formatting live here; the physics is in `eha-model`.
 
+mod plot;
 mod sim;
 
 use clap::{Parser, Subcommand};

@@ -19,3 +19,28 @@ pub mod sensitivity;
 
 pub use error::EstimationError;
 pub use precursors::Precursors;
+
+use alerts::{Alert, AlertThresholds};
+use estimator::{Estimator, LevelEstimate};
+
+/// The outcome of identifying one preflight: the six estimates and their alerts.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Identification {
+    /// Estimate of each fault, canonical order.
+    pub estimate: [LevelEstimate; 6],
+    /// Alert of each fault, canonical order.
+    pub alerts: [Alert; 6],
+    /// The unit's alert (the most severe).
+    pub alert: Alert,
+}
+
+/// From precursors to estimates and alerts: the chain every consumer (CLI, prognostics node) runs.
+pub fn identify(
+    est: &Estimator,
+    thresholds: &AlertThresholds,
+    p: &Precursors,
+) -> Result<Identification, EstimationError> {
+    let estimate = est.estimate(p)?;
+    let alerts = estimate.map(|e| thresholds.classify(&e));
+    Ok(Identification { estimate, alerts, alert: thresholds.unit(&estimate) })
+}

@@ -22,6 +22,19 @@ use eha_model::Trace;
 /// Frequency bands of the step-spectrum features, Hz.
 pub const BANDS: [(f64, f64, &str); 3] = [(0.0, 10.0, "lo"), (10.0, 40.0, "mid"), (40.0, 200.0, "hi")];
 
+/// Bound of the ratios whose denominator is the actual response (C, `ol_flow_gain`, `e_norm_*`): when the actual
+/// response does not move at all (a seized spool) eq. (1) is undefined; the precursor is then reported at this cap,
+/// the limit it tends to, so that maps and alerts still see "far from nominal".
+pub const RATIO_CAP: f64 = 100.0;
+
+fn capped(c: Result<f64, eha_dsp::DspError>, precursor: &'static str) -> Result<f64, EstimationError> {
+    match c {
+        Ok(v) => Ok(v.clamp(-RATIO_CAP, RATIO_CAP)),
+        Err(eha_dsp::DspError::ZeroEnergy { .. }) => Ok(RATIO_CAP),
+        Err(source) => Err(EstimationError::Dsp { precursor, source }),
+    }
+}
+
 /// Upper frequency of the spectral distance, Hz.
 pub const DISTANCE_MAX_HZ: f64 = 100.0;
 
@@ -97,8 +110,8 @@ pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<P
     // Correlation coefficient C on the open-loop current step.
     let (a, m) = (&actual.ol_step, &expected.ol_step);
     same_shape("ol_step", a, m)?;
-    push("c_xs".into(), dsp("c_xs", correlation_coefficient(&a.xs, &m.xs))?);
-    push("c_xj".into(), dsp("c_xj", correlation_coefficient(&a.xj, &m.xj))?);
+    push("c_xs".into(), capped(correlation_coefficient(&a.xs, &m.xs), "c_xs")?);
+    push("c_xj".into(), capped(correlation_coefficient(&a.xj, &m.xj), "c_xj")?);
     // Beyond the paper: the same integrals normalised by the expected response instead of the actual one,
     // a = int x_T x_M dt / int x_M^2 dt, the actual amplitude relative to the expected. Unlike C it stays bounded
     // and smooth when the actual response vanishes (a seized spool), which the estimator's surrogate needs.
@@ -108,7 +121,7 @@ pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<P
     // actual over expected. Flow gain, leakage, pressure droop under friction all show here, the torque motor not.
     let dt = a.t[1] - a.t[0];
     let gain = |t: &Trace| (t.xj[t.len() - 1] - t.xj[0]) / (t.xs.iter().sum::<f64>() * dt).max(f64::MIN_POSITIVE);
-    push("ol_flow_gain".into(), gain(a) / gain(m));
+    push("ol_flow_gain".into(), (gain(a) / gain(m)).clamp(-RATIO_CAP, RATIO_CAP));
 
     // Correlation function E(tau) on each open-loop sine.
     if actual.ol_sines.len() != expected.ol_sines.len() {
@@ -141,7 +154,8 @@ pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<P
         // velocity gain around null (corner rounding, clearance, jack friction); and the shape of the spool
         // response (Pearson correlation with the expected one: 1 for a pure gain change, lower for dead band or lag).
         let power = |x: &[f64]| x.iter().map(|v| v * v).sum::<f64>() / x.len() as f64;
-        push(format!("e_norm_{}hz", fa), (ea / power(&a.xs)) / (em / power(&m.xs)));
+        let norm = (ea / power(&a.xs).max(f64::MIN_POSITIVE)) / (em / power(&m.xs));
+        push(format!("e_norm_{}hz", fa), norm.clamp(-RATIO_CAP, RATIO_CAP));
         push(format!("rho_xs_{}hz", fa), pearson(&a.xs, &m.xs));
     }
 

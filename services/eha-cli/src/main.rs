@@ -2,6 +2,10 @@
 //!
 //! Only argument parsing, logging set-up and output formatting live here; the physics is in `eha-model`.
 
+mod artifacts;
+mod evaluate;
+mod identify;
+mod maps_cmd;
 mod plot;
 mod sim;
 
@@ -20,6 +24,12 @@ struct Cli {
 enum Cmd {
     /// Simulate one test sequence on the detailed or the monitoring model and print the response.
     Sim(sim::SimArgs),
+    /// Failure maps of the 15 fault pairs: build, inspect, plot; and the precursors' sensitivity study.
+    Maps(maps_cmd::MapsArgs),
+    /// Simulate one preflight on a unit with the given faults and identify them.
+    Identify(identify::IdentifyArgs),
+    /// Identification campaign: accuracy, interval coverage, alarms and speed of both methods.
+    Evaluate(evaluate::EvaluateArgs),
 }
 
 fn main() -> ExitCode {
@@ -30,6 +40,9 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Cmd::Sim(args) => sim::run(args),
+        Cmd::Maps(args) => maps_cmd::run(args),
+        Cmd::Identify(args) => identify::run(args),
+        Cmd::Evaluate(args) => evaluate::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

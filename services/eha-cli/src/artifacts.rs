@@ -1,0 +1,159 @@
+//! Building, caching and loading the identification artefacts: failure maps and the six-fault estimator.
+//!
+//! Both are expensive to build (thousands of detailed-model preflights) and deterministic for given inputs, so
+//! they are cached as JSON files in a cache folder (default `.eha-cache/`, or `--cache-dir`, or `EHA_CACHE_DIR`),
+//! named by a hash of everything they depend on: the parameter files, the preflight, the resolution or training
+//! size, the format versions and the crate version. A cache file that does not parse, or whose key differs, is
+//! rebuilt. Format: `maps-<key>.json` is a `MapSet`, `estimator-<key>.json` a `Surrogate` (see `eha-estimation`).
+
+use anyhow::{Context, Result};
+use eha_estimation::estimator::{self, Estimator, Surrogate};
+use eha_estimation::maps::{self, MapSet};
+use eha_estimation::preflight;
+use eha_model::params::{FAULTS_TOML, NOMINAL_TOML, VARIABILITY_TOML};
+use eha_model::sequence::PREFLIGHT_TOML;
+use eha_model::{Params, Preflight, Tolerances};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+
+/// The common options of the commands that need maps or the estimator.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ArtifactArgs {
+    /// Folder of the cached maps and estimator.
+    #[arg(long, env = "EHA_CACHE_DIR", default_value = ".eha-cache")]
+    pub cache_dir: PathBuf,
+    /// Grid levels per axis of the failure maps (11 = steps of 0.1).
+    #[arg(long, default_value_t = 11)]
+    pub resolution: usize,
+    /// Training preflights of the six-fault estimator's surrogate.
+    #[arg(long, default_value_t = 3000)]
+    pub training: usize,
+    /// Held-out preflights that calibrate the estimator's intervals.
+    #[arg(long, default_value_t = 400)]
+    pub calibration: usize,
+    /// Healthy units that measure the precursors' scatter for the maps.
+    #[arg(long, default_value_t = 200)]
+    pub healthy_scatter: usize,
+    /// No progress bars (they are also hidden when stderr is not a terminal).
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// FNV-1a 64: a stable hash (std's `DefaultHasher` may change between Rust releases).
+fn fnv1a(parts: &[&[u8]]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for p in parts {
+        for b in p.iter().chain(&[0xff]) {
+            h ^= *b as u64;
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    h
+}
+
+fn key(kind: &str, extra: &str) -> String {
+    let h = fnv1a(&[
+        kind.as_bytes(),
+        extra.as_bytes(),
+        env!("CARGO_PKG_VERSION").as_bytes(),
+        NOMINAL_TOML.as_bytes(),
+        FAULTS_TOML.as_bytes(),
+        VARIABILITY_TOML.as_bytes(),
+        PREFLIGHT_TOML.as_bytes(),
+    ]);
+    format!("{h:016x}")
+}
+
+fn bar(len: u64, msg: &'static str, quiet: bool) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let pb = ProgressBar::new(len);
+    pb.set_style(
+        ProgressStyle::with_template("{msg:>12} [{bar:40}] {pos}/{len} preflights, {elapsed} (eta {eta})")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    pb.set_message(msg);
+    pb
+}
+
+fn read_cached<T: serde::de::DeserializeOwned>(path: &Path) -> Option<T> {
+    let text = std::fs::read_to_string(path).ok()?;
+    match serde_json::from_str(&text) {
+        Ok(v) => Some(v),
+        Err(e) => {
+            tracing::warn!(path = %path.display(), error = %e, "ignoring unreadable cache file");
+            None
+        }
+    }
+}
+
+fn write_cached<T: serde::Serialize>(dir: &Path, path: &Path, value: &T) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating cache folder {}", dir.display()))?;
+    let tmp = path.with_extension("json.tmp");
+    std::fs::write(&tmp, serde_json::to_vec(value)?).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+/// The maps' cache path and key.
+pub fn maps_path(a: &ArtifactArgs) -> (PathBuf, String) {
+    let k = key("maps", &format!("res={} healthy={} format={}", a.resolution, a.healthy_scatter, maps::MAP_FORMAT));
+    (a.cache_dir.join(format!("maps-{k}.json")), k)
+}
+
+/// Loads the cached maps or builds them (on all cores, with a progress bar) and caches them.
+pub fn maps(a: &ArtifactArgs, force: bool) -> Result<MapSet> {
+    let (path, k) = maps_path(a);
+    if !force {
+        if let Some(m) = read_cached::<MapSet>(&path).filter(|m| m.key == k && m.format == maps::MAP_FORMAT) {
+            tracing::info!(path = %path.display(), "failure maps from cache");
+            return Ok(m);
+        }
+    }
+    let total = 15 * a.resolution * a.resolution;
+    let pb = bar(total as u64, "maps", a.quiet);
+    let t0 = std::time::Instant::now();
+    let set = maps::build(
+        &Params::nominal(),
+        &Tolerances::default(),
+        &Preflight::default(),
+        a.resolution,
+        a.healthy_scatter,
+        k,
+        &|| pb.inc(1),
+    )
+    .context("building the failure maps")?;
+    pb.finish_and_clear();
+    tracing::info!(seconds = t0.elapsed().as_secs_f64(), simulations = total, "failure maps built");
+    write_cached(&a.cache_dir, &path, &set)?;
+    Ok(set)
+}
+
+/// Loads the cached estimator or trains and calibrates it and caches it.
+pub fn estimator(a: &ArtifactArgs) -> Result<Estimator> {
+    let k = key(
+        "estimator",
+        &format!("train={} calib={} format={}", a.training, a.calibration, estimator::SURROGATE_FORMAT),
+    );
+    let path = a.cache_dir.join(format!("estimator-{k}.json"));
+    if let Some(s) = read_cached::<Surrogate>(&path).filter(|s| s.key == k && s.format == estimator::SURROGATE_FORMAT) {
+        tracing::info!(path = %path.display(), "estimator from cache");
+        return Estimator::new(s).context("cached estimator");
+    }
+    let nominal = Params::nominal();
+    let tol = Tolerances::default();
+    let pf = Preflight::default();
+    let expected = preflight::run_monitor(&nominal, &pf).context("monitoring-model preflight")?;
+    let pb = bar((a.training + a.calibration) as u64, "estimator", a.quiet);
+    let cases = estimator::simulate_cases(&nominal, &tol, &pf, &expected, a.training, 1, 0.4, &|| pb.inc(1))
+        .context("simulating the training set")?;
+    let calib = estimator::simulate_cases(&nominal, &tol, &pf, &expected, a.calibration, 2, 0.4, &|| pb.inc(1))
+        .context("simulating the calibration set")?;
+    pb.finish_and_clear();
+    let s = Surrogate::fit(&estimator::TrainingSet::from_cases(&cases), 3, k).context("fitting the surrogate")?;
+    let est = Estimator::new(s)?.calibrate(&calib).context("calibrating the intervals")?;
+    write_cached(&a.cache_dir, &path, est.surrogate())?;
+    Ok(est)
+}

@@ -1,0 +1,330 @@
+//! `eha evaluate`: an identification campaign over random fault pairs, random six-fault combinations and healthy
+//! units, for the paper's map method and the six-fault estimator side by side.
+//!
+//! Seeds: the estimator is trained on seed 1 and calibrated on seed 2; the campaign uses `--seed` (default 3),
+//! so no evaluated unit was seen in training or calibration.
+
+use crate::artifacts::{self, ArtifactArgs};
+use anyhow::{Context, Result};
+use clap::{Args, ValueEnum};
+use eha_estimation::alerts::{Alert, AlertThresholds};
+use eha_estimation::estimator::Estimator;
+use eha_estimation::maps::MapSet;
+use eha_estimation::{identify, precursors, preflight};
+use eha_model::{Fault, FaultLevels, Params, Preflight, Tolerances};
+use rand::{Rng, SeedableRng};
+use rayon::prelude::*;
+use serde_json::{json, Map, Value};
+use std::time::Instant;
+
+/// Output format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Format {
+    /// Readable tables.
+    Text,
+    /// One JSON object.
+    Json,
+}
+
+/// Arguments of `eha evaluate`.
+#[derive(Debug, Args)]
+pub struct EvaluateArgs {
+    /// Faulty cases, split evenly between random pairs and random six-fault combinations.
+    #[arg(long, default_value_t = 600)]
+    cases: usize,
+    /// Healthy units checked for false alarms.
+    #[arg(long, default_value_t = 1000)]
+    healthy: usize,
+    /// Seed of the campaign (units, faults, noise).
+    #[arg(long, default_value_t = 3)]
+    seed: u64,
+    /// Output format.
+    #[arg(long, value_enum, default_value = "text")]
+    format: Format,
+    #[command(flatten)]
+    artifacts: ArtifactArgs,
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum Kind {
+    Pair(Fault, Fault),
+    Six,
+    Healthy,
+}
+
+struct Outcome {
+    kind: Kind,
+    truth: [f64; 6],
+    est: eha_estimation::Identification,
+    est_ms: f64,
+    /// Map method: (levels, intervals) for the pair's two faults in the order of `Kind::Pair`, time.
+    map: Option<Result<([(f64, f64, f64); 2], f64), String>>,
+}
+
+#[derive(Default)]
+struct Acc {
+    n: usize,
+    abs_err: f64,
+    within: usize,
+    covered: usize,
+}
+
+impl Acc {
+    fn add(&mut self, truth: f64, level: f64, low: f64, high: f64, tol: f64) {
+        self.n += 1;
+        self.abs_err += (level - truth).abs();
+        self.within += usize::from((level - truth).abs() <= tol);
+        self.covered += usize::from(low <= truth && truth <= high);
+    }
+    fn json(&self, tol: f64) -> Value {
+        let n = self.n.max(1) as f64;
+        json!({"n": self.n, "mae": self.abs_err / n, format!("within_{tol}"): self.within as f64 / n,
+               "coverage": self.covered as f64 / n})
+    }
+}
+
+fn percentile(v: &mut [f64], p: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[((v.len() - 1) as f64 * p).round() as usize]
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_case(
+    kind: Kind,
+    truth: [f64; 6],
+    unit_seed: u64,
+    nominal: &Params,
+    pf: &Preflight,
+    expected: &preflight::PreflightTraces,
+    est: &Estimator,
+    maps: &MapSet,
+) -> Result<Outcome> {
+    let unit = nominal.with_variability(&Tolerances::default(), unit_seed);
+    let traces = preflight::run_unit(&unit, &FaultLevels::from_array(truth)?, unit_seed, pf)?;
+    let p = precursors::compute(&traces, expected)?;
+    let t0 = Instant::now();
+    let id = identify(est, &AlertThresholds::default(), &p)?;
+    let est_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let map = match kind {
+        Kind::Pair(a, b) => {
+            let (m, swapped) = maps.pair(a, b).expect("all pairs built");
+            if m.chosen.len() < 2 {
+                Some(Err("fewer than two independent usable maps".into()))
+            } else {
+                let t0 = Instant::now();
+                let pe = m.identify(maps, &p.values, 0.05, 2.5, 101)?;
+                let ms = t0.elapsed().as_secs_f64() * 1e3;
+                let ((l1, h1), (l2, h2)) = pe.interval;
+                let g1 = (pe.level.0, l1, h1);
+                let g2 = (pe.level.1, l2, h2);
+                Some(Ok((if swapped { [g2, g1] } else { [g1, g2] }, ms)))
+            }
+        }
+        _ => None,
+    };
+    Ok(Outcome { kind, truth, est: id, est_ms, map })
+}
+
+/// Runs `eha evaluate`.
+pub fn run(args: EvaluateArgs) -> Result<()> {
+    anyhow::ensure!(args.cases >= 2, "--cases must be at least 2, got {}", args.cases);
+    let est = artifacts::estimator(&args.artifacts)?;
+    let maps = artifacts::maps(&args.artifacts, false)?;
+    let nominal = Params::nominal();
+    let pf = Preflight::default();
+    let expected = preflight::run_monitor(&nominal, &pf).context("monitoring-model preflight")?;
+    let pairs = eha_estimation::maps::all_pairs();
+
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(args.seed);
+    let mut jobs: Vec<(Kind, [f64; 6], u64)> = Vec::new();
+    for i in 0..args.cases {
+        let mut truth = [0.0; 6];
+        let kind = if i % 2 == 0 {
+            let (a, b) = pairs[rng.gen_range(0..pairs.len())];
+            truth[a.index()] = rng.gen();
+            truth[b.index()] = rng.gen();
+            Kind::Pair(a, b)
+        } else {
+            for t in &mut truth {
+                *t = rng.gen();
+            }
+            Kind::Six
+        };
+        jobs.push((kind, truth, rng.gen()));
+    }
+    for _ in 0..args.healthy {
+        jobs.push((Kind::Healthy, [0.0; 6], rng.gen()));
+    }
+    let pb = if args.artifacts.quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(jobs.len() as u64)
+    };
+    let t0 = Instant::now();
+    let outcomes: Vec<Outcome> = jobs
+        .par_iter()
+        .map(|(kind, truth, seed)| {
+            let o = run_case(*kind, *truth, *seed, &nominal, &pf, &expected, &est, &maps);
+            pb.inc(1);
+            o
+        })
+        .collect::<Result<_>>()?;
+    pb.finish_and_clear();
+    let wall = t0.elapsed().as_secs_f64();
+    let report = summarise(&outcomes, &est, wall);
+    match args.format {
+        Format::Json => println!("{}", serde_json::to_string_pretty(&report)?),
+        Format::Text => print_text(&report),
+    }
+    Ok(())
+}
+
+fn summarise(outcomes: &[Outcome], est: &Estimator, wall_s: f64) -> Value {
+    let mut map_pairs: Vec<Acc> = (0..6).map(|_| Acc::default()).collect();
+    let mut est_pairs: Vec<Acc> = (0..6).map(|_| Acc::default()).collect();
+    let mut est_six: Vec<Acc> = (0..6).map(|_| Acc::default()).collect();
+    let mut map_na = 0usize;
+    let mut map_ms = Vec::new();
+    let mut est_ms = Vec::new();
+    let mut healthy = (0usize, 0usize, 0usize); // units, advisory, caution or warning
+    let mut detect: Vec<(usize, usize)> = vec![(0, 0); 6]; // (faults >= 0.5, missed)
+    for o in outcomes {
+        est_ms.push(o.est_ms);
+        match o.kind {
+            Kind::Pair(a, b) => {
+                for f in [a, b] {
+                    let e = o.est.estimate[f.index()];
+                    est_pairs[f.index()].add(o.truth[f.index()], e.level, e.low, e.high, 0.1);
+                }
+                match &o.map {
+                    Some(Ok((g, ms))) => {
+                        map_ms.push(*ms);
+                        for (f, (level, low, high)) in [a, b].into_iter().zip(g) {
+                            map_pairs[f.index()].add(o.truth[f.index()], *level, *low, *high, 0.1);
+                        }
+                    }
+                    _ => map_na += 1,
+                }
+            }
+            Kind::Six => {
+                for f in Fault::ALL {
+                    let e = o.est.estimate[f.index()];
+                    est_six[f.index()].add(o.truth[f.index()], e.level, e.low, e.high, 0.15);
+                }
+            }
+            Kind::Healthy => {
+                healthy.0 += 1;
+                healthy.1 += usize::from(o.est.alert == Alert::Advisory);
+                healthy.2 += usize::from(o.est.alert >= Alert::Caution);
+            }
+        }
+        for f in Fault::ALL {
+            if o.truth[f.index()] >= 0.5 {
+                detect[f.index()].0 += 1;
+                detect[f.index()].1 += usize::from(o.est.alerts[f.index()] < Alert::Advisory);
+            }
+        }
+    }
+    let per_fault = |acc: &[Acc], tol: f64| -> Map<String, Value> {
+        Fault::ALL.iter().map(|f| (f.as_str().to_owned(), acc[f.index()].json(tol))).collect()
+    };
+    let pooled = |acc: &[Acc], tol: f64| {
+        let mut p = Acc::default();
+        for f in Fault::ALL.into_iter().filter(|f| est.identifiable(*f)) {
+            let a = &acc[f.index()];
+            p.n += a.n;
+            p.abs_err += a.abs_err;
+            p.within += a.within;
+            p.covered += a.covered;
+        }
+        p.json(tol)
+    };
+    let identifiable: Map<String, Value> =
+        Fault::ALL.iter().map(|f| (f.as_str().to_owned(), json!(est.identifiable(*f)))).collect();
+    let missed: Map<String, Value> = Fault::ALL
+        .iter()
+        .map(|f| {
+            let (n, m) = detect[f.index()];
+            (f.as_str().to_owned(), json!({"n": n, "missed": m, "rate": m as f64 / n.max(1) as f64}))
+        })
+        .collect();
+    json!({
+        "cases": outcomes.len(),
+        "wall_seconds": wall_s,
+        "identifiable": identifiable,
+        "map_method": {
+            "pairs": per_fault(&map_pairs, 0.1),
+            "pairs_identifiable_pooled": pooled(&map_pairs, 0.1),
+            "pairs_not_applicable": map_na,
+            "time_ms": {"p50": percentile(&mut map_ms.clone(), 0.5), "p95": percentile(&mut map_ms, 0.95)},
+        },
+        "estimator": {
+            "pairs": per_fault(&est_pairs, 0.1),
+            "pairs_identifiable_pooled": pooled(&est_pairs, 0.1),
+            "six": per_fault(&est_six, 0.15),
+            "six_identifiable_pooled": pooled(&est_six, 0.15),
+            "time_ms": {"p50": percentile(&mut est_ms.clone(), 0.5), "p95": percentile(&mut est_ms, 0.95)},
+        },
+        "alerts": {
+            "healthy_units": healthy.0,
+            "healthy_advisory": healthy.1,
+            "healthy_caution_or_warning": healthy.2,
+            "missed_detection_at_0.5": missed,
+        },
+    })
+}
+
+fn print_text(r: &Value) {
+    let f3 = |v: &Value| v.as_f64().map(|x| format!("{x:.3}")).unwrap_or_else(|| "-".into());
+    println!("{} cases in {:.1} s", r["cases"], r["wall_seconds"].as_f64().unwrap_or(0.0));
+    println!(
+        "\n{:18} {:>5} | {:>29} | {:>29} | {:>29}",
+        "fault", "ident", "map method, pairs (n mae <=.1 cov)", "estimator, pairs", "estimator, six faults (<=.15)"
+    );
+    for f in Fault::ALL {
+        let n = f.as_str();
+        let cell = |v: &Value, key: &str| {
+            format!("{:>5} {:>7} {:>7} {:>7}", v["n"], f3(&v["mae"]), f3(&v[key]), f3(&v["coverage"]))
+        };
+        println!(
+            "{:18} {:>5} | {} | {} | {}",
+            n,
+            r["identifiable"][n],
+            cell(&r["map_method"]["pairs"][n], "within_0.1"),
+            cell(&r["estimator"]["pairs"][n], "within_0.1"),
+            cell(&r["estimator"]["six"][n], "within_0.15"),
+        );
+    }
+    let pooled = |v: &Value, key: &str| format!("{} {} {}", f3(&v["mae"]), f3(&v[key]), f3(&v["coverage"]));
+    println!(
+        "{:24} | {:>29} | {:>29} | {:>29}",
+        "identifiable, pooled",
+        pooled(&r["map_method"]["pairs_identifiable_pooled"], "within_0.1"),
+        pooled(&r["estimator"]["pairs_identifiable_pooled"], "within_0.1"),
+        pooled(&r["estimator"]["six_identifiable_pooled"], "within_0.15"),
+    );
+    println!(
+        "map method not applicable (pair without two independent maps): {}",
+        r["map_method"]["pairs_not_applicable"]
+    );
+    println!(
+        "time per identification: estimator p50 {} ms, p95 {} ms; map method p50 {} ms, p95 {} ms",
+        f3(&r["estimator"]["time_ms"]["p50"]),
+        f3(&r["estimator"]["time_ms"]["p95"]),
+        f3(&r["map_method"]["time_ms"]["p50"]),
+        f3(&r["map_method"]["time_ms"]["p95"])
+    );
+    let a = &r["alerts"];
+    println!(
+        "healthy units: {} -> advisory {}, caution or warning {}",
+        a["healthy_units"], a["healthy_advisory"], a["healthy_caution_or_warning"]
+    );
+    println!("missed detections (fault >= 0.5 without at least advisory):");
+    for f in Fault::ALL {
+        let m = &a["missed_detection_at_0.5"][f.as_str()];
+        println!("  {:18} {:>4} of {:>4} ({})", f.as_str(), m["missed"], m["n"], f3(&m["rate"]));
+    }
+}

@@ -1,0 +1,135 @@
+//! `eha identify`: simulate one preflight on a unit with given faults, then identify them.
+
+use crate::artifacts::{self, ArtifactArgs};
+use anyhow::{Context, Result};
+use clap::{Args, ValueEnum};
+use eha_estimation::alerts::AlertThresholds;
+use eha_estimation::{identify, precursors, preflight};
+use eha_model::{Fault, FaultLevels, Params, Preflight, Tolerances};
+use serde_json::{json, Map, Value};
+
+/// Output format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Format {
+    /// A readable table.
+    Text,
+    /// One JSON object.
+    Json,
+}
+
+/// Arguments of `eha identify`.
+#[derive(Debug, Args)]
+pub struct IdentifyArgs {
+    /// A fault of the simulated unit and its severity in [0, 1], e.g. `--fault torque_motor=0.4`; repeatable.
+    #[arg(long = "fault", value_name = "NAME=LEVEL")]
+    faults: Vec<String>,
+    /// Seed of the unit's manufacturing variability and of the sensor noise.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Also run the paper's map-intersection method on this pair (default: the pair of faults given, if two).
+    #[arg(long, value_name = "A,B")]
+    pair: Option<String>,
+    /// Output format.
+    #[arg(long, value_enum, default_value = "text")]
+    format: Format,
+    #[command(flatten)]
+    artifacts: ArtifactArgs,
+}
+
+fn parse_pair(text: &str) -> Result<(Fault, Fault)> {
+    let (a, b) = text.split_once(',').with_context(|| format!("--pair `{text}` is not A,B"))?;
+    let (a, b): (Fault, Fault) = (a.trim().parse()?, b.trim().parse()?);
+    anyhow::ensure!(a != b, "--pair needs two different faults, got {a} twice");
+    Ok((a, b))
+}
+
+/// Runs `eha identify`.
+pub fn run(args: IdentifyArgs) -> Result<()> {
+    let mut truth = FaultLevels::NONE;
+    for f in &args.faults {
+        truth.apply_assignment(f).with_context(|| format!("invalid --fault `{f}`"))?;
+    }
+    let present: Vec<Fault> = Fault::ALL.into_iter().filter(|f| truth.get(*f) > 0.0).collect();
+    let pair = match &args.pair {
+        Some(p) => Some(parse_pair(p)?),
+        None if present.len() == 2 => Some((present[0], present[1])),
+        None => None,
+    };
+    let est = artifacts::estimator(&args.artifacts)?;
+    let map_set = pair.map(|_| artifacts::maps(&args.artifacts, false)).transpose()?;
+
+    let nominal = Params::nominal();
+    let pf = Preflight::default();
+    let unit = nominal.with_variability(&Tolerances::default(), args.seed);
+    let expected = preflight::run_monitor(&nominal, &pf).context("monitoring-model preflight")?;
+    let traces = preflight::run_unit(&unit, &truth, args.seed, &pf).context("simulating the preflight")?;
+    let p = precursors::compute(&traces, &expected).context("computing the precursors")?;
+    let t0 = std::time::Instant::now();
+    let id = identify(&est, &AlertThresholds::default(), &p).context("identifying")?;
+    let elapsed_ms = t0.elapsed().as_secs_f64() * 1e3;
+
+    let mut truth_json = Map::new();
+    let mut estimate_json = Map::new();
+    let mut alerts_json = Map::new();
+    for f in Fault::ALL {
+        let e = id.estimate[f.index()];
+        truth_json.insert(f.as_str().into(), json!(truth.get(f)));
+        estimate_json.insert(
+            f.as_str().into(),
+            json!({"level": e.level, "low": e.low, "high": e.high, "identifiable": est.identifiable(f)}),
+        );
+        alerts_json.insert(f.as_str().into(), json!(id.alerts[f.index()].as_str()));
+    }
+    let precursors_json: Map<String, Value> = p.names.iter().cloned().zip(p.values.iter().map(|v| json!(v))).collect();
+    let mut doc = json!({
+        "seed": args.seed,
+        "truth": truth_json,
+        "estimate": estimate_json,
+        "alerts": alerts_json,
+        "alert": id.alert.as_str(),
+        "precursors": precursors_json,
+        "e_tau_raw": p.e_raw.iter().map(|(f, e)| json!({"frequency_hz": f, "e_m2": e})).collect::<Vec<_>>(),
+        "identification_ms": elapsed_ms,
+    });
+    if let (Some((a, b)), Some(set)) = (pair, &map_set) {
+        let (map, swapped) = set.pair(a, b).expect("all 15 pairs are built");
+        let pe = map.identify(set, &p.values, 0.05, 2.5, 101);
+        doc["map_method"] = match pe {
+            Ok(pe) => {
+                let ((l1, h1), (l2, h2)) = pe.interval;
+                let (e1, e2) = (
+                    json!({"level": pe.level.0, "low": l1, "high": h1}),
+                    json!({"level": pe.level.1, "low": l2, "high": h2}),
+                );
+                let (ea, eb) = if swapped { (e2, e1) } else { (e1, e2) };
+                json!({"pair": [a.as_str(), b.as_str()], "estimate": {a.as_str(): ea, b.as_str(): eb},
+                       "maps_used": pe.maps_used, "widenings": pe.widenings})
+            }
+            Err(e) => json!({"pair": [a.as_str(), b.as_str()], "error": e.to_string()}),
+        };
+    }
+    match args.format {
+        Format::Json => println!("{}", serde_json::to_string_pretty(&doc)?),
+        Format::Text => {
+            println!("unit seed {}  alert {}  ({:.1} ms)", args.seed, id.alert.as_str(), elapsed_ms);
+            println!("{:18} {:>6} {:>8} {:>16} {:>9}", "fault", "truth", "estimate", "95% interval", "alert");
+            for f in Fault::ALL {
+                let e = id.estimate[f.index()];
+                let note = if est.identifiable(f) { "" } else { "  (not resolvable by these checks)" };
+                println!(
+                    "{:18} {:6.2} {:8.2}     [{:.2}, {:.2}] {:>9}{note}",
+                    f.as_str(),
+                    truth.get(f),
+                    e.level,
+                    e.low,
+                    e.high,
+                    id.alerts[f.index()].as_str()
+                );
+            }
+            if let Some(m) = doc.get("map_method") {
+                println!("map method (paper): {}", serde_json::to_string(m)?);
+            }
+        }
+    }
+    Ok(())
+}

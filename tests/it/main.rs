@@ -1,4 +1,5 @@
 //! System tests: the real `eha` binary as a separate process, as a user runs it.
 
+mod cli_identify;
 mod cli_sim;
 mod util;

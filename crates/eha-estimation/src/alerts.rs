@@ -4,12 +4,13 @@
 //! |---|---|
 //! | `warning` | low >= `warning_low` (default 0.7): the fault is certainly near its maintenance limit |
 //! | `caution` | low >= `caution_low` (default 0.35): the fault is certainly well developed |
-//! | `advisory` | median >= `advisory_level` (default 0.3): the fault is more likely than not developing |
+//! | `advisory` | median >= `advisory_level` (default 0.3) and interval width <= `advisory_max_width` (0.6): the fault is more likely than not developing |
 //! | `nominal` | otherwise |
 //!
 //! The caution and warning rules use the lower end of the interval, so that a fault the signals cannot resolve
 //! (a wide interval) never escalates on a guess; the advisory rule uses the median so that a growing fault is
-//! reported early. The defaults were set so that healthy units (variability and noise) raise nothing above
+//! reported early, unless the interval is so wide that the signals do not resolve the fault at all (then its
+//! median is only the middle of the prior and means nothing). The defaults were set so that healthy units (variability and noise) raise nothing above
 //! advisory; `eha evaluate` measures both the false-alarm and the missed-detection rates they give.
 
 use crate::estimator::LevelEstimate;
@@ -46,6 +47,8 @@ impl Alert {
 pub struct AlertThresholds {
     /// Median at or above which a fault is `advisory`.
     pub advisory_level: f64,
+    /// Widest interval for which the advisory rule applies.
+    pub advisory_max_width: f64,
     /// Lower interval bound at or above which a fault is `caution`.
     pub caution_low: f64,
     /// Lower interval bound at or above which a fault is `warning`.
@@ -54,7 +57,7 @@ pub struct AlertThresholds {
 
 impl Default for AlertThresholds {
     fn default() -> Self {
-        AlertThresholds { advisory_level: 0.3, caution_low: 0.35, warning_low: 0.7 }
+        AlertThresholds { advisory_level: 0.3, advisory_max_width: 0.6, caution_low: 0.35, warning_low: 0.7 }
     }
 }
 
@@ -65,7 +68,7 @@ impl AlertThresholds {
             Alert::Warning
         } else if e.low >= self.caution_low {
             Alert::Caution
-        } else if e.level >= self.advisory_level {
+        } else if e.level >= self.advisory_level && e.high - e.low <= self.advisory_max_width {
             Alert::Advisory
         } else {
             Alert::Nominal
@@ -88,7 +91,8 @@ mod tests {
         let e = |level, low, high| LevelEstimate { level, low, high };
         assert_eq!(t.classify(&e(0.05, 0.0, 0.15)), Alert::Nominal);
         assert_eq!(t.classify(&e(0.4, 0.1, 0.6)), Alert::Advisory);
-        assert_eq!(t.classify(&e(0.9, 0.0, 1.0)), Alert::Advisory, "wide interval: no escalation");
+        assert_eq!(t.classify(&e(0.6, 0.3, 0.85)), Alert::Advisory, "not yet certain: no escalation beyond advisory");
+        assert_eq!(t.classify(&e(0.6, 0.0, 1.0)), Alert::Nominal, "unresolved: the median means nothing");
         assert_eq!(t.classify(&e(0.5, 0.4, 0.6)), Alert::Caution);
         assert_eq!(t.classify(&e(0.9, 0.8, 1.0)), Alert::Warning);
         assert_eq!(t.unit(&[e(0.0, 0.0, 0.1), e(0.5, 0.4, 0.6)]), Alert::Caution);

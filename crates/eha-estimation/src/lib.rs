@@ -17,6 +17,9 @@ pub mod precursors;
 pub mod preflight;
 pub mod sensitivity;
 
+#[cfg(test)]
+mod tests;
+
 pub use error::EstimationError;
 pub use precursors::Precursors;
 

@@ -52,13 +52,17 @@ enum Kind {
     Healthy,
 }
 
+/// The map method's answer for a pair: (level, low, high) of each of its two faults, and its time in ms; or why it
+/// does not apply.
+type MapAnswer = Result<([(f64, f64, f64); 2], f64), String>;
+
 struct Outcome {
     kind: Kind,
     truth: [f64; 6],
     est: eha_estimation::Identification,
     est_ms: f64,
     /// Map method: (levels, intervals) for the pair's two faults in the order of `Kind::Pair`, time.
-    map: Option<Result<([(f64, f64, f64); 2], f64), String>>,
+    map: Option<MapAnswer>,
 }
 
 #[derive(Default)]

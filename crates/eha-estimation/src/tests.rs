@@ -1,0 +1,99 @@
+//! Behaviour of the precursors, maps, estimator and alerts on real detailed-model preflights.
+
+use crate::alerts::{Alert, AlertThresholds};
+use crate::estimator::{self, Estimator, Surrogate, TrainingSet};
+use crate::maps;
+use crate::{identify, precursors, preflight};
+use eha_model::{Fault, FaultLevels, Params, Preflight, Tolerances};
+
+fn precursors_of(unit: &Params, faults: FaultLevels) -> crate::Precursors {
+    let pf = Preflight::default();
+    let expected = preflight::run_monitor(&Params::nominal(), &pf).unwrap();
+    precursors::compute(&preflight::run_unit(unit, &faults, 1, &pf).unwrap(), &expected).unwrap()
+}
+
+#[test]
+fn a_new_unit_matches_the_monitoring_model() {
+    let p = precursors_of(&Params::nominal(), FaultLevels::NONE);
+    for name in ["c_xs", "a_xs", "a_xj", "e_ratio_5hz", "e_norm_5hz", "ol_flow_gain"] {
+        let v = p.get(name).unwrap();
+        assert!((v - 1.0).abs() < 0.05, "{name} = {v}: a new unit behaves as expected");
+    }
+    assert!(p.get("rho_xs_5hz").unwrap() > 0.999);
+    assert!(p.get("fft_xs_distance").unwrap() < 0.05);
+    assert_eq!(p.e_raw.len(), Preflight::default().ol_sines.len());
+    assert!(p.e_raw.iter().all(|(_, e)| *e < 0.0), "E(tau) of the paper's sign convention on a new unit");
+}
+
+#[test]
+fn each_fault_moves_its_signature_precursor() {
+    let nominal = Params::nominal();
+    let base = precursors_of(&nominal, FaultLevels::NONE);
+    let at = |f: Fault| precursors_of(&nominal, FaultLevels::NONE.with(f, 0.8).unwrap());
+    let moved = |p: &crate::Precursors, name: &str| p.get(name).unwrap() - base.get(name).unwrap();
+    // Torque-motor loss: the spool answers the open-loop step with less amplitude (C up, a down).
+    let tm = at(Fault::TorqueMotor);
+    assert!(moved(&tm, "a_xs") < -0.3 && moved(&tm, "c_xs") > 0.3);
+    // Filter clogging: the spool lags the 10 Hz sine (shape correlation drops) and its fast spectrum shrinks.
+    let fc = at(Fault::FilterClogging);
+    assert!(moved(&fc, "rho_xs_10hz") < -0.01 && moved(&fc, "fft_xs_hi") < -1.0);
+    // Spool friction: dead band distorts the spool's sine response.
+    let sf = at(Fault::SpoolFriction);
+    assert!(moved(&sf, "rho_xs_2hz") < -0.05);
+    // Corner rounding: more flow around null, E(tau) per spool power up.
+    let cr = at(Fault::CornerRadius);
+    assert!(moved(&cr, "e_norm_5hz") > 0.1 && moved(&cr, "ol_flow_gain") > 0.1);
+    // Radial clearance: the step's spectrum departs from the expected one.
+    let rc = at(Fault::RadialClearance);
+    assert!(moved(&rc, "fft_xj_distance") > 0.2);
+}
+
+#[test]
+fn maps_of_the_papers_pair_are_usable_and_identify_it() {
+    let nominal = Params::nominal();
+    let set =
+        maps::build(&nominal, &Tolerances::default(), &Preflight::default(), 11, 100, "test".into(), &|| {}).unwrap();
+    assert_eq!(set.maps.len(), 15);
+    let (map, swapped) = set.pair(Fault::SpoolFriction, Fault::FilterClogging).unwrap();
+    assert!(!swapped);
+    assert!(map.chosen.len() >= 2, "the paper's pair has independent usable maps: {:?}", map.chosen);
+    // A unit of that pair, identified on its maps.
+    let unit = maps::map_unit(&nominal);
+    let truth = FaultLevels::NONE.with(Fault::SpoolFriction, 0.45).unwrap().with(Fault::FilterClogging, 0.7).unwrap();
+    let p = precursors_of(&unit, truth);
+    let est = map.identify(&set, &p.values, 0.05, 2.5, 81).unwrap();
+    let ((l1, h1), (l2, h2)) = est.interval;
+    assert!(l1 <= 0.45 && 0.45 <= h1 && l2 <= 0.7 && 0.7 <= h2, "{est:?}");
+    assert!((est.level.0 - 0.45).abs() < 0.15 && (est.level.1 - 0.7).abs() < 0.15, "{est:?}");
+}
+
+#[test]
+fn estimator_flags_a_worn_unit_and_leaves_healthy_ones_alone() {
+    let nominal = Params::nominal();
+    let tol = Tolerances::default();
+    let pf = Preflight::default();
+    let expected = preflight::run_monitor(&nominal, &pf).unwrap();
+    let cases = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 500, 11, 0.4, &|| {}).unwrap();
+    let calib = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 80, 12, 0.4, &|| {}).unwrap();
+    let s = Surrogate::fit(&TrainingSet::from_cases(&cases), 2, "test".into()).unwrap();
+    let est = Estimator::new(s).unwrap().calibrate(&calib).unwrap();
+    let th = AlertThresholds::default();
+
+    for seed in 0..5 {
+        let unit = nominal.with_variability(&tol, 100 + seed);
+        let tr = preflight::run_unit(&unit, &FaultLevels::NONE, seed, &pf).unwrap();
+        let id = identify(&est, &th, &precursors::compute(&tr, &expected).unwrap()).unwrap();
+        assert!(id.alert <= Alert::Advisory, "healthy unit {seed}: {:?}", id);
+    }
+    let unit = nominal.with_variability(&tol, 200);
+    let truth = FaultLevels::NONE.with(Fault::TorqueMotor, 0.8).unwrap();
+    let tr = preflight::run_unit(&unit, &truth, 3, &pf).unwrap();
+    let id = identify(&est, &th, &precursors::compute(&tr, &expected).unwrap()).unwrap();
+    let e = id.estimate[Fault::TorqueMotor.index()];
+    assert!((e.level - 0.8).abs() < 0.2 && e.low <= 0.8 && 0.8 <= e.high, "{e:?}");
+    assert!(id.alerts[Fault::TorqueMotor.index()] >= Alert::Caution, "{:?}", id.alerts);
+    // Names of another preflight definition are refused, not silently mismatched.
+    let mut other = precursors::compute(&tr, &expected).unwrap();
+    other.names[0] = "something_else".into();
+    assert!(est.estimate(&other).is_err());
+}

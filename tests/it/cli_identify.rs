@@ -1,0 +1,112 @@
+//! `eha identify`, `eha maps`, `eha evaluate` as a user runs them, on small artefacts in a private cache folder.
+
+use crate::util::{eha_err, eha_ok};
+use std::path::PathBuf;
+
+const FAULTS: [&str; 6] =
+    ["spool_friction", "jack_friction", "radial_clearance", "corner_radius", "torque_motor", "filter_clogging"];
+
+/// A cache folder of its own for each test, and small artefact settings so that the first build takes seconds.
+fn small(name: &str) -> Vec<String> {
+    let dir: PathBuf = std::env::temp_dir().join(format!("eha-it-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    [
+        "--cache-dir",
+        dir.to_str().unwrap(),
+        "--resolution",
+        "3",
+        "--healthy-scatter",
+        "20",
+        "--training",
+        "200",
+        "--calibration",
+        "40",
+        "--quiet",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect()
+}
+
+fn with<'a>(base: &[&'a str], extra: &'a [String]) -> Vec<&'a str> {
+    base.iter().cloned().chain(extra.iter().map(String::as_str)).collect()
+}
+
+#[test]
+fn identify_prints_truth_estimates_alerts_and_precursors_for_all_six_faults() {
+    let opts = small("identify");
+    let out = eha_ok(&with(
+        &[
+            "identify",
+            "--fault",
+            "torque_motor=0.7",
+            "--fault",
+            "filter_clogging=0.4",
+            "--seed",
+            "4",
+            "--format",
+            "json",
+        ],
+        &opts,
+    ));
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    for f in FAULTS {
+        assert!(v["truth"][f].is_f64(), "truth.{f}");
+        let e = &v["estimate"][f];
+        let (l, lo, hi) = (e["level"].as_f64().unwrap(), e["low"].as_f64().unwrap(), e["high"].as_f64().unwrap());
+        assert!((0.0..=1.0).contains(&lo) && lo <= l && l <= hi && hi <= 1.0, "estimate.{f}: {e}");
+        assert!(["nominal", "advisory", "caution", "warning"].contains(&v["alerts"][f].as_str().unwrap()));
+    }
+    assert_eq!(v["truth"]["torque_motor"], 0.7);
+    assert!(["nominal", "advisory", "caution", "warning"].contains(&v["alert"].as_str().unwrap()));
+    assert!(v["precursors"]["c_xs"].is_f64() && v["precursors"]["e_ratio_5hz"].is_f64());
+    // Two faults given: the paper's map method runs on that pair too.
+    assert_eq!(v["map_method"]["pair"][0], "torque_motor");
+    // A second run reuses the cached artefacts and gives the same answer.
+    let again = eha_ok(&with(
+        &[
+            "identify",
+            "--fault",
+            "torque_motor=0.7",
+            "--fault",
+            "filter_clogging=0.4",
+            "--seed",
+            "4",
+            "--format",
+            "json",
+        ],
+        &opts,
+    ));
+    let w: serde_json::Value = serde_json::from_str(&again).unwrap();
+    assert_eq!(v["estimate"], w["estimate"]);
+}
+
+#[test]
+fn identify_rejects_bad_faults_by_name() {
+    let opts = small("identify-bad");
+    let e = eha_err(&with(&["identify", "--fault", "torque=0.5"], &opts));
+    assert!(e.contains("torque"), "{e}");
+    let e = eha_err(&with(&["identify", "--fault", "torque_motor=2"], &opts));
+    assert!(e.contains("torque_motor") && e.contains('2'), "{e}");
+    let e = eha_err(&with(&["identify", "--pair", "torque_motor,torque_motor"], &opts));
+    assert!(e.contains("--pair"), "{e}");
+}
+
+#[test]
+fn maps_inspect_and_evaluate_report_in_json() {
+    let opts = small("maps");
+    let out = eha_ok(&with(&["maps", "inspect", "--format", "json"], &opts));
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["pairs"].as_array().unwrap().len(), 15);
+    assert!(v["pairs"][0]["method_works"].is_boolean());
+
+    let out = eha_ok(&with(&["evaluate", "--cases", "6", "--healthy", "4", "--format", "json"], &opts));
+    let r: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(r["cases"], 10);
+    assert_eq!(r["alerts"]["healthy_units"], 4);
+    for f in FAULTS {
+        assert!(r["estimator"]["six"][f]["mae"].is_f64(), "estimator.six.{f}");
+        assert!(r["identifiable"][f].is_boolean());
+    }
+    assert!(r["estimator"]["time_ms"]["p95"].is_f64());
+}

@@ -244,7 +244,7 @@ impl Actuator for DetailedModel {
         }
         let torque = self.e.gm * (s.cor + p.null_bias) - p.ksf * (s.xs_fb + s.xf) - p.kf * s.xf;
         let f = &self.flapper;
-        let mut vf = (s.vf + f.dt_over_m * torque) / (1.0 + f.dt_over_m * f.b);
+        let mut vf = f.free_velocity(s.vf, torque);
         let mut xf = s.xf + vf * f.dt;
         if xf.abs() >= f.x_max {
             xf = f.x_max.copysign(xf);
@@ -286,6 +286,10 @@ impl Actuator for DetailedModel {
 
     fn reads_input_next_step(&self) -> bool {
         self.countdown == 0
+    }
+
+    fn input_period(&self) -> u64 {
+        self.steps_per_sample
     }
 
     fn check_finite(&self) -> Result<(), ModelError> {

@@ -43,6 +43,13 @@ impl Mass {
         }
     }
 
+    /// Velocity after one step of a mass with no dry friction and no saturation under drive `f0 - b*v`:
+    /// `(v + dt/m*f0) / (1 + dt/m*(b + c))`, with the cached reciprocal.
+    #[inline(always)]
+    pub fn free_velocity(&self, v: f64, f0: f64) -> f64 {
+        (v + self.dt_over_m * f0) * self.inv_unsat
+    }
+
     /// Changes the drive damping (e.g. when the supply pressure changes).
     pub fn set_b(&mut self, b: f64) {
         self.b = b;

@@ -44,6 +44,10 @@ pub trait Actuator {
     fn reads_input_next_step(&self) -> bool {
         true
     }
+    /// Steps between two reads of the input (the cadence of [`Actuator::reads_input_next_step`]).
+    fn input_period(&self) -> u64 {
+        1
+    }
     /// Checks the whole state for NaN or infinity.
     fn check_finite(&self) -> Result<(), ModelError>;
 }

@@ -199,6 +199,92 @@ impl TestSequence {
     }
 }
 
+/// Evaluates a [`TestSequence`] at evenly spaced times `t0 + n*spacing` without a `sin` per call: each sinusoid is
+/// a unit phasor rotated by its phase increment, resynchronised exactly every [`InputCursor::RESYNC`] calls.
+#[derive(Debug, Clone)]
+pub struct InputCursor {
+    seq: TestSequence,
+    t0: f64,
+    spacing: f64,
+    n: u64,
+    /// (cos, sin) of the excitation phase and of its increment.
+    exc: (f64, f64),
+    exc_step: (f64, f64),
+    /// (cos, sin) of the supply ripple phase and of its increment.
+    sup: (f64, f64),
+    sup_step: (f64, f64),
+}
+
+impl InputCursor {
+    /// Calls between exact resynchronisations of the phasors.
+    pub const RESYNC: u64 = 1024;
+
+    fn omegas(seq: &TestSequence) -> (f64, f64) {
+        let exc = match seq.excitation {
+            Excitation::Sine { frequency, .. } | Excitation::OlSine { frequency, .. } => TAU * frequency,
+            _ => 0.0,
+        };
+        (exc, TAU * seq.supply.ripple_frequency)
+    }
+
+    fn new(seq: &TestSequence, t0: f64, spacing: f64) -> Self {
+        let (we, ws) = Self::omegas(seq);
+        let mut c = InputCursor {
+            seq: *seq,
+            t0,
+            spacing,
+            n: 0,
+            exc: (1.0, 0.0),
+            exc_step: ((we * spacing).cos(), (we * spacing).sin()),
+            sup: (1.0, 0.0),
+            sup_step: ((ws * spacing).cos(), (ws * spacing).sin()),
+        };
+        c.resync();
+        c
+    }
+
+    fn resync(&mut self) {
+        let (we, ws) = Self::omegas(&self.seq);
+        let t = self.t0 + self.n as f64 * self.spacing;
+        let pe = we * (t - self.seq.start);
+        let ps = ws * t;
+        self.exc = (pe.cos(), pe.sin());
+        self.sup = (ps.cos(), ps.sin());
+    }
+
+    /// The input at the current time, then advances by one spacing.
+    #[inline]
+    pub fn next_input(&mut self) -> Input {
+        if self.n % Self::RESYNC == 0 && self.n > 0 {
+            self.resync();
+        }
+        let t = self.t0 + self.n as f64 * self.spacing;
+        let on = t >= self.seq.start;
+        let sin_exc = self.exc.1;
+        let command = match self.seq.excitation {
+            Excitation::Sine { amplitude, .. } => Command::Position(if on { amplitude * sin_exc } else { 0.0 }),
+            Excitation::OlSine { amplitude, .. } => {
+                Command::Current(self.seq.trim + if on { amplitude * sin_exc } else { 0.0 })
+            }
+            _ => self.seq.input_at(t).command,
+        };
+        let s = self.seq.supply;
+        let supply_ratio = if s.ripple == 0.0 { s.mean } else { s.mean + s.ripple * self.sup.1 };
+        let rot = |(c, s): (f64, f64), (dc, ds): (f64, f64)| (c * dc - s * ds, s * dc + c * ds);
+        self.exc = rot(self.exc, self.exc_step);
+        self.sup = rot(self.sup, self.sup_step);
+        self.n += 1;
+        Input { command, load: self.seq.load, supply_ratio }
+    }
+}
+
+impl TestSequence {
+    /// A cursor over the inputs at `t0 + n*spacing` s.
+    pub fn cursor(&self, t0: f64, spacing: f64) -> InputCursor {
+        InputCursor::new(self, t0, spacing)
+    }
+}
+
 /// A full preflight check: the three checks the paper's precursors need.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -271,6 +357,20 @@ mod tests {
         let s = TestSequence::new(Excitation::Ramp { slope: 0.01, amplitude: 0.002 }, 1.0);
         assert_eq!(s.input_at(0.1).command, Command::Position(0.001));
         assert_eq!(s.input_at(0.5).command, Command::Position(0.002));
+    }
+
+    #[test]
+    fn cursor_matches_direct_evaluation() {
+        let mut s = TestSequence::new(Excitation::OlSine { amplitude: 5e-3, frequency: 7.0 }, 2.0);
+        s.start = 0.013;
+        s.trim = 1e-4;
+        s.supply = Supply { mean: 1.0, ripple: 0.05, ripple_frequency: 400.0 };
+        let mut c = s.cursor(0.0, 1e-4);
+        for n in 0..20_000u64 {
+            let (a, b) = (c.next_input(), s.input_at(n as f64 * 1e-4));
+            let (Command::Current(x), Command::Current(y)) = (a.command, b.command) else { panic!() };
+            assert!((x - y).abs() < 1e-12 && (a.supply_ratio - b.supply_ratio).abs() < 1e-12, "n = {n}");
+        }
     }
 
     #[test]

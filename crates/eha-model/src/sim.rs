@@ -98,9 +98,25 @@ pub fn simulate(model: &mut impl Actuator, seq: &TestSequence, rate: f64) -> Res
     let t0 = model.outputs().t;
     let mut input = seq.input_at(t0);
     let mut to_record = decimation;
+    // Inputs are read at a regular cadence from the first read on: a phasor cursor evaluates them without a sin per
+    // read; a read off the cadence (never expected) falls back to direct evaluation.
+    let period = model.input_period().max(1);
+    let mut cursor: Option<(crate::sequence::InputCursor, u64)> = None;
     for k in 0..steps {
         if model.reads_input_next_step() {
-            input = seq.input_at(t0 + k as f64 * dt);
+            input = match &mut cursor {
+                Some((c, next)) if *next == k => {
+                    *next += period;
+                    c.next_input()
+                }
+                Some(_) => seq.input_at(t0 + k as f64 * dt),
+                None => {
+                    let mut c = seq.cursor(t0 + k as f64 * dt, period as f64 * dt);
+                    let first = c.next_input();
+                    cursor = Some((c, k + period));
+                    first
+                }
+            };
         }
         model.step(&input)?;
         to_record -= 1;

@@ -22,19 +22,20 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Current [`Surrogate::format`].
-pub const SURROGATE_FORMAT: u32 = 1;
+pub const SURROGATE_FORMAT: u32 = 2;
 
 /// Smooth, bounded scale on which precursor `name` is modelled.
 ///
-/// Amplitude and E(tau) ratios are clipped to a physical range; correlations close to 1 are resolved on a log scale;
-/// spectral distances on a log scale.
+/// Amplitude, E(tau) and spool-opening ratios are clipped to a physical range and taken on a log scale; correlations
+/// close to 1 and spectral distances are resolved on a log scale.
 pub fn transform(name: &str, v: f64) -> f64 {
     if name.starts_with("rho_") {
         ((1.0 - v).max(0.0) + 1e-4).ln()
     } else if name.ends_with("_distance") {
         (v + 1e-3).ln()
-    } else if name.starts_with("a_") || name.starts_with("e_") {
-        v.clamp(-1.0, 3.0)
+    } else if name.starts_with("a_") || name.starts_with("e_") || name.starts_with("ramp_xs_") {
+        // Positive ratios of products of gains: additive on a log scale, which a polynomial follows.
+        v.clamp(0.02, 50.0).ln()
     } else if name.starts_with("ramp_") {
         v.clamp(-10.0, 30.0)
     } else {

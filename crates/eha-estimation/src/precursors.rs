@@ -159,30 +159,35 @@ pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<P
         push(format!("rho_xs_{}hz", fa), pearson(&a.xs, &m.xs));
     }
 
-    // Slow ramp: mean tracking lag over the second half of the ramp less the mean error over the second half of the
-    // hold that precedes it (null bias / GAP), actual over expected.
-    match (&actual.ramp, &expected.ramp) {
-        (Some(a), Some(m)) => {
-            same_shape("ramp", a, m)?;
-            let lag = |t: &Trace| {
-                let n = t.len();
-                let start = t.com.iter().position(|c| *c != 0.0).unwrap_or(n);
-                let end = t.com.iter().position(|c| *c >= t.com[n - 1]).unwrap_or(n).max(start + 2);
-                let mean_err = |r: std::ops::Range<usize>| {
-                    let len = r.len().max(1) as f64;
-                    r.map(|i| t.com[i] - t.xj[i]).sum::<f64>() / len
-                };
-                mean_err((start + end) / 2..end) - mean_err(start / 2..start)
-            };
-            push("ramp_lag_ratio".into(), lag(a) / lag(m));
-        }
-        (None, None) => {}
-        _ => {
+    // Ramps: mean tracking lag and mean spool opening over the second half of each ramp, less their means over the
+    // second half of the hold before it (null bias / GAP, LVDT offset), actual over expected. The opening is what
+    // holds the ramp's speed: the valve's velocity gain near null and the pressure the jack's friction needs.
+    if actual.ramps.len() != expected.ramps.len() {
+        return Err(EstimationError::MismatchedRecords {
+            check: "ramps".into(),
+            reason: format!("{} vs {} ramps", actual.ramps.len(), expected.ramps.len()),
+        });
+    }
+    for ((sa, a), (sm, m)) in actual.ramps.iter().zip(&expected.ramps) {
+        if sa != sm {
             return Err(EstimationError::MismatchedRecords {
-                check: "ramp".into(),
-                reason: "present in one record only".into(),
-            })
+                check: "ramps".into(),
+                reason: format!("slopes {sa} vs {sm} m/s"),
+            });
         }
+        same_shape("ramp", a, m)?;
+        let shift = |t: &Trace, x: &dyn Fn(usize) -> f64| {
+            let n = t.len();
+            let start = t.com.iter().position(|c| *c != 0.0).unwrap_or(n);
+            let end = t.com.iter().position(|c| *c >= t.com[n - 1]).unwrap_or(n).max(start + 2);
+            let mean = |r: std::ops::Range<usize>| r.clone().map(x).sum::<f64>() / r.len().max(1) as f64;
+            mean((start + end) / 2..end) - mean(start / 2..start)
+        };
+        let lag = |t: &Trace| shift(t, &|i| t.com[i] - t.xj[i]);
+        let opening = |t: &Trace| shift(t, &|i| t.xs[i]);
+        let tag = format!("{}mmps", sa * 1e3);
+        push(format!("ramp_lag_{tag}"), (lag(a) / lag(m)).clamp(-RATIO_CAP, RATIO_CAP));
+        push(format!("ramp_xs_{tag}"), (opening(a) / opening(m)).clamp(-RATIO_CAP, RATIO_CAP));
     }
     Ok(Precursors { names, values, e_raw })
 }

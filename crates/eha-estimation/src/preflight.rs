@@ -15,14 +15,21 @@ pub struct PreflightTraces {
     pub ol_step: Trace,
     /// Open-loop current sines, with their frequency in Hz.
     pub ol_sines: Vec<(f64, Trace)>,
-    /// Slow closed-loop ramp, when the preflight has one.
-    pub ramp: Option<Trace>,
+    /// Closed-loop ramps, with their slope in m/s.
+    pub ramps: Vec<(f64, Trace)>,
 }
 
 fn sine_frequency(seq: &TestSequence) -> f64 {
     match seq.excitation {
         eha_model::Excitation::OlSine { frequency, .. } => frequency,
         _ => unreachable!("Preflight::validate checks the kind of each open-loop sine"),
+    }
+}
+
+fn ramp_slope(seq: &TestSequence) -> f64 {
+    match seq.excitation {
+        eha_model::Excitation::Ramp { slope, .. } => slope,
+        _ => unreachable!("Preflight::validate checks the kind of each ramp"),
     }
 }
 
@@ -62,7 +69,12 @@ pub fn run_unit(
             .enumerate()
             .map(|(i, s)| Ok((sine_frequency(s), check(2 + i as u64, s)?)))
             .collect::<Result<_, EstimationError>>()?,
-        ramp: preflight.ramp.as_ref().map(|r| check(50, r)).transpose()?,
+        ramps: preflight
+            .ramps
+            .iter()
+            .enumerate()
+            .map(|(i, r)| Ok((ramp_slope(r), check(50 + i as u64, r)?)))
+            .collect::<Result<_, EstimationError>>()?,
     })
 }
 
@@ -79,6 +91,6 @@ pub fn run_monitor(nominal: &Params, preflight: &Preflight) -> Result<PreflightT
             .iter()
             .map(|s| Ok((sine_frequency(s), check(s)?)))
             .collect::<Result<_, EstimationError>>()?,
-        ramp: preflight.ramp.as_ref().map(check).transpose()?,
+        ramps: preflight.ramps.iter().map(|r| Ok((ramp_slope(r), check(r)?))).collect::<Result<_, EstimationError>>()?,
     })
 }

@@ -295,9 +295,10 @@ pub struct Preflight {
     pub ol_step: TestSequence,
     /// Open-loop current sines at several frequencies (correlation function E(tau)).
     pub ol_sines: Vec<TestSequence>,
-    /// Optional slow closed-loop ramp (beyond the paper: the jack-friction signature of its Fig. 12).
+    /// Closed-loop ramps (beyond the paper: the jack-friction signature of its Fig. 12, and the near-null flow
+    /// gain); may be empty.
     #[serde(default)]
-    pub ramp: Option<TestSequence>,
+    pub ramps: Vec<TestSequence>,
 }
 
 /// The embedded `configs/preflight.toml`.
@@ -334,9 +335,9 @@ impl Preflight {
             s.validate()?;
             kind("ol_sines", matches!(s.excitation, Excitation::OlSine { .. }))?;
         }
-        if let Some(r) = &self.ramp {
+        for r in &self.ramps {
             r.validate()?;
-            kind("ramp", matches!(r.excitation, Excitation::Ramp { .. }))?;
+            kind("ramps", matches!(r.excitation, Excitation::Ramp { .. }))?;
         }
         Ok(())
     }

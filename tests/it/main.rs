@@ -2,4 +2,5 @@
 
 mod cli_identify;
 mod cli_sim;
+mod nodes;
 mod util;

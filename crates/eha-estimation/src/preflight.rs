@@ -91,6 +91,10 @@ pub fn run_monitor(nominal: &Params, preflight: &Preflight) -> Result<PreflightT
             .iter()
             .map(|s| Ok((sine_frequency(s), check(s)?)))
             .collect::<Result<_, EstimationError>>()?,
-        ramps: preflight.ramps.iter().map(|r| Ok((ramp_slope(r), check(r)?))).collect::<Result<_, EstimationError>>()?,
+        ramps: preflight
+            .ramps
+            .iter()
+            .map(|r| Ok((ramp_slope(r), check(r)?)))
+            .collect::<Result<_, EstimationError>>()?,
     })
 }

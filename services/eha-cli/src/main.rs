@@ -6,6 +6,7 @@ mod artifacts;
 mod evaluate;
 mod identify;
 mod maps_cmd;
+mod nodes_cmd;
 mod plot;
 mod sim;
 
@@ -30,6 +31,18 @@ enum Cmd {
     Identify(identify::IdentifyArgs),
     /// Identification campaign: accuracy, interval coverage, alarms and speed of both methods.
     Evaluate(evaluate::EvaluateArgs),
+    /// Run the plant-simulator node (a fleet of simulated actuators).
+    Plant(nodes_cmd::NodeArgs),
+    /// Run the monitor node (the monitoring model).
+    Monitor(nodes_cmd::NodeArgs),
+    /// Run the prognostics node (preflight checks, precursors, identification, health reports).
+    Prognostics(nodes_cmd::PrognosticsArgs),
+    /// Subscribe to every unit's health reports and print them.
+    Watch(nodes_cmd::WatchArgs),
+    /// Set fault levels or growth rates on a unit of a running plant node.
+    Inject(nodes_cmd::InjectArgs),
+    /// Run a preflight check on a unit now and print its health report.
+    Preflight(nodes_cmd::PreflightArgs),
 }
 
 fn main() -> ExitCode {
@@ -43,6 +56,12 @@ fn main() -> ExitCode {
         Cmd::Maps(args) => maps_cmd::run(args),
         Cmd::Identify(args) => identify::run(args),
         Cmd::Evaluate(args) => evaluate::run(args),
+        Cmd::Plant(args) => nodes_cmd::plant(args),
+        Cmd::Monitor(args) => nodes_cmd::monitor(args),
+        Cmd::Prognostics(args) => nodes_cmd::prognostics(args),
+        Cmd::Watch(args) => nodes_cmd::watch(args),
+        Cmd::Inject(args) => nodes_cmd::inject(args),
+        Cmd::Preflight(args) => nodes_cmd::preflight(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,117 @@
+//! Every key expression of the product. `<prefix>` is configurable (default `eha`); `<unit>` is a unit id.
+//!
+//! | key | payload | publisher / server | plane |
+//! |---|---|---|---|
+//! | `<prefix>/<unit>/telemetry/plant` | [`crate::TelemetryBatch`] (postcard) | plant node | data |
+//! | `<prefix>/<unit>/telemetry/monitor` | [`crate::TelemetryBatch`] (postcard) | monitor node | data |
+//! | `<prefix>/<unit>/check/request` | [`crate::CheckRequest`] (postcard) | prognostics node | control |
+//! | `<prefix>/<unit>/fault` | queryable: [`crate::FaultCommand`] in, [`crate::FaultState`] out (JSON) | plant node | operator |
+//! | `<prefix>/<unit>/health` | [`crate::HealthReport`] (JSON) | prognostics node | health |
+//! | `<prefix>/<unit>/preflight` | queryable: no payload in, [`crate::HealthReport`] out (JSON) | prognostics node | operator |
+//! | `<prefix>/alive/node/<name>` | liveliness token | each node | presence |
+//! | `<prefix>/alive/unit/<unit>` | liveliness token | plant node | presence |
+
+use crate::ProtoError;
+
+/// The default key prefix.
+pub const DEFAULT_PREFIX: &str = "eha";
+
+/// Checks a unit id or prefix chunk: non-empty, ASCII letters, digits, `_` and `-` only (no wildcard, no `/`).
+pub fn validate_id(field: &str, id: &str) -> Result<(), ProtoError> {
+    if id.is_empty() || !id.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
+        return Err(ProtoError::Invalid {
+            field: field.into(),
+            reason: format!("`{id}` must be non-empty ASCII letters, digits, `_` or `-`"),
+        });
+    }
+    Ok(())
+}
+
+/// Which side of the comparison a telemetry stream carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Source {
+    /// The actuator (plant simulator): the detailed model with its faults.
+    Plant,
+    /// The monitoring model.
+    Monitor,
+}
+
+impl Source {
+    fn chunk(self) -> &'static str {
+        match self {
+            Source::Plant => "plant",
+            Source::Monitor => "monitor",
+        }
+    }
+}
+
+/// `<prefix>/<unit>/telemetry/<plant|monitor>`.
+pub fn telemetry(prefix: &str, unit: &str, source: Source) -> String {
+    format!("{prefix}/{unit}/telemetry/{}", source.chunk())
+}
+
+/// `<prefix>/*/telemetry/<plant|monitor>`: every unit's stream.
+pub fn telemetry_all(prefix: &str, source: Source) -> String {
+    format!("{prefix}/*/telemetry/{}", source.chunk())
+}
+
+/// `<prefix>/<unit>/check/request`.
+pub fn check_request(prefix: &str, unit: &str) -> String {
+    format!("{prefix}/{unit}/check/request")
+}
+
+/// `<prefix>/*/check/request`.
+pub fn check_request_all(prefix: &str) -> String {
+    format!("{prefix}/*/check/request")
+}
+
+/// `<prefix>/<unit>/fault`.
+pub fn fault(prefix: &str, unit: &str) -> String {
+    format!("{prefix}/{unit}/fault")
+}
+
+/// `<prefix>/*/fault`.
+pub fn fault_all(prefix: &str) -> String {
+    format!("{prefix}/*/fault")
+}
+
+/// `<prefix>/<unit>/health`.
+pub fn health(prefix: &str, unit: &str) -> String {
+    format!("{prefix}/{unit}/health")
+}
+
+/// `<prefix>/*/health`.
+pub fn health_all(prefix: &str) -> String {
+    format!("{prefix}/*/health")
+}
+
+/// `<prefix>/<unit>/preflight`.
+pub fn preflight(prefix: &str, unit: &str) -> String {
+    format!("{prefix}/{unit}/preflight")
+}
+
+/// `<prefix>/*/preflight`.
+pub fn preflight_all(prefix: &str) -> String {
+    format!("{prefix}/*/preflight")
+}
+
+/// `<prefix>/alive/node/<name>`.
+pub fn node_token(prefix: &str, name: &str) -> String {
+    format!("{prefix}/alive/node/{name}")
+}
+
+/// `<prefix>/alive/unit/<unit>`.
+pub fn unit_token(prefix: &str, unit: &str) -> String {
+    format!("{prefix}/alive/unit/{unit}")
+}
+
+/// The unit id of a per-unit key `<prefix>/<unit>/...`, validated.
+pub fn unit_of(prefix: &str, key: &str) -> Result<String, ProtoError> {
+    let rest = key.strip_prefix(prefix).and_then(|r| r.strip_prefix('/')).ok_or_else(|| ProtoError::Invalid {
+        field: "key".into(),
+        reason: format!("`{key}` is not under `{prefix}/`"),
+    })?;
+    let unit = rest.split('/').next().unwrap_or("");
+    validate_id("unit", unit)?;
+    Ok(unit.to_owned())
+}

@@ -1,0 +1,94 @@
+//! The wire protocol of the EHA health-monitoring nodes: message types, the one encode/decode pair, and every key
+//! expression. No other crate knows postcard, the JSON payload shapes or the key strings.
+//!
+//! - Data plane (postcard, [`encode`]/[`decode`]): [`TelemetryBatch`] on `<prefix>/<unit>/telemetry/plant` and
+//!   `.../telemetry/monitor`; control: [`CheckRequest`] on `<prefix>/<unit>/check/request`.
+//! - Operator plane (JSON, `application/json`): [`FaultCommand`] / [`FaultState`] on the `<prefix>/<unit>/fault`
+//!   queryable, [`HealthReport`] on `<prefix>/<unit>/health` and as the reply of `<prefix>/<unit>/preflight`.
+//!
+//! The byte layout of every postcard message is pinned by golden tests (`tests.rs`); changing it means bumping
+//! [`PROTOCOL_VERSION`].
+
+pub mod keys;
+mod messages;
+#[cfg(test)]
+mod tests;
+
+pub use messages::*;
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// Version stamped on every postcard message.
+///
+/// History: 1 — first version (telemetry batches of f32 samples, check requests).
+pub const PROTOCOL_VERSION: u16 = 1;
+
+/// Why a payload was rejected.
+#[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum ProtoError {
+    /// The bytes are not a valid encoding of the expected message.
+    #[error("malformed payload: {0}")]
+    Malformed(String),
+    /// Bytes left after the message: a desynchronised or incompatible peer.
+    #[error("trailing bytes after the message ({rest} of {total} unconsumed)")]
+    TrailingBytes {
+        /// Unconsumed bytes.
+        rest: usize,
+        /// Payload size.
+        total: usize,
+    },
+    /// A message of another protocol version.
+    #[error("protocol version {found}, this node speaks {expected}")]
+    Version {
+        /// Version in the message.
+        found: u16,
+        /// Our version.
+        expected: u16,
+    },
+    /// A JSON payload that does not parse or names an unknown field.
+    #[error("invalid JSON: {0}")]
+    Json(String),
+    /// A well-formed payload with an invalid value; names the field.
+    #[error("invalid `{field}`: {reason}")]
+    Invalid {
+        /// The offending field.
+        field: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// A postcard message that carries the protocol version.
+pub trait Versioned {
+    /// The version the message was encoded with.
+    fn version(&self) -> u16;
+}
+
+/// Encodes a postcard message.
+pub fn encode<T: Serialize + Versioned>(msg: &T) -> Vec<u8> {
+    postcard::to_allocvec(msg).expect("in-memory postcard encoding of plain data cannot fail")
+}
+
+/// Decodes a postcard message, rejecting trailing bytes and other protocol versions.
+pub fn decode<'a, T: Deserialize<'a> + Versioned>(bytes: &'a [u8]) -> Result<T, ProtoError> {
+    let (msg, rest): (T, &[u8]) = postcard::take_from_bytes(bytes).map_err(|e| ProtoError::Malformed(e.to_string()))?;
+    if !rest.is_empty() {
+        return Err(ProtoError::TrailingBytes { rest: rest.len(), total: bytes.len() });
+    }
+    if msg.version() != PROTOCOL_VERSION {
+        return Err(ProtoError::Version { found: msg.version(), expected: PROTOCOL_VERSION });
+    }
+    Ok(msg)
+}
+
+/// Parses a JSON payload of the operator plane.
+pub fn from_json<'a, T: Deserialize<'a>>(bytes: &'a [u8]) -> Result<T, ProtoError> {
+    serde_json::from_slice(bytes).map_err(|e| ProtoError::Json(e.to_string()))
+}
+
+/// Serialises a JSON payload of the operator plane.
+pub fn to_json<T: Serialize>(msg: &T) -> Vec<u8> {
+    serde_json::to_vec(msg).expect("JSON encoding of plain data cannot fail")
+}

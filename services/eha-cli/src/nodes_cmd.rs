@@ -1,0 +1,251 @@
+//! `eha plant|monitor|prognostics|watch|inject|preflight|demo`: the nodes and the operator tools on zenoh.
+
+use crate::artifacts::{self, ArtifactArgs};
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use eha_estimation::alerts::AlertThresholds;
+use eha_nodes::config::FleetConfig;
+use eha_nodes::{monitor, plant, prognostics, Counters};
+use eha_proto::{keys, HealthReport};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+/// Zenoh connection options, in the style of zenoh's own examples.
+#[derive(Debug, Clone, Args)]
+pub struct ZenohArgs {
+    /// Endpoints to listen on, e.g. `tcp/0.0.0.0:7447`.
+    #[arg(short = 'l', long = "listen", value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Endpoints to connect to, e.g. `tcp/127.0.0.1:7447`.
+    #[arg(short = 'e', long = "connect", value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Disable multicast scouting (use it in containers and CI, with explicit endpoints).
+    #[arg(long)]
+    pub no_multicast_scouting: bool,
+}
+
+impl ZenohArgs {
+    fn config(&self) -> Result<zenoh::Config> {
+        eha_nodes::zenoh_config(&self.listen, &self.connect, !self.no_multicast_scouting)
+    }
+}
+
+/// Arguments shared by the node commands.
+#[derive(Debug, Args)]
+pub struct NodeArgs {
+    /// Fleet configuration (format of configs/nodes/fleet.toml) instead of the built-in one.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
+
+fn fleet_config(path: &Option<PathBuf>) -> Result<FleetConfig> {
+    match path {
+        None => Ok(FleetConfig::default()),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading --config {}", p.display()))?;
+            FleetConfig::from_toml_str(&text).with_context(|| format!("--config {}", p.display()))
+        }
+    }
+}
+
+fn runtime() -> Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread().enable_all().build().context("starting the async runtime")
+}
+
+async fn ctrl_c() {
+    let _ = tokio::signal::ctrl_c().await;
+}
+
+/// `eha plant`.
+pub fn plant(args: NodeArgs) -> Result<()> {
+    let cfg = fleet_config(&args.config)?;
+    runtime()?.block_on(async {
+        let session = eha_nodes::open(args.zenoh.config()?).await?;
+        let fleet = plant::fleet(&cfg)?;
+        plant::run(session, cfg, fleet, Arc::new(Counters::default()), ctrl_c()).await
+    })
+}
+
+/// `eha monitor`.
+pub fn monitor(args: NodeArgs) -> Result<()> {
+    let cfg = fleet_config(&args.config)?;
+    runtime()?.block_on(async {
+        let session = eha_nodes::open(args.zenoh.config()?).await?;
+        monitor::run(session, cfg, Arc::new(Counters::default()), ctrl_c()).await
+    })
+}
+
+/// Arguments of `eha prognostics`.
+#[derive(Debug, Args)]
+pub struct PrognosticsArgs {
+    #[command(flatten)]
+    node: NodeArgs,
+    #[command(flatten)]
+    artifacts: ArtifactArgs,
+}
+
+/// `eha prognostics`.
+pub fn prognostics(args: PrognosticsArgs) -> Result<()> {
+    let cfg = fleet_config(&args.node.config)?;
+    let estimator = Arc::new(artifacts::estimator(&args.artifacts)?);
+    runtime()?.block_on(async {
+        let session = eha_nodes::open(args.node.zenoh.config()?).await?;
+        let deps = prognostics::Deps { estimator, thresholds: AlertThresholds::default() };
+        prognostics::run(session, cfg, deps, Arc::new(Counters::default()), ctrl_c()).await
+    })
+}
+
+/// Arguments of the operator tools.
+#[derive(Debug, Args)]
+pub struct ClientArgs {
+    /// Key prefix.
+    #[arg(long, default_value = keys::DEFAULT_PREFIX)]
+    prefix: String,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
+
+/// `eha watch`: subscribe to every unit's health and pretty-print it.
+#[derive(Debug, Args)]
+pub struct WatchArgs {
+    #[command(flatten)]
+    client: ClientArgs,
+    /// Stop after this many reports (default: until interrupted).
+    #[arg(long)]
+    count: Option<u64>,
+    /// Print the raw JSON instead of a line per report.
+    #[arg(long)]
+    json: bool,
+}
+
+/// One line of the health table.
+pub fn health_line(r: &HealthReport) -> String {
+    if !r.complete {
+        return format!(
+            "{:4} check {:>4} cycle {:>5}  INCOMPLETE: {}",
+            r.unit,
+            r.check,
+            r.cycle,
+            r.reason.as_deref().unwrap_or("")
+        );
+    }
+    let mut worst: Vec<(&String, &eha_proto::FaultEstimate)> = r.faults.iter().collect();
+    worst.sort_by(|a, b| b.1.level.total_cmp(&a.1.level));
+    let top: Vec<String> =
+        worst.iter().take(2).map(|(n, e)| format!("{n} {:.2} [{:.2},{:.2}]", e.level, e.low, e.high)).collect();
+    format!(
+        "{:4} check {:>4} cycle {:>5}  health {:.2}  {:8}  {}",
+        r.unit,
+        r.check,
+        r.cycle,
+        r.health_index,
+        r.alert,
+        top.join("; ")
+    )
+}
+
+/// `eha watch`.
+pub fn watch(args: WatchArgs) -> Result<()> {
+    runtime()?.block_on(async {
+        let session = eha_nodes::open(args.client.zenoh.config()?).await?;
+        let sub = session
+            .declare_subscriber(keys::health_all(&args.client.prefix))
+            .await
+            .map_err(|e| anyhow::anyhow!("subscribing: {e}"))?;
+        let mut n = 0;
+        while let Ok(sample) = sub.recv_async().await {
+            let bytes = sample.payload().to_bytes();
+            match eha_proto::from_json::<HealthReport>(&bytes) {
+                Ok(_) if args.json => println!("{}", String::from_utf8_lossy(&bytes)),
+                Ok(r) => println!("{}", health_line(&r)),
+                Err(e) => eprintln!("ignoring a malformed report on {}: {e}", sample.key_expr()),
+            }
+            n += 1;
+            if args.count.is_some_and(|c| n >= c) {
+                break;
+            }
+        }
+        Ok(())
+    })
+}
+
+/// `eha inject --unit U --fault NAME=LEVEL... [--growth NAME=RATE...]`.
+#[derive(Debug, Args)]
+pub struct InjectArgs {
+    /// Unit id.
+    #[arg(long)]
+    unit: String,
+    /// A fault level to set, `NAME=LEVEL`; repeatable.
+    #[arg(long = "fault", value_name = "NAME=LEVEL")]
+    faults: Vec<String>,
+    /// A growth rate to set, `NAME=RATE` (severity per flight cycle); repeatable.
+    #[arg(long = "growth", value_name = "NAME=RATE")]
+    growth: Vec<String>,
+    #[command(flatten)]
+    client: ClientArgs,
+}
+
+fn assignments(what: &str, items: &[String]) -> Result<std::collections::BTreeMap<String, f64>> {
+    let mut m = std::collections::BTreeMap::new();
+    for a in items {
+        let (n, v) = a.split_once('=').with_context(|| format!("--{what} `{a}` is not NAME=VALUE"))?;
+        let v: f64 = v.trim().parse().with_context(|| format!("--{what} `{a}`: `{v}` is not a number"))?;
+        m.insert(n.trim().to_owned(), v);
+    }
+    Ok(m)
+}
+
+async fn query_json(session: &zenoh::Session, key: &str, payload: Option<Vec<u8>>) -> Result<String> {
+    let mut get = session.get(key).timeout(Duration::from_secs(20));
+    if let Some(p) = payload {
+        get = get.payload(p);
+    }
+    let replies = get.await.map_err(|e| anyhow::anyhow!("query {key}: {e}"))?;
+    match replies.recv_async().await {
+        Ok(reply) => match reply.result() {
+            Ok(sample) => Ok(String::from_utf8_lossy(&sample.payload().to_bytes()).into_owned()),
+            Err(err) => bail!("{key}: {}", String::from_utf8_lossy(&err.payload().to_bytes())),
+        },
+        Err(_) => bail!("{key}: no reply (is the node running and reachable?)"),
+    }
+}
+
+/// `eha inject`.
+pub fn inject(args: InjectArgs) -> Result<()> {
+    keys::validate_id("--unit", &args.unit)?;
+    let cmd = eha_proto::FaultCommand {
+        set: assignments("fault", &args.faults)?,
+        growth: assignments("growth", &args.growth)?,
+    };
+    cmd.validate().context("invalid fault command")?;
+    runtime()?.block_on(async {
+        let session = eha_nodes::open(args.client.zenoh.config()?).await?;
+        let key = keys::fault(&args.client.prefix, &args.unit);
+        let payload = (!cmd.set.is_empty() || !cmd.growth.is_empty()).then(|| eha_proto::to_json(&cmd));
+        println!("{}", query_json(&session, &key, payload).await?);
+        Ok(())
+    })
+}
+
+/// `eha preflight --unit U`.
+#[derive(Debug, Args)]
+pub struct PreflightArgs {
+    /// Unit id.
+    #[arg(long)]
+    unit: String,
+    #[command(flatten)]
+    client: ClientArgs,
+}
+
+/// `eha preflight`.
+pub fn preflight(args: PreflightArgs) -> Result<()> {
+    keys::validate_id("--unit", &args.unit)?;
+    runtime()?.block_on(async {
+        let session = eha_nodes::open(args.client.zenoh.config()?).await?;
+        println!("{}", query_json(&session, &keys::preflight(&args.client.prefix, &args.unit), None).await?);
+        Ok(())
+    })
+}

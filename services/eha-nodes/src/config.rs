@@ -1,0 +1,130 @@
+//! Node configurations (TOML, `deny_unknown_fields`) and the built-in default fleet (`configs/nodes/fleet.toml`).
+
+use eha_model::{Fault, FaultLevels};
+use serde::Deserialize;
+use std::collections::BTreeMap;
+
+/// The embedded default fleet.
+pub const FLEET_TOML: &str = include_str!("../../../configs/nodes/fleet.toml");
+
+/// One unit of the fleet.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UnitConfig {
+    /// Unit id (`u1`, ...): ASCII letters, digits, `_`, `-`.
+    pub id: String,
+    /// Seed of the unit's manufacturing variability and sensor noise.
+    pub seed: u64,
+    /// Initial fault levels, in [0, 1].
+    #[serde(default)]
+    pub faults: BTreeMap<String, f64>,
+    /// Fault growth per flight cycle, in [0, 1].
+    #[serde(default)]
+    pub growth: BTreeMap<String, f64>,
+}
+
+/// The whole configuration of the three nodes (each reads the parts it needs).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FleetConfig {
+    /// Key prefix.
+    #[serde(default = "default_prefix")]
+    pub prefix: String,
+    /// Wall-clock seconds per flight cycle (accelerated: a cycle every second by default).
+    pub cycle_period_s: f64,
+    /// Samples per telemetry batch.
+    pub batch_samples: usize,
+    /// Seconds the prognostics node waits for a check's telemetry before reporting it incomplete.
+    pub check_timeout_s: f64,
+    /// The units.
+    pub units: Vec<UnitConfig>,
+}
+
+fn default_prefix() -> String {
+    eha_proto::keys::DEFAULT_PREFIX.into()
+}
+
+/// A configuration error, naming the field.
+#[derive(Debug, thiserror::Error)]
+#[error("invalid fleet configuration: {0}")]
+pub struct ConfigError(pub String);
+
+/// Levels from a name -> value map, validated.
+pub fn levels(field: &str, map: &BTreeMap<String, f64>) -> Result<FaultLevels, ConfigError> {
+    let mut l = FaultLevels::NONE;
+    for (name, v) in map {
+        let f: Fault = name.parse().map_err(|e| ConfigError(format!("{field}: {e}")))?;
+        l.set(f, *v).map_err(|e| ConfigError(format!("{field}: {e}")))?;
+    }
+    Ok(l)
+}
+
+impl FleetConfig {
+    /// Parses and validates a fleet file.
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let c: FleetConfig = toml::from_str(text).map_err(|e| ConfigError(e.to_string()))?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Checks every field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        eha_proto::keys::validate_id("prefix", &self.prefix).map_err(|e| ConfigError(e.to_string()))?;
+        if !(self.cycle_period_s > 0.0 && self.cycle_period_s.is_finite()) {
+            return Err(ConfigError(format!("cycle_period_s = {} must be > 0", self.cycle_period_s)));
+        }
+        if !(self.check_timeout_s > 0.0 && self.check_timeout_s.is_finite()) {
+            return Err(ConfigError(format!("check_timeout_s = {} must be > 0", self.check_timeout_s)));
+        }
+        if self.batch_samples == 0 {
+            return Err(ConfigError("batch_samples must be > 0".into()));
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        for u in &self.units {
+            eha_proto::keys::validate_id("units.id", &u.id).map_err(|e| ConfigError(e.to_string()))?;
+            if !seen.insert(&u.id) {
+                return Err(ConfigError(format!("units.id `{}` appears twice", u.id)));
+            }
+            levels(&format!("units.{}.faults", u.id), &u.faults)?;
+            levels(&format!("units.{}.growth", u.id), &u.growth)?;
+        }
+        Ok(())
+    }
+}
+
+impl Default for FleetConfig {
+    fn default() -> Self {
+        FleetConfig::from_toml_str(FLEET_TOML).expect("embedded configs/nodes/fleet.toml is valid")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_file_in_configs_nodes_loads() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/nodes");
+        let mut n = 0;
+        for e in std::fs::read_dir(dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.extension().and_then(|e| e.to_str()) == Some("toml") {
+                FleetConfig::from_toml_str(&std::fs::read_to_string(&p).unwrap())
+                    .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+                n += 1;
+            }
+        }
+        assert!(n >= 1);
+        assert!(FleetConfig::default().units.len() >= 4);
+    }
+
+    #[test]
+    fn bad_fleet_files_are_rejected_by_field() {
+        let bad = FLEET_TOML.replace("cycle_period_s = 1.0", "cycle_period_s = -1.0");
+        assert!(FleetConfig::from_toml_str(&bad).unwrap_err().to_string().contains("cycle_period_s"));
+        let bad = FLEET_TOML.replacen("growth = { filter_clogging", "growth = { filter_cloging", 1);
+        assert!(FleetConfig::from_toml_str(&bad).unwrap_err().to_string().contains("filter_cloging"));
+        let bad = format!("{FLEET_TOML}\nsurprise = 1\n");
+        assert!(FleetConfig::from_toml_str(&bad).unwrap_err().to_string().contains("surprise"));
+    }
+}

@@ -1,0 +1,221 @@
+//! The plant-simulator node: a fleet of actuators whose faults grow per flight cycle.
+//!
+//! Serves `<prefix>/*/fault` (fault commands, JSON), answers `<prefix>/*/check/request` by running the preflight on
+//! the unit's detailed model and publishing its LVDT spool and jack telemetry on `<prefix>/<unit>/telemetry/plant`
+//! in batches, and holds a liveliness token for itself and for each unit.
+
+use crate::config::{levels, FleetConfig};
+use crate::{telemetry, zerr, Counters};
+use anyhow::Context;
+use eha_estimation::preflight;
+use eha_model::{Fault, FaultLevels, Params, Preflight, Tolerances};
+use eha_proto::{keys, CheckRequest, FaultCommand, FaultState};
+use std::collections::BTreeMap;
+use std::future::Future;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use zenoh::bytes::Encoding;
+
+/// One simulated actuator.
+#[derive(Debug, Clone)]
+pub struct Unit {
+    /// Its parameters (nominal with its own variability).
+    pub params: Params,
+    /// Noise seed.
+    pub seed: u64,
+    /// Current fault levels.
+    pub faults: FaultLevels,
+    /// Growth per flight cycle.
+    pub growth: [f64; 6],
+    /// Flight cycles flown.
+    pub cycle: u64,
+}
+
+impl Unit {
+    fn state(&self, id: &str) -> FaultState {
+        let map = |v: &dyn Fn(Fault) -> f64| -> BTreeMap<String, f64> {
+            Fault::ALL.iter().map(|f| (f.as_str().to_owned(), v(*f))).collect()
+        };
+        FaultState {
+            unit: id.to_owned(),
+            cycle: self.cycle,
+            levels: map(&|f| self.faults.get(f)),
+            growth: map(&|f| self.growth[f.index()]),
+        }
+    }
+
+    /// One flight cycle: every fault grows by its rate, up to 1.
+    fn fly(&mut self) {
+        self.cycle += 1;
+        for f in Fault::ALL {
+            let v = (self.faults.get(f) + self.growth[f.index()]).min(1.0);
+            self.faults.set(f, v).expect("clamped into [0, 1]");
+        }
+    }
+
+    /// Applies a validated command atomically.
+    fn apply(&mut self, c: &FaultCommand) {
+        for (name, v) in &c.set {
+            let f: Fault = name.parse().expect("validated");
+            self.faults.set(f, *v).expect("validated");
+        }
+        for (name, v) in &c.growth {
+            let f: Fault = name.parse().expect("validated");
+            self.growth[f.index()] = *v;
+        }
+    }
+}
+
+/// The fleet's state, shared by the node's tasks.
+pub type Fleet = Arc<Mutex<BTreeMap<String, Unit>>>;
+
+/// Builds the fleet of `cfg`.
+pub fn fleet(cfg: &FleetConfig) -> anyhow::Result<Fleet> {
+    let nominal = Params::nominal();
+    let tol = Tolerances::default();
+    let mut units = BTreeMap::new();
+    for u in &cfg.units {
+        let faults = levels("faults", &u.faults)?;
+        let g = levels("growth", &u.growth)?.as_array();
+        units.insert(
+            u.id.clone(),
+            Unit { params: nominal.with_variability(&tol, u.seed), seed: u.seed, faults, growth: g, cycle: 0 },
+        );
+    }
+    Ok(Arc::new(Mutex::new(units)))
+}
+
+/// Runs the plant node until `shutdown` completes. `counters` counts rejected payloads.
+pub async fn run(
+    session: zenoh::Session,
+    cfg: FleetConfig,
+    fleet: Fleet,
+    counters: Arc<Counters>,
+    shutdown: impl Future<Output = ()>,
+) -> anyhow::Result<()> {
+    let prefix = cfg.prefix.clone();
+    let preflight_def = Arc::new(Preflight::default());
+    let _node_token = session.liveliness().declare_token(keys::node_token(&prefix, "plant")).await.map_err(zerr)?;
+    let mut unit_tokens = Vec::new();
+    let ids: Vec<String> = fleet.lock().unwrap().keys().cloned().collect();
+    for id in ids {
+        unit_tokens.push(session.liveliness().declare_token(keys::unit_token(&prefix, &id)).await.map_err(zerr)?);
+    }
+    let faults_q = session.declare_queryable(keys::fault_all(&prefix)).await.map_err(zerr)?;
+    let checks = session.declare_subscriber(keys::check_request_all(&prefix)).await.map_err(zerr)?;
+    let mut cycle = tokio::time::interval(Duration::from_secs_f64(cfg.cycle_period_s));
+    cycle.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    cycle.tick().await;
+    tokio::pin!(shutdown);
+    tracing::info!(%prefix, units = unit_tokens.len(), "plant node running");
+    loop {
+        tokio::select! {
+            _ = &mut shutdown => break,
+            _ = cycle.tick() => {
+                for u in fleet.lock().unwrap().values_mut() {
+                    u.fly();
+                }
+            }
+            q = faults_q.recv_async() => {
+                let Ok(query) = q else { break };
+                let (reply, ok) = handle_fault_query(&prefix, &fleet, query.key_expr().as_str(),
+                    query.payload().map(|p| p.to_bytes().into_owned()));
+                if ok { counters.ok() } else { counters.reject() }
+                let res = match reply {
+                    Ok(body) => query.reply(query.key_expr().clone(), body).encoding(Encoding::APPLICATION_JSON).await,
+                    Err(body) => query.reply_err(body).encoding(Encoding::APPLICATION_JSON).await,
+                };
+                if let Err(e) = res {
+                    tracing::warn!(error = %e, "fault reply failed");
+                }
+            }
+            s = checks.recv_async() => {
+                let Ok(sample) = s else { break };
+                let bytes = sample.payload().to_bytes();
+                let req: CheckRequest = match eha_proto::decode(&bytes) {
+                    Ok(r) => r,
+                    Err(e) => {
+                        counters.reject();
+                        tracing::warn!(key = %sample.key_expr(), error = %e, "rejected check request");
+                        continue;
+                    }
+                };
+                let unit = fleet.lock().unwrap().get(&req.unit).cloned();
+                let Some(unit) = unit else {
+                    counters.reject();
+                    tracing::warn!(unit = %req.unit, "check request for an unknown unit");
+                    continue;
+                };
+                counters.ok();
+                let session = session.clone();
+                let prefix = prefix.clone();
+                let def = preflight_def.clone();
+                let batch = cfg.batch_samples;
+                tokio::spawn(async move {
+                    if let Err(e) = run_check(session, &prefix, req, unit, def, batch).await {
+                        tracing::error!(error = %format!("{e:#}"), "check failed");
+                    }
+                });
+            }
+        }
+    }
+    drop(unit_tokens);
+    Ok(())
+}
+
+/// Simulates one preflight (on a blocking thread: it is CPU work) and publishes its telemetry.
+async fn run_check(
+    session: zenoh::Session,
+    prefix: &str,
+    req: CheckRequest,
+    unit: Unit,
+    def: Arc<Preflight>,
+    batch: usize,
+) -> anyhow::Result<()> {
+    let check = req.check;
+    let traces = tokio::task::spawn_blocking(move || {
+        preflight::run_unit(&unit.params, &unit.faults, unit.seed.wrapping_add(check), &def).map(|t| (t, unit.cycle))
+    })
+    .await
+    .context("preflight task")??;
+    let (traces, cycle) = traces;
+    // Block, not drop, under congestion: a check with a lost batch is wasted.
+    let publisher = session
+        .declare_publisher(keys::telemetry(prefix, &req.unit, keys::Source::Plant))
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .await
+        .map_err(zerr)?;
+    for b in telemetry::to_batches(&req.unit, check, cycle, &traces, batch) {
+        publisher.put(eha_proto::encode(&b)).await.map_err(zerr)?;
+    }
+    tracing::debug!(unit = %req.unit, check, "plant telemetry published");
+    Ok(())
+}
+
+/// The fault queryable's logic: a reply body (Ok = state, Err = error JSON) and whether the query was valid.
+pub fn handle_fault_query(
+    prefix: &str,
+    fleet: &Fleet,
+    key: &str,
+    payload: Option<Vec<u8>>,
+) -> (Result<Vec<u8>, Vec<u8>>, bool) {
+    let err = |msg: String| (Err(eha_proto::to_json(&serde_json::json!({ "error": msg }))), false);
+    let unit = match keys::unit_of(prefix, key) {
+        Ok(u) => u,
+        Err(e) => return err(e.to_string()),
+    };
+    let mut units = fleet.lock().unwrap();
+    let Some(u) = units.get_mut(&unit) else { return err(format!("unknown unit `{unit}`")) };
+    if let Some(bytes) = payload.filter(|b| !b.is_empty()) {
+        let cmd: FaultCommand = match eha_proto::from_json(&bytes) {
+            Ok(c) => c,
+            Err(e) => return err(e.to_string()),
+        };
+        if let Err(e) = cmd.validate() {
+            return err(e.to_string());
+        }
+        u.apply(&cmd);
+        tracing::info!(%unit, ?cmd, "fault command applied");
+    }
+    (Ok(eha_proto::to_json(&u.state(&unit))), true)
+}

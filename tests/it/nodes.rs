@@ -1,0 +1,168 @@
+//! The three nodes over real zenoh sessions (peer mode, loopback, multicast scouting off), in one process.
+
+use eha_estimation::alerts::AlertThresholds;
+use eha_estimation::estimator::{self, Estimator, Surrogate, TrainingSet};
+use eha_estimation::preflight;
+use eha_model::{Params, Preflight, Tolerances};
+use eha_nodes::config::{FleetConfig, UnitConfig};
+use eha_nodes::{monitor, plant, prognostics, Counters};
+use eha_proto::{keys, FaultState, HealthReport};
+use std::sync::{Arc, OnceLock};
+use std::time::Duration;
+
+/// Every await of these tests is bounded.
+macro_rules! ztimeout {
+    ($f:expr) => {
+        tokio::time::timeout(Duration::from_secs(60), $f).await.expect("timed out")
+    };
+}
+
+/// A small estimator shared by the tests (training the full one takes half a minute).
+fn small_estimator() -> Arc<Estimator> {
+    static EST: OnceLock<Arc<Estimator>> = OnceLock::new();
+    EST.get_or_init(|| {
+        let (nominal, tol, pf) = (Params::nominal(), Tolerances::default(), Preflight::default());
+        let expected = preflight::run_monitor(&nominal, &pf).unwrap();
+        let cases = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 400, 21, 0.4, &|| {}).unwrap();
+        let calib = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 60, 22, 0.4, &|| {}).unwrap();
+        let s = Surrogate::fit(&TrainingSet::from_cases(&cases), 3, "it".into()).unwrap();
+        Arc::new(Estimator::new(s).unwrap().calibrate(&calib).unwrap())
+    })
+    .clone()
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+fn fleet_cfg() -> FleetConfig {
+    FleetConfig {
+        prefix: format!("it{}", free_port()),
+        cycle_period_s: 3600.0,
+        batch_samples: 300,
+        check_timeout_s: 10.0,
+        units: vec![UnitConfig { id: "u1".into(), seed: 5, faults: Default::default(), growth: Default::default() }],
+    }
+}
+
+struct Nodes {
+    client: zenoh::Session,
+    cfg: FleetConfig,
+    plant_counters: Arc<Counters>,
+    prog_counters: Arc<Counters>,
+    monitor_counters: Arc<Counters>,
+    stop: tokio::sync::watch::Sender<bool>,
+    fleet: plant::Fleet,
+}
+
+async fn start(cfg: FleetConfig) -> Nodes {
+    let port = free_port();
+    let listen = vec![format!("tcp/127.0.0.1:{port}")];
+    let connect = listen.clone();
+    let plant_s = eha_nodes::open(eha_nodes::zenoh_config(&listen, &[], false).unwrap()).await.unwrap();
+    let mon_s = eha_nodes::open(eha_nodes::zenoh_config(&[], &connect, false).unwrap()).await.unwrap();
+    let prog_s = eha_nodes::open(eha_nodes::zenoh_config(&[], &connect, false).unwrap()).await.unwrap();
+    let client = eha_nodes::open(eha_nodes::zenoh_config(&[], &connect, false).unwrap()).await.unwrap();
+    let (stop, rx) = tokio::sync::watch::channel(false);
+    let until = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
+        let _ = rx.changed().await;
+    };
+    let fleet = plant::fleet(&cfg).unwrap();
+    let (pc, mc, gc) = (Arc::new(Counters::default()), Arc::new(Counters::default()), Arc::new(Counters::default()));
+    tokio::spawn(plant::run(plant_s, cfg.clone(), fleet.clone(), pc.clone(), until(rx.clone())));
+    tokio::spawn(monitor::run(mon_s, cfg.clone(), mc.clone(), until(rx.clone())));
+    let deps = prognostics::Deps { estimator: small_estimator(), thresholds: AlertThresholds::default() };
+    tokio::spawn(prognostics::run(prog_s, cfg.clone(), deps, gc.clone(), until(rx)));
+    // Let the sessions connect and the declarations propagate.
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    Nodes { client, cfg, plant_counters: pc, prog_counters: gc, monitor_counters: mc, stop, fleet }
+}
+
+async fn query(session: &zenoh::Session, key: &str, payload: Option<&str>) -> Result<String, String> {
+    let mut get = session.get(key).timeout(Duration::from_secs(30));
+    if let Some(p) = payload {
+        get = get.payload(p.to_owned());
+    }
+    let replies = get.await.unwrap();
+    let reply = replies.recv_async().await.map_err(|_| "no reply".to_owned())?;
+    match reply.result() {
+        Ok(s) => Ok(String::from_utf8_lossy(&s.payload().to_bytes()).into_owned()),
+        Err(e) => Err(String::from_utf8_lossy(&e.payload().to_bytes()).into_owned()),
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn inject_a_fault_run_a_preflight_read_the_estimate() {
+    let n = start(fleet_cfg()).await;
+    let p = &n.cfg.prefix;
+    // Current state, then a fault command.
+    let state: FaultState =
+        serde_json::from_str(&ztimeout!(query(&n.client, &keys::fault(p, "u1"), None)).unwrap()).unwrap();
+    assert_eq!(state.levels["torque_motor"], 0.0);
+    let reply = ztimeout!(query(
+        &n.client,
+        &keys::fault(p, "u1"),
+        Some(r#"{"set": {"torque_motor": 0.8}, "growth": {"filter_clogging": 0.01}}"#)
+    ));
+    let state: FaultState = serde_json::from_str(&reply.unwrap()).unwrap();
+    assert_eq!(state.levels["torque_motor"], 0.8);
+    assert_eq!(state.growth["filter_clogging"], 0.01);
+    assert_eq!(state.levels.len(), 6);
+
+    // A preflight on demand: the report is complete and finds the fault.
+    let health = n.client.declare_subscriber(keys::health(p, "u1")).await.unwrap();
+    let report: HealthReport =
+        serde_json::from_str(&ztimeout!(query(&n.client, &keys::preflight(p, "u1"), None)).unwrap()).unwrap();
+    assert!(report.complete, "{:?}", report.reason);
+    assert_eq!(report.faults.len(), 6);
+    let tm = report.faults["torque_motor"];
+    assert!(tm.level > 0.55 && tm.low <= 0.8 && 0.8 <= tm.high, "{tm:?}");
+    assert!(report.alert == "caution" || report.alert == "warning", "{}", report.alert);
+    assert!((0.0..=1.0).contains(&report.health_index));
+    assert!(report.rul.is_none() && report.rul_reason.is_some());
+    // The same report was published on the health key, as JSON.
+    let sample = ztimeout!(health.recv_async()).unwrap();
+    assert_eq!(sample.encoding(), &zenoh::bytes::Encoding::APPLICATION_JSON);
+    let published: HealthReport = serde_json::from_slice(&sample.payload().to_bytes()).unwrap();
+    assert_eq!(published.check, report.check);
+    assert_eq!(n.plant_counters.rejected(), 0);
+    let _ = n.stop.send(true);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn malformed_payloads_are_rejected_counted_and_change_nothing() {
+    let n = start(fleet_cfg()).await;
+    let p = &n.cfg.prefix;
+    let before = n.fleet.lock().unwrap().get("u1").unwrap().faults;
+    for bad in [r#"{"set": {"torque": 0.5}}"#, r#"{"set": {"torque_motor": 1.5}}"#, "not json", r#"{"sett": {}}"#] {
+        let r = ztimeout!(query(&n.client, &keys::fault(p, "u1"), Some(bad)));
+        let err = r.expect_err("an error reply");
+        assert!(err.contains("error"), "{err}");
+    }
+    assert!(ztimeout!(query(&n.client, &keys::fault(p, "nobody"), None)).unwrap_err().contains("nobody"));
+    assert_eq!(n.fleet.lock().unwrap().get("u1").unwrap().faults, before, "nothing applied");
+    // Garbage on every subscribed key.
+    for key in [
+        keys::check_request(p, "u1"),
+        keys::telemetry(p, "u1", keys::Source::Plant),
+        keys::telemetry(p, "u1", keys::Source::Monitor),
+    ] {
+        n.client.put(&key, vec![0xffu8, 0x00, 0x13]).await.unwrap();
+        n.client
+            .put(
+                &key,
+                eha_proto::encode(&eha_proto::CheckRequest::new("u1", 1)).into_iter().chain([0]).collect::<Vec<u8>>(),
+            )
+            .await
+            .unwrap();
+    }
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    assert!(n.plant_counters.rejected() >= 5 + 2, "plant rejected {}", n.plant_counters.rejected());
+    assert!(n.monitor_counters.rejected() >= 2, "monitor rejected {}", n.monitor_counters.rejected());
+    assert!(n.prog_counters.rejected() >= 4, "prognostics rejected {}", n.prog_counters.rejected());
+    // Still alive and serving.
+    let report: HealthReport =
+        serde_json::from_str(&ztimeout!(query(&n.client, &keys::preflight(p, "u1"), None)).unwrap()).unwrap();
+    assert!(report.complete);
+    let _ = n.stop.send(true);
+}

@@ -4,7 +4,7 @@
 //! |---|---|
 //! | `warning` | low >= `warning_low` (default 0.7): the fault is certainly near its maintenance limit |
 //! | `caution` | low >= `caution_low` (default 0.35): the fault is certainly well developed |
-//! | `advisory` | median >= `advisory_level` (default 0.3) and interval width <= `advisory_max_width` (0.6): the fault is more likely than not developing |
+//! | `advisory` | low >= `advisory_low` (default 0.15), or median >= `advisory_level` (default 0.3) with an interval no wider than `advisory_max_width` (0.6): the fault is developing |
 //! | `nominal` | otherwise |
 //!
 //! The caution and warning rules use the lower end of the interval, so that a fault the signals cannot resolve
@@ -47,8 +47,10 @@ impl Alert {
 pub struct AlertThresholds {
     /// Median at or above which a fault is `advisory`.
     pub advisory_level: f64,
-    /// Widest interval for which the advisory rule applies.
+    /// Widest interval for which the advisory rule on the median applies.
     pub advisory_max_width: f64,
+    /// Lower interval bound at or above which a fault is `advisory` whatever the interval's width.
+    pub advisory_low: f64,
     /// Lower interval bound at or above which a fault is `caution`.
     pub caution_low: f64,
     /// Lower interval bound at or above which a fault is `warning`.
@@ -57,7 +59,13 @@ pub struct AlertThresholds {
 
 impl Default for AlertThresholds {
     fn default() -> Self {
-        AlertThresholds { advisory_level: 0.3, advisory_max_width: 0.6, caution_low: 0.35, warning_low: 0.7 }
+        AlertThresholds {
+            advisory_level: 0.3,
+            advisory_max_width: 0.6,
+            advisory_low: 0.15,
+            caution_low: 0.35,
+            warning_low: 0.7,
+        }
     }
 }
 
@@ -68,7 +76,9 @@ impl AlertThresholds {
             Alert::Warning
         } else if e.low >= self.caution_low {
             Alert::Caution
-        } else if e.level >= self.advisory_level && e.high - e.low <= self.advisory_max_width {
+        } else if e.low >= self.advisory_low
+            || (e.level >= self.advisory_level && e.high - e.low <= self.advisory_max_width)
+        {
             Alert::Advisory
         } else {
             Alert::Nominal
@@ -93,6 +103,7 @@ mod tests {
         assert_eq!(t.classify(&e(0.4, 0.1, 0.6)), Alert::Advisory);
         assert_eq!(t.classify(&e(0.6, 0.3, 0.85)), Alert::Advisory, "not yet certain: no escalation beyond advisory");
         assert_eq!(t.classify(&e(0.6, 0.0, 1.0)), Alert::Nominal, "unresolved: the median means nothing");
+        assert_eq!(t.classify(&e(0.7, 0.3, 0.99)), Alert::Advisory, "wide but certainly above 0.15");
         assert_eq!(t.classify(&e(0.5, 0.4, 0.6)), Alert::Caution);
         assert_eq!(t.classify(&e(0.9, 0.8, 1.0)), Alert::Warning);
         assert_eq!(t.unit(&[e(0.0, 0.0, 0.1), e(0.5, 0.4, 0.6)]), Alert::Caution);

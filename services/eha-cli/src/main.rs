@@ -3,6 +3,7 @@
 //! Only argument parsing, logging set-up and output formatting live here; the physics is in `eha-model`.
 
 mod artifacts;
+mod demo;
 mod evaluate;
 mod identify;
 mod maps_cmd;
@@ -31,6 +32,8 @@ enum Cmd {
     Identify(identify::IdentifyArgs),
     /// Identification campaign: accuracy, interval coverage, alarms and speed of both methods.
     Evaluate(evaluate::EvaluateArgs),
+    /// The three nodes in one process on the built-in fleet: flight cycles, health table, report folder.
+    Demo(demo::DemoArgs),
     /// Run the plant-simulator node (a fleet of simulated actuators).
     Plant(nodes_cmd::NodeArgs),
     /// Run the monitor node (the monitoring model).
@@ -47,7 +50,9 @@ enum Cmd {
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn,zenoh=error".into()),
+        )
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
@@ -56,6 +61,7 @@ fn main() -> ExitCode {
         Cmd::Maps(args) => maps_cmd::run(args),
         Cmd::Identify(args) => identify::run(args),
         Cmd::Evaluate(args) => evaluate::run(args),
+        Cmd::Demo(args) => demo::run(args),
         Cmd::Plant(args) => nodes_cmd::plant(args),
         Cmd::Monitor(args) => nodes_cmd::monitor(args),
         Cmd::Prognostics(args) => nodes_cmd::prognostics(args),

@@ -317,6 +317,47 @@ fn draw_sensitivity_legend(area: &DrawingArea<SVGBackend<'_>, Shift>, names: &[S
     Ok(())
 }
 
+/// One fault's trajectory over a unit's health reports: (cycle, estimate, low, high, truth).
+pub type FaultHistory = Vec<(f64, f64, f64, f64, f64)>;
+
+/// A unit's health history: six panels (one per fault), the estimate with its interval band and the true level.
+pub fn unit_history_svg(unit: &str, faults: &[(String, FaultHistory)], path: &Path) -> Result<()> {
+    draw_unit_history(unit, faults, path).with_context(|| format!("drawing {}", path.display()))
+}
+
+fn draw_unit_history(unit: &str, faults: &[(String, FaultHistory)], path: &Path) -> Result<()> {
+    let root = SVGBackend::new(path, (1500, 800)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (title, body) = root.split_vertically(40);
+    title.titled(&format!("unit {unit}: fault estimates (95 % interval) and true levels"), ("sans-serif", 22))?;
+    let panels = body.split_evenly((2, 3));
+    let x_hi = faults.iter().flat_map(|(_, h)| h.iter().map(|p| p.0)).fold(1.0, f64::max);
+    for ((name, h), panel) in faults.iter().zip(&panels) {
+        let mut chart = ChartBuilder::on(panel)
+            .caption(name, ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(45)
+            .build_cartesian_2d(0.0..x_hi, 0.0..1.0)?;
+        chart.configure_mesh().x_desc("flight cycle").y_desc("severity").draw()?;
+        let band: Vec<(f64, f64)> = h.iter().map(|p| (p.0, p.3)).chain(h.iter().rev().map(|p| (p.0, p.2))).collect();
+        if band.len() >= 3 {
+            chart.draw_series(std::iter::once(Polygon::new(band, PALETTE[0].mix(0.2).filled())))?;
+        }
+        chart
+            .draw_series(LineSeries::new(h.iter().map(|p| (p.0, p.1)), PALETTE[0].stroke_width(2)))?
+            .label("estimate")
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], PALETTE[0].stroke_width(2)));
+        chart
+            .draw_series(DashedLineSeries::new(h.iter().map(|p| (p.0, p.4)), 6, 4, PALETTE[3].stroke_width(2)))?
+            .label("true level")
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], PALETTE[3].stroke_width(2)));
+        chart.configure_series_labels().position(SeriesLabelPosition::UpperLeft).border_style(BLACK).draw()?;
+    }
+    root.present()?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,0 +1,179 @@
+//! `eha demo`: the three nodes in one process (each its own zenoh session, peer mode over loopback, multicast
+//! scouting off) on the built-in fleet; runs flight cycles with a progress display, prints a health table and
+//! writes a report folder. With `--serve` the nodes keep running until interrupted, for outside clients.
+
+use crate::artifacts::{self, ArtifactArgs};
+use crate::nodes_cmd::health_line;
+use crate::plot;
+use anyhow::{Context, Result};
+use clap::Args;
+use eha_estimation::alerts::AlertThresholds;
+use eha_model::Fault;
+use eha_nodes::config::{levels, FleetConfig};
+use eha_nodes::{monitor, plant, prognostics, Counters};
+use eha_proto::{keys, HealthReport};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+/// Arguments of `eha demo`.
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Health reports to collect per unit before the summary.
+    #[arg(long, default_value_t = 40)]
+    cycles: u64,
+    /// Wall-clock seconds per flight cycle.
+    #[arg(long, default_value_t = 0.5)]
+    cycle_period: f64,
+    /// Endpoint the plant node listens on (default: a free loopback port); give one to let outside clients in.
+    #[arg(short = 'l', long = "listen", value_name = "ENDPOINT")]
+    listen: Option<String>,
+    /// Keep the nodes running after the scripted cycles, until interrupted.
+    #[arg(long)]
+    serve: bool,
+    /// Report folder.
+    #[arg(long, default_value = "reports/demo")]
+    out: PathBuf,
+    /// Fleet configuration instead of the built-in one.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    #[command(flatten)]
+    artifacts: ArtifactArgs,
+}
+
+/// Runs `eha demo`.
+pub fn run(args: DemoArgs) -> Result<()> {
+    anyhow::ensure!(args.cycles >= 1, "--cycles must be at least 1");
+    anyhow::ensure!(args.cycle_period > 0.0 && args.cycle_period.is_finite(), "--cycle-period must be > 0");
+    let mut cfg = match &args.config {
+        None => FleetConfig::default(),
+        Some(p) => FleetConfig::from_toml_str(
+            &std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+        )?,
+    };
+    cfg.cycle_period_s = args.cycle_period;
+    eprintln!("preparing the estimator (trained once, then cached in {})", args.artifacts.cache_dir.display());
+    let estimator = Arc::new(artifacts::estimator(&args.artifacts)?);
+    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    rt.block_on(demo(args, cfg, estimator))
+}
+
+async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::estimator::Estimator>) -> Result<()> {
+    let endpoint = match &args.listen {
+        Some(e) => e.clone(),
+        None => format!("tcp/127.0.0.1:{}", std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port()),
+    };
+    let connect = vec![endpoint.clone()];
+    let plant_s = eha_nodes::open(eha_nodes::zenoh_config(&connect, &[], false)?).await?;
+    let mon_s = eha_nodes::open(eha_nodes::zenoh_config(&[], &connect, false)?).await?;
+    let prog_s = eha_nodes::open(eha_nodes::zenoh_config(&[], &connect, false)?).await?;
+    let client = eha_nodes::open(eha_nodes::zenoh_config(&[], &connect, false)?).await?;
+    let (stop, rx) = tokio::sync::watch::channel(false);
+    let until = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
+        let _ = rx.changed().await;
+    };
+    let health = client.declare_subscriber(keys::health_all(&cfg.prefix)).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    let fleet = plant::fleet(&cfg)?;
+    let plant_t =
+        tokio::spawn(plant::run(plant_s, cfg.clone(), fleet, Arc::new(Counters::default()), until(rx.clone())));
+    let mon_t = tokio::spawn(monitor::run(mon_s, cfg.clone(), Arc::new(Counters::default()), until(rx.clone())));
+    let deps = prognostics::Deps { estimator, thresholds: AlertThresholds::default() };
+    let prog_t = tokio::spawn(prognostics::run(prog_s, cfg.clone(), deps, Arc::new(Counters::default()), until(rx)));
+    eprintln!("nodes up on {endpoint} (prefix `{}`), {} units", cfg.prefix, cfg.units.len());
+
+    let total = args.cycles * cfg.units.len() as u64;
+    let pb = indicatif::ProgressBar::new(total);
+    pb.set_style(
+        indicatif::ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} health reports ({elapsed})")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    pb.set_message("flying");
+    let mut reports: BTreeMap<String, Vec<HealthReport>> = BTreeMap::new();
+    let deadline =
+        tokio::time::Instant::now() + Duration::from_secs_f64(args.cycles as f64 * cfg.cycle_period_s * 4.0 + 60.0);
+    while reports.values().map(|v| v.len().min(args.cycles as usize)).sum::<usize>() < total as usize {
+        let Ok(Ok(sample)) = tokio::time::timeout_at(deadline, health.recv_async()).await else {
+            pb.println("stopped waiting: not every unit reported in time");
+            break;
+        };
+        if let Ok(r) = eha_proto::from_json::<HealthReport>(&sample.payload().to_bytes()) {
+            let v = reports.entry(r.unit.clone()).or_default();
+            if v.len() < args.cycles as usize {
+                pb.inc(1);
+            }
+            v.push(r);
+        }
+    }
+    pb.finish_and_clear();
+
+    // Summary table and report folder.
+    println!(
+        "{:4} {:>6} {:>6} {:>8}  estimates of the faults that are present (true level)",
+        "unit", "checks", "health", "alert"
+    );
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let mut jsonl = std::fs::File::create(args.out.join("health.jsonl"))?;
+    for u in &cfg.units {
+        let Some(rs) = reports.get(&u.id) else {
+            println!("{:4} no report", u.id);
+            continue;
+        };
+        for r in rs {
+            writeln!(jsonl, "{}", serde_json::to_string(r)?)?;
+        }
+        let f0 = levels("faults", &u.faults)?;
+        let g = levels("growth", &u.growth)?;
+        let truth = |f: Fault, cycle: u64| (f0.get(f) + g.get(f) * cycle as f64).min(1.0);
+        let last = rs.iter().rev().find(|r| r.complete);
+        if let Some(r) = last {
+            let present: Vec<String> = Fault::ALL
+                .iter()
+                .filter(|f| truth(**f, r.cycle) > 0.0)
+                .map(|f| {
+                    let e = r.faults[f.as_str()];
+                    format!(
+                        "{} {:.2} [{:.2},{:.2}] (true {:.2})",
+                        f.as_str(),
+                        e.level,
+                        e.low,
+                        e.high,
+                        truth(*f, r.cycle)
+                    )
+                })
+                .collect();
+            println!("{:4} {:>6} {:>6.2} {:>8}  {}", u.id, rs.len(), r.health_index, r.alert, present.join("; "));
+        }
+        let hist: Vec<(String, plot::FaultHistory)> = Fault::ALL
+            .iter()
+            .map(|f| {
+                let h = rs
+                    .iter()
+                    .filter(|r| r.complete)
+                    .map(|r| {
+                        let e = r.faults[f.as_str()];
+                        (r.cycle as f64, e.level, e.low, e.high, truth(*f, r.cycle))
+                    })
+                    .collect();
+                (f.as_str().to_owned(), h)
+            })
+            .collect();
+        plot::unit_history_svg(&u.id, &hist, &args.out.join(format!("unit_{}.svg", u.id)))?;
+    }
+    println!("report: {} (health.jsonl, unit_<id>.svg)", args.out.display());
+    if let Some(last) = reports.values().flatten().last() {
+        println!("last report: {}", health_line(last));
+    }
+
+    if args.serve {
+        println!("serving on {endpoint} until Ctrl-C: try `eha watch -e {endpoint} --no-multicast-scouting`");
+        let _ = tokio::signal::ctrl_c().await;
+    }
+    let _ = stop.send(true);
+    for t in [plant_t, mon_t, prog_t] {
+        let _ = tokio::time::timeout(Duration::from_secs(5), t).await;
+    }
+    Ok(())
+}

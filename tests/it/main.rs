@@ -3,4 +3,5 @@
 mod cli_identify;
 mod cli_sim;
 mod nodes;
+mod processes;
 mod util;

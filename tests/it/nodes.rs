@@ -166,3 +166,74 @@ async fn malformed_payloads_are_rejected_counted_and_change_nothing() {
     assert!(report.complete);
     let _ = n.stop.send(true);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_plant_restarted_mid_check_gives_an_incomplete_check_then_a_complete_one() {
+    // Hub topology: every node connects to one listening session, so the plant can go and come back.
+    let port = free_port();
+    let hub_ep = vec![format!("tcp/127.0.0.1:{port}")];
+    let _hub = eha_nodes::open(eha_nodes::zenoh_config(&hub_ep, &[], false).unwrap()).await.unwrap();
+    let connect = |_: ()| eha_nodes::zenoh_config(&[], &hub_ep, false).unwrap();
+    let mut cfg = fleet_cfg();
+    cfg.batch_samples = 5; // ~1700 batches per check: the check takes long enough to be interrupted.
+    cfg.check_timeout_s = 3.0;
+    let p = cfg.prefix.clone();
+    let (stop, rx) = tokio::sync::watch::channel(false);
+    let until = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
+        let _ = rx.changed().await;
+    };
+    let client = eha_nodes::open(connect(())).await.unwrap();
+    let mon_s = eha_nodes::open(connect(())).await.unwrap();
+    let prog_s = eha_nodes::open(connect(())).await.unwrap();
+    tokio::spawn(monitor::run(mon_s, cfg.clone(), Arc::new(Counters::default()), until(rx.clone())));
+    let deps = prognostics::Deps { estimator: small_estimator(), thresholds: AlertThresholds::default() };
+    tokio::spawn(prognostics::run(prog_s, cfg.clone(), deps, Arc::new(Counters::default()), until(rx.clone())));
+    let health = client.declare_subscriber(keys::health(&p, "u1")).await.unwrap();
+    let plant_tm = client.declare_subscriber(keys::telemetry(&p, "u1", keys::Source::Plant)).await.unwrap();
+
+    // First plant: killed as soon as its first telemetry batch of the first check is seen.
+    let plant_s = eha_nodes::open(connect(())).await.unwrap();
+    let (kill, kill_rx) = tokio::sync::oneshot::channel::<()>();
+    let plant1 = tokio::spawn(plant::run(
+        plant_s.clone(),
+        cfg.clone(),
+        plant::fleet(&cfg).unwrap(),
+        Arc::new(Counters::default()),
+        async move {
+            let _ = kill_rx.await;
+        },
+    ));
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let asked = {
+        let (client, key) = (client.clone(), keys::preflight(&p, "u1"));
+        tokio::spawn(async move { query(&client, &key, None).await })
+    };
+    ztimeout!(plant_tm.recv_async()).unwrap();
+    let _ = kill.send(());
+    let _ = ztimeout!(plant1);
+    plant_s.close().await.unwrap();
+    let first: HealthReport =
+        serde_json::from_slice(&ztimeout!(health.recv_async()).unwrap().payload().to_bytes()).unwrap();
+    assert!(!first.complete, "the interrupted check is reported incomplete");
+    assert!(first.reason.as_deref().unwrap_or("").contains("plant"), "{:?}", first.reason);
+    assert!(first.faults.is_empty());
+    let answered: HealthReport = serde_json::from_str(&ztimeout!(asked).unwrap().unwrap()).unwrap();
+    assert_eq!(answered.check, first.check, "the on-demand query is answered with the incomplete report");
+
+    // A new plant: the next check is complete.
+    cfg.batch_samples = 300;
+    let plant_s = eha_nodes::open(connect(())).await.unwrap();
+    tokio::spawn(plant::run(
+        plant_s,
+        cfg.clone(),
+        plant::fleet(&cfg).unwrap(),
+        Arc::new(Counters::default()),
+        until(rx),
+    ));
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let next: HealthReport =
+        serde_json::from_str(&ztimeout!(query(&client, &keys::preflight(&p, "u1"), None)).unwrap()).unwrap();
+    assert!(next.complete, "{:?}", next.reason);
+    assert!(next.check > first.check);
+    let _ = stop.send(true);
+}

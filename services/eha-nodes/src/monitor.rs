@@ -23,7 +23,11 @@ pub async fn run(
     let expected = Arc::new(
         tokio::task::spawn_blocking(|| preflight::run_monitor(&Params::nominal(), &Preflight::default())).await??,
     );
-    let checks = session.declare_subscriber(keys::check_request_all(&prefix)).await.map_err(zerr)?;
+    let checks = session
+        .declare_subscriber(keys::check_request_all(&prefix))
+        .with(zenoh::handlers::FifoChannel::new(4096))
+        .await
+        .map_err(zerr)?;
     tokio::pin!(shutdown);
     tracing::info!(%prefix, "monitor node running");
     loop {

@@ -102,7 +102,11 @@ pub async fn run(
         unit_tokens.push(session.liveliness().declare_token(keys::unit_token(&prefix, &id)).await.map_err(zerr)?);
     }
     let faults_q = session.declare_queryable(keys::fault_all(&prefix)).await.map_err(zerr)?;
-    let checks = session.declare_subscriber(keys::check_request_all(&prefix)).await.map_err(zerr)?;
+    let checks = session
+        .declare_subscriber(keys::check_request_all(&prefix))
+        .with(zenoh::handlers::FifoChannel::new(4096))
+        .await
+        .map_err(zerr)?;
     let mut cycle = tokio::time::interval(Duration::from_secs_f64(cfg.cycle_period_s));
     cycle.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     cycle.tick().await;

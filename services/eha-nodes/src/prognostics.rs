@@ -48,6 +48,9 @@ struct State {
 
 type Shared = Arc<Mutex<State>>;
 
+/// Telemetry batches the node can hold unprocessed per stream.
+const TELEMETRY_QUEUE: usize = 1 << 16;
+
 fn now_rfc3339() -> String {
     humantime::format_rfc3339_millis(std::time::SystemTime::now()).to_string()
 }
@@ -66,9 +69,17 @@ pub async fn run(
     let _token = session.liveliness().declare_token(keys::node_token(&prefix, "prognostics")).await.map_err(zerr)?;
     let alive =
         session.liveliness().declare_subscriber(keys::unit_token(&prefix, "*")).history(true).await.map_err(zerr)?;
-    let plant = session.declare_subscriber(keys::telemetry_all(&prefix, keys::Source::Plant)).await.map_err(zerr)?;
-    let monitor =
-        session.declare_subscriber(keys::telemetry_all(&prefix, keys::Source::Monitor)).await.map_err(zerr)?;
+    // Deep queues: a fleet checking at once sends thousands of batches; zenoh's reception must never wait on us.
+    let plant = session
+        .declare_subscriber(keys::telemetry_all(&prefix, keys::Source::Plant))
+        .with(zenoh::handlers::FifoChannel::new(TELEMETRY_QUEUE))
+        .await
+        .map_err(zerr)?;
+    let monitor = session
+        .declare_subscriber(keys::telemetry_all(&prefix, keys::Source::Monitor))
+        .with(zenoh::handlers::FifoChannel::new(TELEMETRY_QUEUE))
+        .await
+        .map_err(zerr)?;
     let preflight_q = session.declare_queryable(keys::preflight_all(&prefix)).await.map_err(zerr)?;
     let mut cycle = tokio::time::interval(Duration::from_secs_f64(cfg.cycle_period_s));
     cycle.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -229,13 +240,19 @@ async fn on_batch(
         }
     };
     if let Some(((unit, check), p)) = ready {
+        // Assessed and published off the event loop, which keeps draining the telemetry queues meanwhile.
         let def = def.clone();
         let deps = deps.clone();
         let st = state.clone();
-        let report = tokio::task::spawn_blocking(move || assess(&st, &def, &deps, &unit, check, &p.plant, &p.monitor))
-            .await
-            .expect("assessment task");
-        publish(session, prefix, report, p.waiters).await;
+        let session = session.clone();
+        let prefix = prefix.to_owned();
+        tokio::spawn(async move {
+            let report =
+                tokio::task::spawn_blocking(move || assess(&st, &def, &deps, &unit, check, &p.plant, &p.monitor))
+                    .await
+                    .expect("assessment task");
+            publish(&session, &prefix, report, p.waiters).await;
+        });
     }
 }
 

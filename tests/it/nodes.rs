@@ -40,6 +40,7 @@ fn fleet_cfg() -> FleetConfig {
         prefix: format!("it{}", free_port()),
         cycle_period_s: 3600.0,
         batch_samples: 300,
+        time_scale: 0.0,
         check_timeout_s: 10.0,
         units: vec![UnitConfig { id: "u1".into(), seed: 5, faults: Default::default(), growth: Default::default() }],
     }
@@ -236,4 +237,24 @@ async fn a_plant_restarted_mid_check_gives_an_incomplete_check_then_a_complete_o
     assert!(next.complete, "{:?}", next.reason);
     assert!(next.check > first.check);
     let _ = stop.send(true);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn real_time_pacing_streams_a_check_at_the_simulated_rate() {
+    let mut cfg = fleet_cfg();
+    cfg.time_scale = 4.0; // 4 simulated seconds per wall second
+    let n = start(cfg).await;
+    let p = n.cfg.prefix.clone();
+    let t0 = std::time::Instant::now();
+    let report: HealthReport =
+        serde_json::from_str(&ztimeout!(query(&n.client, &keys::preflight(&p, "u1"), None)).unwrap()).unwrap();
+    let wall = t0.elapsed().as_secs_f64();
+    assert!(report.complete, "{:?}", report.reason);
+    // The preflight holds 5.45 s of tests: at 4x it cannot stream in less than ~1.36 s.
+    let simulated: f64 = {
+        let d = Preflight::default();
+        d.step.duration + d.ol_step.duration + d.ol_sines.iter().chain(&d.ramps).map(|s| s.duration).sum::<f64>()
+    };
+    assert!(wall >= 0.9 * simulated / 4.0, "paced: {wall:.2} s for {simulated:.2} simulated s");
+    let _ = n.stop.send(true);
 }

@@ -18,6 +18,9 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
+/// The precursors the demo report draws per unit (the paper's three families and the ramp).
+const DEMO_PRECURSORS: [&str; 5] = ["fft_xs_distance", "c_xs", "e_ratio_5hz", "rho_xs_5hz", "ramp_xs_0.2mmps"];
+
 /// Arguments of `eha demo`.
 #[derive(Debug, Args)]
 pub struct DemoArgs {
@@ -161,8 +164,34 @@ async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::e
             })
             .collect();
         plot::unit_history_svg(&u.id, &hist, &args.out.join(format!("unit_{}.svg", u.id)))?;
+        // Precursors and the unit's alert over the cycles.
+        let complete: Vec<&HealthReport> = rs.iter().filter(|r| r.complete).collect();
+        let mut panels: Vec<(String, Vec<(f64, f64)>)> = DEMO_PRECURSORS
+            .iter()
+            .map(|name| {
+                let pts =
+                    complete.iter().filter_map(|r| r.precursors.get(*name).map(|v| (r.cycle as f64, *v))).collect();
+                ((*name).to_owned(), pts)
+            })
+            .collect();
+        let alert_code = |a: &str| match a {
+            "advisory" => 1.0,
+            "caution" => 2.0,
+            "warning" => 3.0,
+            _ => 0.0,
+        };
+        panels.push((
+            "unit alert (0 nominal, 1 advisory, 2 caution, 3 warning)".into(),
+            complete.iter().map(|r| (r.cycle as f64, alert_code(&r.alert))).collect(),
+        ));
+        plot::panels_svg(
+            &format!("unit {}: precursors and alert", u.id),
+            "flight cycle",
+            &panels,
+            &args.out.join(format!("unit_{}_precursors.svg", u.id)),
+        )?;
     }
-    println!("report: {} (health.jsonl, unit_<id>.svg)", args.out.display());
+    println!("report: {} (health.jsonl, unit_<id>.svg, unit_<id>_precursors.svg)", args.out.display());
     if let Some(last) = reports.values().flatten().last() {
         println!("last report: {}", health_line(last));
     }

@@ -358,6 +358,35 @@ fn draw_unit_history(unit: &str, faults: &[(String, FaultHistory)], path: &Path)
     Ok(())
 }
 
+/// Small multiples: one panel per named series of (x, y) points, 2 rows x 3 columns.
+pub fn panels_svg(title: &str, x_desc: &str, panels: &[(String, Vec<(f64, f64)>)], path: &Path) -> Result<()> {
+    draw_panels(title, x_desc, panels, path).with_context(|| format!("drawing {}", path.display()))
+}
+
+fn draw_panels(title: &str, x_desc: &str, panels: &[(String, Vec<(f64, f64)>)], path: &Path) -> Result<()> {
+    let root = SVGBackend::new(path, (1500, 800)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (head, body) = root.split_vertically(40);
+    head.titled(title, ("sans-serif", 22))?;
+    let areas = body.split_evenly((2, 3));
+    for (i, ((name, pts), area)) in panels.iter().zip(&areas).enumerate() {
+        let (x_lo, x_hi) = padded_range(pts.iter().map(|p| p.0), 0.5);
+        let (y_lo, y_hi) = padded_range(pts.iter().map(|p| p.1), 1e-9);
+        let mut chart = ChartBuilder::on(area)
+            .caption(name, ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(70)
+            .build_cartesian_2d(x_lo..x_hi, y_lo..y_hi)?;
+        chart.configure_mesh().x_desc(x_desc).draw()?;
+        let color = PALETTE[i % PALETTE.len()];
+        chart.draw_series(LineSeries::new(pts.iter().copied(), color.stroke_width(2)))?;
+        chart.draw_series(pts.iter().map(|p| Circle::new(*p, 2, color.filled())))?;
+    }
+    root.present()?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

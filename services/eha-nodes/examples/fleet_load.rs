@@ -51,6 +51,7 @@ async fn main() {
         prefix: "load".into(),
         cycle_period_s: 3600.0,
         batch_samples: 400,
+        time_scale: 0.0,
         check_timeout_s: 120.0,
         units: (0..units)
             .map(|i| UnitConfig {

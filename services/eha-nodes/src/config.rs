@@ -34,6 +34,11 @@ pub struct FleetConfig {
     pub cycle_period_s: f64,
     /// Samples per telemetry batch.
     pub batch_samples: usize,
+    /// Pacing of the plant's telemetry: 0 publishes a check as fast as it is simulated (accelerated); a positive
+    /// value publishes each batch when its last sample is due at that many simulated seconds per wall second
+    /// (1 = real time).
+    #[serde(default)]
+    pub time_scale: f64,
     /// Seconds the prognostics node waits for a check's telemetry before reporting it incomplete.
     pub check_timeout_s: f64,
     /// The units.
@@ -75,6 +80,9 @@ impl FleetConfig {
         }
         if !(self.check_timeout_s > 0.0 && self.check_timeout_s.is_finite()) {
             return Err(ConfigError(format!("check_timeout_s = {} must be > 0", self.check_timeout_s)));
+        }
+        if !(self.time_scale >= 0.0 && self.time_scale.is_finite()) {
+            return Err(ConfigError(format!("time_scale = {} must be >= 0", self.time_scale)));
         }
         if self.batch_samples == 0 {
             return Err(ConfigError("batch_samples must be > 0".into()));

@@ -154,9 +154,9 @@ pub async fn run(
                 let session = session.clone();
                 let prefix = prefix.clone();
                 let def = preflight_def.clone();
-                let batch = cfg.batch_samples;
+                let (batch, scale) = (cfg.batch_samples, cfg.time_scale);
                 tokio::spawn(async move {
-                    if let Err(e) = run_check(session, &prefix, req, unit, def, batch).await {
+                    if let Err(e) = run_check(session, &prefix, req, unit, def, batch, scale).await {
                         tracing::error!(error = %format!("{e:#}"), "check failed");
                     }
                 });
@@ -175,6 +175,7 @@ async fn run_check(
     unit: Unit,
     def: Arc<Preflight>,
     batch: usize,
+    time_scale: f64,
 ) -> anyhow::Result<()> {
     let check = req.check;
     let traces = tokio::task::spawn_blocking(move || {
@@ -189,7 +190,21 @@ async fn run_check(
         .congestion_control(zenoh::qos::CongestionControl::Block)
         .await
         .map_err(zerr)?;
+    // Paced: the segments stream one after the other, each batch when its last sample is due.
+    let start = tokio::time::Instant::now();
+    let mut offset = 0.0;
+    let mut segment = 0;
+    let mut segment_end = 0.0;
     for b in telemetry::to_batches(&req.unit, check, cycle, &traces, batch) {
+        if time_scale > 0.0 {
+            if b.segment != segment {
+                offset += segment_end;
+                segment = b.segment;
+            }
+            let due = b.t0 + b.dt * b.samples.len().saturating_sub(1) as f64;
+            segment_end = due;
+            tokio::time::sleep_until(start + Duration::from_secs_f64((offset + due) / time_scale)).await;
+        }
         publisher.put(eha_proto::encode(&b)).await.map_err(zerr)?;
     }
     tracing::debug!(unit = %req.unit, check, "plant telemetry published");

@@ -34,6 +34,7 @@ fn with<'a>(base: &[&'a str], extra: &'a [String]) -> Vec<&'a str> {
 
 #[test]
 fn identify_prints_truth_estimates_alerts_and_precursors_for_all_six_faults() {
+    let _serial = crate::util::serial();
     let opts = small("identify");
     let out = eha_ok(&with(
         &[
@@ -83,6 +84,7 @@ fn identify_prints_truth_estimates_alerts_and_precursors_for_all_six_faults() {
 
 #[test]
 fn identify_rejects_bad_faults_by_name() {
+    let _serial = crate::util::serial();
     let opts = small("identify-bad");
     let e = eha_err(&with(&["identify", "--fault", "torque=0.5"], &opts));
     assert!(e.contains("torque"), "{e}");
@@ -94,6 +96,7 @@ fn identify_rejects_bad_faults_by_name() {
 
 #[test]
 fn maps_inspect_and_evaluate_report_in_json() {
+    let _serial = crate::util::serial();
     let opts = small("maps");
     let out = eha_ok(&with(&["maps", "inspect", "--format", "json"], &opts));
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();

@@ -13,7 +13,7 @@ use std::time::Duration;
 /// Every await of these tests is bounded.
 macro_rules! ztimeout {
     ($f:expr) => {
-        tokio::time::timeout(Duration::from_secs(60), $f).await.expect("timed out")
+        tokio::time::timeout(Duration::from_secs(90), $f).await.expect("timed out")
     };
 }
 
@@ -79,8 +79,22 @@ async fn start(cfg: FleetConfig) -> Nodes {
     Nodes { client, cfg, plant_counters: pc, prog_counters: gc, monitor_counters: mc, stop, fleet }
 }
 
+/// A query that waits for its server to be ready: while the node has not yet discovered the unit (or is not yet
+/// reachable), it retries, for at most 30 s; any other answer is returned as is.
 async fn query(session: &zenoh::Session, key: &str, payload: Option<&str>) -> Result<String, String> {
-    let mut get = session.get(key).timeout(Duration::from_secs(30));
+    let deadline = std::time::Instant::now() + Duration::from_secs(30);
+    loop {
+        let r = query_once(session, key, payload).await;
+        let not_ready = matches!(&r, Err(e) if e == "no reply" || e.contains("unknown unit"));
+        if !not_ready || std::time::Instant::now() > deadline {
+            return r;
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
+async fn query_once(session: &zenoh::Session, key: &str, payload: Option<&str>) -> Result<String, String> {
+    let mut get = session.get(key).timeout(Duration::from_secs(20));
     if let Some(p) = payload {
         get = get.payload(p.to_owned());
     }
@@ -94,6 +108,7 @@ async fn query(session: &zenoh::Session, key: &str, payload: Option<&str>) -> Re
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn inject_a_fault_run_a_preflight_read_the_estimate() {
+    let _serial = crate::util::serial();
     let n = start(fleet_cfg()).await;
     let p = &n.cfg.prefix;
     // Current state, then a fault command.
@@ -132,6 +147,7 @@ async fn inject_a_fault_run_a_preflight_read_the_estimate() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn malformed_payloads_are_rejected_counted_and_change_nothing() {
+    let _serial = crate::util::serial();
     let n = start(fleet_cfg()).await;
     let p = &n.cfg.prefix;
     let before = n.fleet.lock().unwrap().get("u1").unwrap().faults;
@@ -140,7 +156,7 @@ async fn malformed_payloads_are_rejected_counted_and_change_nothing() {
         let err = r.expect_err("an error reply");
         assert!(err.contains("error"), "{err}");
     }
-    assert!(ztimeout!(query(&n.client, &keys::fault(p, "nobody"), None)).unwrap_err().contains("nobody"));
+    assert!(ztimeout!(query_once(&n.client, &keys::fault(p, "nobody"), None)).unwrap_err().contains("nobody"));
     assert_eq!(n.fleet.lock().unwrap().get("u1").unwrap().faults, before, "nothing applied");
     // Garbage on every subscribed key.
     for key in [
@@ -170,6 +186,7 @@ async fn malformed_payloads_are_rejected_counted_and_change_nothing() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_plant_restarted_mid_check_gives_an_incomplete_check_then_a_complete_one() {
+    let _serial = crate::util::serial();
     // Hub topology: every node connects to one listening session, so the plant can go and come back.
     let port = free_port();
     let hub_ep = vec![format!("tcp/127.0.0.1:{port}")];
@@ -232,8 +249,20 @@ async fn a_plant_restarted_mid_check_gives_an_incomplete_check_then_a_complete_o
         until(rx),
     ));
     tokio::time::sleep(Duration::from_millis(1500)).await;
-    let next: HealthReport =
-        serde_json::from_str(&ztimeout!(query(&client, &keys::preflight(&p, "u1"), None)).unwrap()).unwrap();
+    // While the routes converge after the restart a query may go unanswered (zenoh's "Timeout" reply); ask again:
+    // each query starts a new check, and what must hold is that the next one answered is complete.
+    let mut next = None;
+    for _ in 0..3 {
+        match ztimeout!(query(&client, &keys::preflight(&p, "u1"), None)) {
+            Ok(body) => {
+                next = Some(serde_json::from_str::<HealthReport>(&body).unwrap());
+                break;
+            }
+            Err(e) if e == "Timeout" => continue,
+            Err(e) => panic!("preflight after the restart: {e}"),
+        }
+    }
+    let next = next.expect("a preflight answered after the restart");
     assert!(next.complete, "{:?}", next.reason);
     assert!(next.check > first.check);
     let _ = stop.send(true);
@@ -241,6 +270,7 @@ async fn a_plant_restarted_mid_check_gives_an_incomplete_check_then_a_complete_o
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn real_time_pacing_streams_a_check_at_the_simulated_rate() {
+    let _serial = crate::util::serial();
     let mut cfg = fleet_cfg();
     cfg.time_scale = 4.0; // 4 simulated seconds per wall second
     let n = start(cfg).await;

@@ -26,6 +26,7 @@ fn spawn(args: &[&str]) -> Child {
 
 #[test]
 fn nodes_as_processes_inject_then_preflight() {
+    let _serial = crate::util::serial();
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let ep = format!("tcp/127.0.0.1:{port}");
     let dir = std::env::temp_dir().join(format!("eha-proc-{}", std::process::id()));

@@ -31,3 +31,10 @@ pub fn parse_csv(text: &str) -> (Vec<String>, Vec<Vec<f64>>) {
     let rows = lines.map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
     (header, rows)
 }
+
+/// Tests that start processes or zenoh sessions run one at a time: on a 2-core machine, run together, they starve
+/// each other (timers fire late, queries time out) and the failures say nothing about the product.
+pub fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}

@@ -1,5 +1,9 @@
 //! The three nodes over real zenoh sessions (peer mode, loopback, multicast scouting off), in one process.
 
+// Each test holds the suite-wide serialisation guard (`util::serial`) for its whole duration, awaits included: that
+// is its purpose, and no other task of the test takes it.
+#![allow(clippy::await_holding_lock)]
+
 use eha_estimation::alerts::AlertThresholds;
 use eha_estimation::estimator::{self, Estimator, Surrogate, TrainingSet};
 use eha_estimation::preflight;

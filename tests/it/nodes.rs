@@ -231,6 +231,9 @@ async fn a_plant_restarted_mid_check_gives_an_incomplete_check_then_a_complete_o
         tokio::spawn(async move { query(&client, &key, None).await })
     };
     ztimeout!(plant_tm.recv_async()).unwrap();
+    // Stop listening at once: a subscriber that stops reading fills its queue, and with the plant's blocking
+    // telemetry publisher that back-pressures the hub and stalls every route through it.
+    plant_tm.undeclare().await.unwrap();
     let _ = kill.send(());
     let _ = ztimeout!(plant1);
     plant_s.close().await.unwrap();
@@ -253,20 +256,8 @@ async fn a_plant_restarted_mid_check_gives_an_incomplete_check_then_a_complete_o
         until(rx),
     ));
     tokio::time::sleep(Duration::from_millis(1500)).await;
-    // While the routes converge after the restart a query may go unanswered (zenoh's "Timeout" reply); ask again:
-    // each query starts a new check, and what must hold is that the next one answered is complete.
-    let mut next = None;
-    for _ in 0..3 {
-        match ztimeout!(query(&client, &keys::preflight(&p, "u1"), None)) {
-            Ok(body) => {
-                next = Some(serde_json::from_str::<HealthReport>(&body).unwrap());
-                break;
-            }
-            Err(e) if e == "Timeout" => continue,
-            Err(e) => panic!("preflight after the restart: {e}"),
-        }
-    }
-    let next = next.expect("a preflight answered after the restart");
+    let next: HealthReport =
+        serde_json::from_str(&ztimeout!(query(&client, &keys::preflight(&p, "u1"), None)).unwrap()).unwrap();
     assert!(next.complete, "{:?}", next.reason);
     assert!(next.check > first.check);
     let _ = stop.send(true);

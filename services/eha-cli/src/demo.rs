@@ -69,7 +69,12 @@ async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::e
         None => format!("tcp/127.0.0.1:{}", std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port()),
     };
     let connect = vec![endpoint.clone()];
-    let plant_s = eha_nodes::open(eha_nodes::zenoh_config(&connect, &[], false)?).await?;
+    // A router session owns the endpoint: the nodes and outside clients all connect to it, and it routes
+    // queries and samples between them (peers do not route for each other).
+    let mut router_cfg = eha_nodes::zenoh_config(&connect, &[], false)?;
+    router_cfg.insert_json5("mode", "\"router\"").map_err(|e| anyhow::anyhow!("zenoh config: {e}"))?;
+    let _router = eha_nodes::open(router_cfg).await?;
+    let plant_s = eha_nodes::open(eha_nodes::zenoh_config(&[], &connect, false)?).await?;
     let mon_s = eha_nodes::open(eha_nodes::zenoh_config(&[], &connect, false)?).await?;
     let prog_s = eha_nodes::open(eha_nodes::zenoh_config(&[], &connect, false)?).await?;
     let client = eha_nodes::open(eha_nodes::zenoh_config(&[], &connect, false)?).await?;
@@ -111,6 +116,8 @@ async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::e
         }
     }
     pb.finish_and_clear();
+    // Stop listening: an unread subscriber's queue would fill and back-pressure the bus while serving.
+    health.undeclare().await.map_err(|e| anyhow::anyhow!("{e}"))?;
 
     // Summary table and report folder.
     println!(

@@ -198,18 +198,26 @@ fn assignments(what: &str, items: &[String]) -> Result<std::collections::BTreeMa
     Ok(m)
 }
 
+/// One query, retried while nothing answers: right after a session opens, the routes to the remote queryables are
+/// still being learnt and a query can find no one. Gives up after 20 s.
 async fn query_json(session: &zenoh::Session, key: &str, payload: Option<Vec<u8>>) -> Result<String> {
-    let mut get = session.get(key).timeout(Duration::from_secs(20));
-    if let Some(p) = payload {
-        get = get.payload(p);
-    }
-    let replies = get.await.map_err(|e| anyhow::anyhow!("query {key}: {e}"))?;
-    match replies.recv_async().await {
-        Ok(reply) => match reply.result() {
-            Ok(sample) => Ok(String::from_utf8_lossy(&sample.payload().to_bytes()).into_owned()),
-            Err(err) => bail!("{key}: {}", String::from_utf8_lossy(&err.payload().to_bytes())),
-        },
-        Err(_) => bail!("{key}: no reply (is the node running and reachable?)"),
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    loop {
+        let mut get = session.get(key).timeout(Duration::from_secs(20));
+        if let Some(p) = &payload {
+            get = get.payload(p.clone());
+        }
+        let replies = get.await.map_err(|e| anyhow::anyhow!("query {key}: {e}"))?;
+        match replies.recv_async().await {
+            Ok(reply) => {
+                return match reply.result() {
+                    Ok(sample) => Ok(String::from_utf8_lossy(&sample.payload().to_bytes()).into_owned()),
+                    Err(err) => bail!("{key}: {}", String::from_utf8_lossy(&err.payload().to_bytes())),
+                }
+            }
+            Err(_) if std::time::Instant::now() < deadline => tokio::time::sleep(Duration::from_millis(250)).await,
+            Err(_) => bail!("{key}: no reply (is the node running and reachable?)"),
+        }
     }
 }
 

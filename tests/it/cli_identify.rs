@@ -36,20 +36,18 @@ fn with<'a>(base: &[&'a str], extra: &'a [String]) -> Vec<&'a str> {
 fn identify_prints_truth_estimates_alerts_and_precursors_for_all_six_faults() {
     let _serial = crate::util::serial();
     let opts = small("identify");
-    let out = eha_ok(&with(
-        &[
-            "identify",
-            "--fault",
-            "torque_motor=0.7",
-            "--fault",
-            "filter_clogging=0.4",
-            "--seed",
-            "4",
-            "--format",
-            "json",
-        ],
-        &opts,
-    ));
+    let args = [
+        "identify",
+        "--fault",
+        "torque_motor=0.7",
+        "--fault",
+        "filter_clogging=0.4",
+        "--seed",
+        "4",
+        "--format",
+        "json",
+    ];
+    let out = eha_ok(&with(&args, &opts));
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     for f in FAULTS {
         assert!(v["truth"][f].is_f64(), "truth.{f}");
@@ -64,20 +62,7 @@ fn identify_prints_truth_estimates_alerts_and_precursors_for_all_six_faults() {
     // Two faults given: the paper's map method runs on that pair too.
     assert_eq!(v["map_method"]["pair"][0], "torque_motor");
     // A second run reuses the cached artefacts and gives the same answer.
-    let again = eha_ok(&with(
-        &[
-            "identify",
-            "--fault",
-            "torque_motor=0.7",
-            "--fault",
-            "filter_clogging=0.4",
-            "--seed",
-            "4",
-            "--format",
-            "json",
-        ],
-        &opts,
-    ));
+    let again = eha_ok(&with(&args, &opts));
     let w: serde_json::Value = serde_json::from_str(&again).unwrap();
     assert_eq!(v["estimate"], w["estimate"]);
 }

@@ -84,3 +84,47 @@ fn nodes_as_processes_inject_then_preflight() {
     assert!(report["faults"]["torque_motor"]["level"].as_f64().unwrap() > 0.4, "{}", report["faults"]);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn demo_serves_outside_clients() {
+    let _serial = crate::util::serial();
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let dir = std::env::temp_dir().join(format!("eha-serve-{}", std::process::id()));
+    let cache = dir.join("cache");
+    let out = dir.join("report");
+    let (cache, out) = (cache.to_str().unwrap(), out.to_str().unwrap());
+    let _demo = Killed(vec![spawn(&[
+        "demo",
+        "--cycles",
+        "2",
+        "--listen",
+        &ep,
+        "--serve",
+        "--out",
+        out,
+        "--cache-dir",
+        cache,
+        "--training",
+        "200",
+        "--calibration",
+        "40",
+        "--quiet",
+    ])]);
+    let client = ["-e", ep.as_str(), "--no-multicast-scouting"];
+    // Wait for the scripted cycles to end (the report folder appears), then act as an outside client.
+    let start = Instant::now();
+    while !dir.join("report").join("health.jsonl").exists() {
+        assert!(start.elapsed() < Duration::from_secs(120), "the demo never wrote its report");
+        std::thread::sleep(Duration::from_millis(300));
+    }
+    let out = eha(&[&["inject", "--unit", "u2", "--fault", "spool_friction=0.6"][..], &client[..]].concat());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = eha(&[&["preflight", "--unit", "u2"][..], &client[..]].concat());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["unit"], "u2");
+    let out = eha(&[&["watch", "--count", "1"][..], &client[..]].concat());
+    assert!(out.status.success() && String::from_utf8_lossy(&out.stdout).contains("check"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

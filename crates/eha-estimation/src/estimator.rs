@@ -528,8 +528,3 @@ const CHAINS: usize = 3;
 const BURN_IN: usize = 1200;
 const KEEP: usize = 800;
 const THIN: usize = 2;
-
-/// Convenience: the faults in canonical order with their estimates.
-pub fn named(est: &[LevelEstimate; 6]) -> Vec<(Fault, LevelEstimate)> {
-    Fault::ALL.into_iter().zip(est.iter().cloned()).collect()
-}

@@ -71,11 +71,6 @@ pub struct MapSet {
 /// Current [`MapSet::format`].
 pub const MAP_FORMAT: u32 = 1;
 
-/// The mapping from a precursor record to the values the maps and estimator use.
-pub fn precursor_vector(traces: &PreflightTraces, expected: &PreflightTraces) -> Result<Precursors, EstimationError> {
-    precursors::compute(traces, expected)
-}
-
 /// Precursor names with their healthy-unit mean and standard deviation.
 pub type Scatter = (Vec<String>, Vec<f64>, Vec<f64>);
 

@@ -7,6 +7,7 @@
 //! | `<prefix>/<unit>/check/request` | [`crate::CheckRequest`] (postcard) | prognostics node | control |
 //! | `<prefix>/<unit>/fault` | queryable: [`crate::FaultCommand`] in, [`crate::FaultState`] out (JSON) | plant node | operator |
 //! | `<prefix>/<unit>/health` | [`crate::HealthReport`] (JSON) | prognostics node | health |
+//! | `<prefix>/<unit>/health/history` | queryable: selector parameters ([`crate::HistoryQuery`]) in, JSON array of [`crate::HealthReport`] out, oldest first | prognostics node | operator |
 //! | `<prefix>/<unit>/preflight` | queryable: no payload in, [`crate::HealthReport`] out (JSON) | prognostics node | operator |
 //! | `<prefix>/alive/node/<name>` | liveliness token | each node | presence |
 //! | `<prefix>/alive/unit/<unit>` | liveliness token | plant node | presence |
@@ -83,6 +84,16 @@ pub fn health(prefix: &str, unit: &str) -> String {
 /// `<prefix>/*/health`.
 pub fn health_all(prefix: &str) -> String {
     format!("{prefix}/*/health")
+}
+
+/// `<prefix>/<unit>/health/history`.
+pub fn health_history(prefix: &str, unit: &str) -> String {
+    format!("{prefix}/{unit}/health/history")
+}
+
+/// `<prefix>/*/health/history`.
+pub fn health_history_all(prefix: &str) -> String {
+    format!("{prefix}/*/health/history")
 }
 
 /// `<prefix>/<unit>/preflight`.

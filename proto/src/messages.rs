@@ -144,15 +144,157 @@ pub struct FaultEstimate {
     pub high: f64,
 }
 
-/// Remaining useful life, flight cycles.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// Remaining useful life of the unit, flight cycles from the check it is reported with: the earliest, draw by draw,
+/// over the faults the checks resolve.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Rul {
-    /// Point estimate.
+    /// Point estimate (median), flight cycles.
     pub cycles: f64,
-    /// Lower bound.
+    /// Lower end of the 90 % interval, flight cycles.
     pub low: f64,
-    /// Upper bound.
-    pub high: f64,
+    /// Upper end of the 90 % interval, flight cycles; null when it lies beyond the prediction horizon.
+    pub high: Option<f64>,
+    /// The fault that drives it (the one with the earliest median).
+    pub fault: String,
+    /// Each resolvable fault's own remaining life and how its trend was modelled.
+    pub faults: BTreeMap<String, FaultRul>,
+}
+
+/// One fault's remaining useful life within a [`Rul`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FaultRul {
+    /// Median flight cycles until the level reaches 1; null when the fault is not trending there within the horizon.
+    pub cycles: Option<f64>,
+    /// Lower end of the 90 % interval (null as `cycles`).
+    pub low: Option<f64>,
+    /// Upper end of the 90 % interval; null when beyond the horizon.
+    pub high: Option<f64>,
+    /// Posterior weight of each degradation model (`stationary`, `linear`, `exponential`, `rate_change`), summing to 1.
+    pub models: BTreeMap<String, f64>,
+}
+
+/// A query of `<prefix>/<unit>/health/history`: selector parameters, all optional, combined with AND.
+///
+/// `from_check=N;to_check=M` (inclusive check ids), `since=T;until=T` (RFC 3339 UTC, inclusive, on the report's
+/// `time`), `last=K` (only the K most recent of those). Unknown or repeated parameters are rejected.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct HistoryQuery {
+    /// Lowest check id.
+    pub from_check: Option<u64>,
+    /// Highest check id.
+    pub to_check: Option<u64>,
+    /// Earliest report time, normalised to RFC 3339 UTC with milliseconds (comparable as text with `time`).
+    pub since: Option<String>,
+    /// Latest report time, normalised like `since`.
+    pub until: Option<String>,
+    /// Keep only the most recent K matching reports.
+    pub last: Option<usize>,
+}
+
+fn percent_decode(field: &str, s: &str) -> Result<String, ProtoError> {
+    let b = s.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        if b[i] == b'%' {
+            let hex = s.get(i + 1..i + 3).and_then(|h| u8::from_str_radix(h, 16).ok());
+            let Some(v) = hex else {
+                return Err(ProtoError::Invalid {
+                    field: field.into(),
+                    reason: format!("bad percent-escape in `{s}`"),
+                });
+            };
+            out.push(v);
+            i += 3;
+        } else {
+            out.push(b[i]);
+            i += 1;
+        }
+    }
+    String::from_utf8(out).map_err(|_| ProtoError::Invalid { field: field.into(), reason: "not UTF-8".into() })
+}
+
+fn normalise_time(field: &str, v: &str) -> Result<String, ProtoError> {
+    let t = humantime::parse_rfc3339_weak(v).map_err(|e| ProtoError::Invalid {
+        field: field.into(),
+        reason: format!("`{v}` is not an RFC 3339 time ({e})"),
+    })?;
+    Ok(humantime::format_rfc3339_millis(t).to_string())
+}
+
+impl HistoryQuery {
+    /// Parses selector parameters (`a=1;b=2`, percent-encoded values), naming the offending parameter on error.
+    pub fn from_parameters(params: &str) -> Result<Self, ProtoError> {
+        let mut q = HistoryQuery::default();
+        let mut seen = std::collections::BTreeSet::new();
+        for part in params.split(';').filter(|p| !p.is_empty()) {
+            let (k, v) = part.split_once('=').unwrap_or((part, ""));
+            let k = percent_decode("parameter", k)?;
+            let v = percent_decode(&k, v)?;
+            if !seen.insert(k.clone()) {
+                return Err(ProtoError::Invalid { field: k, reason: "given twice".into() });
+            }
+            let int = |v: &str| {
+                v.parse::<u64>().map_err(|_| ProtoError::Invalid {
+                    field: k.clone(),
+                    reason: format!("`{v}` is not a non-negative integer"),
+                })
+            };
+            match k.as_str() {
+                "from_check" => q.from_check = Some(int(&v)?),
+                "to_check" => q.to_check = Some(int(&v)?),
+                "last" => q.last = Some(int(&v)? as usize),
+                "since" => q.since = Some(normalise_time(&k, &v)?),
+                "until" => q.until = Some(normalise_time(&k, &v)?),
+                _ => {
+                    return Err(ProtoError::Invalid {
+                        field: k.clone(),
+                        reason: "unknown parameter (expected from_check, to_check, since, until, last)".into(),
+                    })
+                }
+            }
+        }
+        if let (Some(a), Some(b)) = (q.from_check, q.to_check) {
+            if a > b {
+                return Err(ProtoError::Invalid { field: "from_check".into(), reason: format!("{a} > to_check {b}") });
+            }
+        }
+        if let (Some(a), Some(b)) = (&q.since, &q.until) {
+            if a > b {
+                return Err(ProtoError::Invalid { field: "since".into(), reason: format!("{a} is after until {b}") });
+            }
+        }
+        Ok(q)
+    }
+
+    /// The selector parameters of this query (the inverse of [`HistoryQuery::from_parameters`]).
+    pub fn to_parameters(&self) -> String {
+        let mut p = Vec::new();
+        if let Some(v) = self.from_check {
+            p.push(format!("from_check={v}"));
+        }
+        if let Some(v) = self.to_check {
+            p.push(format!("to_check={v}"));
+        }
+        if let Some(v) = &self.since {
+            p.push(format!("since={v}"));
+        }
+        if let Some(v) = &self.until {
+            p.push(format!("until={v}"));
+        }
+        if let Some(v) = self.last {
+            p.push(format!("last={v}"));
+        }
+        p.join(";")
+    }
+
+    /// Whether a report passes the check and time bounds (`last` is applied by the caller, over the matches).
+    pub fn matches(&self, check: u64, time: &str) -> bool {
+        self.from_check.is_none_or(|a| check >= a)
+            && self.to_check.is_none_or(|b| check <= b)
+            && self.since.as_deref().is_none_or(|a| time >= a)
+            && self.until.as_deref().is_none_or(|b| time <= b)
+    }
 }
 
 /// Prognostics -> everyone (`<prefix>/<unit>/health`, JSON): one report per preflight check.

@@ -46,6 +46,8 @@ fn fleet_cfg() -> FleetConfig {
         batch_samples: 300,
         time_scale: 0.0,
         check_timeout_s: 10.0,
+        data_dir: None,
+        rul: Default::default(),
         units: vec![UnitConfig { id: "u1".into(), seed: 5, faults: Default::default(), growth: Default::default() }],
     }
 }
@@ -58,6 +60,7 @@ struct Nodes {
     monitor_counters: Arc<Counters>,
     stop: tokio::sync::watch::Sender<bool>,
     fleet: plant::Fleet,
+    _data: tempfile::TempDir,
 }
 
 async fn start(cfg: FleetConfig) -> Nodes {
@@ -76,11 +79,18 @@ async fn start(cfg: FleetConfig) -> Nodes {
     let (pc, mc, gc) = (Arc::new(Counters::default()), Arc::new(Counters::default()), Arc::new(Counters::default()));
     tokio::spawn(plant::run(plant_s, cfg.clone(), fleet.clone(), pc.clone(), until(rx.clone())));
     tokio::spawn(monitor::run(mon_s, cfg.clone(), mc.clone(), until(rx.clone())));
-    let deps = prognostics::Deps { estimator: small_estimator(), thresholds: AlertThresholds::default() };
+    let data = tempfile::tempdir().unwrap();
+    let store = eha_nodes::store::Store::open(data.path()).unwrap();
+    let deps = prognostics::Deps {
+        estimator: small_estimator(),
+        thresholds: AlertThresholds::default(),
+        store,
+        rul: cfg.rul.clone(),
+    };
     tokio::spawn(prognostics::run(prog_s, cfg.clone(), deps, gc.clone(), until(rx)));
     // Let the sessions connect and the declarations propagate.
     tokio::time::sleep(Duration::from_millis(1500)).await;
-    Nodes { client, cfg, plant_counters: pc, prog_counters: gc, monitor_counters: mc, stop, fleet }
+    Nodes { client, cfg, plant_counters: pc, prog_counters: gc, monitor_counters: mc, stop, fleet, _data: data }
 }
 
 /// A query that waits for its server to be ready: while the node has not yet discovered the unit (or is not yet
@@ -208,7 +218,14 @@ async fn a_plant_restarted_mid_check_gives_an_incomplete_check_then_a_complete_o
     let mon_s = eha_nodes::open(connect(())).await.unwrap();
     let prog_s = eha_nodes::open(connect(())).await.unwrap();
     tokio::spawn(monitor::run(mon_s, cfg.clone(), Arc::new(Counters::default()), until(rx.clone())));
-    let deps = prognostics::Deps { estimator: small_estimator(), thresholds: AlertThresholds::default() };
+    let data = tempfile::tempdir().unwrap();
+    let store = eha_nodes::store::Store::open(data.path()).unwrap();
+    let deps = prognostics::Deps {
+        estimator: small_estimator(),
+        thresholds: AlertThresholds::default(),
+        store,
+        rul: cfg.rul.clone(),
+    };
     tokio::spawn(prognostics::run(prog_s, cfg.clone(), deps, Arc::new(Counters::default()), until(rx.clone())));
     let health = client.declare_subscriber(keys::health(&p, "u1")).await.unwrap();
     let plant_tm = client.declare_subscriber(keys::telemetry(&p, "u1", keys::Source::Plant)).await.unwrap();

@@ -87,7 +87,13 @@ async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::e
     let plant_t =
         tokio::spawn(plant::run(plant_s, cfg.clone(), fleet, Arc::new(Counters::default()), until(rx.clone())));
     let mon_t = tokio::spawn(monitor::run(mon_s, cfg.clone(), Arc::new(Counters::default()), until(rx.clone())));
-    let deps = prognostics::Deps { estimator, thresholds: AlertThresholds::default() };
+    // A fresh history per demo: the plant restarts its units at cycle 0.
+    let data_dir = args.out.join("data");
+    if data_dir.exists() {
+        std::fs::remove_dir_all(&data_dir).with_context(|| format!("clearing {}", data_dir.display()))?;
+    }
+    let store = eha_nodes::store::Store::open(&data_dir).with_context(|| format!("opening {}", data_dir.display()))?;
+    let deps = prognostics::Deps { estimator, thresholds: AlertThresholds::default(), store, rul: cfg.rul.clone() };
     let prog_t = tokio::spawn(prognostics::run(prog_s, cfg.clone(), deps, Arc::new(Counters::default()), until(rx)));
     eprintln!("nodes up on {endpoint} (prefix `{}`), {} units", cfg.prefix, cfg.units.len());
 

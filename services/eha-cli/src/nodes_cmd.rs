@@ -83,6 +83,9 @@ pub fn monitor(args: NodeArgs) -> Result<()> {
 pub struct PrognosticsArgs {
     #[command(flatten)]
     node: NodeArgs,
+    /// Directory of the health history (`health.sqlite`), instead of the configuration's `data_dir`.
+    #[arg(long, value_name = "DIR")]
+    data_dir: Option<PathBuf>,
     #[command(flatten)]
     artifacts: ArtifactArgs,
 }
@@ -90,10 +93,15 @@ pub struct PrognosticsArgs {
 /// `eha prognostics`.
 pub fn prognostics(args: PrognosticsArgs) -> Result<()> {
     let cfg = fleet_config(&args.node.config)?;
+    let dir =
+        args.data_dir.clone().or(cfg.data_dir.clone()).context("no --data-dir and no data_dir in the configuration")?;
+    let store = eha_nodes::store::Store::open(&dir)
+        .with_context(|| format!("opening the health history in {}", dir.display()))?;
+    tracing::info!(path = %store.path().display(), "health history");
     let estimator = Arc::new(artifacts::estimator(&args.artifacts)?);
     runtime()?.block_on(async {
         let session = eha_nodes::open(args.node.zenoh.config()?).await?;
-        let deps = prognostics::Deps { estimator, thresholds: AlertThresholds::default() };
+        let deps = prognostics::Deps { estimator, thresholds: AlertThresholds::default(), store, rul: cfg.rul.clone() };
         prognostics::run(session, cfg, deps, Arc::new(Counters::default()), ctrl_c()).await
     })
 }

@@ -53,6 +53,8 @@ async fn main() {
         batch_samples: 400,
         time_scale: 0.0,
         check_timeout_s: 120.0,
+        data_dir: None,
+        rul: Default::default(),
         units: (0..units)
             .map(|i| UnitConfig {
                 id: format!("u{i}"),
@@ -72,7 +74,10 @@ async fn main() {
     let never = std::future::pending::<()>;
     tokio::spawn(plant::run(plant_s, cfg.clone(), plant::fleet(&cfg).unwrap(), Arc::new(Counters::default()), never()));
     tokio::spawn(monitor::run(mon_s, cfg.clone(), Arc::new(Counters::default()), never()));
-    let deps = prognostics::Deps { estimator: est, thresholds: AlertThresholds::default() };
+    let data = std::env::temp_dir().join(format!("eha-fleet-load-{}", std::process::id()));
+    let store = eha_nodes::store::Store::open(&data).unwrap();
+    let deps =
+        prognostics::Deps { estimator: est, thresholds: AlertThresholds::default(), store, rul: cfg.rul.clone() };
 
     // Last plant batch seen per (unit, check), and report arrival times.
     let last_batch: Arc<Mutex<HashMap<(String, u64), Instant>>> = Default::default();

@@ -41,8 +41,73 @@ pub struct FleetConfig {
     pub time_scale: f64,
     /// Seconds the prognostics node waits for a check's telemetry before reporting it incomplete.
     pub check_timeout_s: f64,
+    /// Directory of the prognostics node's health history (`health.sqlite`); `--data-dir` overrides it. Relative
+    /// paths are relative to the working directory.
+    #[serde(default)]
+    pub data_dir: Option<std::path::PathBuf>,
+    /// Remaining-useful-life settings of the prognostics node.
+    #[serde(default)]
+    pub rul: RulSettings,
     /// The units.
     pub units: Vec<UnitConfig>,
+}
+
+/// Remaining-useful-life settings (`[rul]`), flight cycles.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RulSettings {
+    /// Complete checks in the unit's current life before a remaining life is given.
+    pub min_reports: usize,
+    /// Flight cycles the history must span before a remaining life is given.
+    pub min_span_cycles: f64,
+    /// `caution` when the lower end of the remaining life's 90 % interval is at or under this many flight cycles.
+    pub caution_cycles: f64,
+    /// `warning` when the lower end is at or under this many flight cycles.
+    pub warning_cycles: f64,
+    /// Remaining lives beyond this many flight cycles are "not within the horizon".
+    pub horizon_cycles: f64,
+}
+
+impl Default for RulSettings {
+    fn default() -> Self {
+        let u = eha_rul::UnitConfig::default();
+        RulSettings {
+            min_reports: u.min_reports,
+            min_span_cycles: u.min_span_cycles,
+            caution_cycles: 30.0,
+            warning_cycles: 10.0,
+            horizon_cycles: u.trend.horizon_cycles,
+        }
+    }
+}
+
+impl RulSettings {
+    /// The pure crate's settings.
+    pub fn unit_config(&self) -> eha_rul::UnitConfig {
+        let mut u = eha_rul::UnitConfig {
+            min_reports: self.min_reports,
+            min_span_cycles: self.min_span_cycles,
+            ..Default::default()
+        };
+        u.trend.horizon_cycles = self.horizon_cycles;
+        u
+    }
+
+    fn validate(&self) -> Result<(), ConfigError> {
+        self.unit_config().validate().map_err(|e| ConfigError(format!("rul: {e}")))?;
+        for (name, v) in [("rul.caution_cycles", self.caution_cycles), ("rul.warning_cycles", self.warning_cycles)] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(ConfigError(format!("{name} = {v} must be >= 0")));
+            }
+        }
+        if self.warning_cycles > self.caution_cycles {
+            return Err(ConfigError(format!(
+                "rul.warning_cycles = {} must not exceed rul.caution_cycles = {}",
+                self.warning_cycles, self.caution_cycles
+            )));
+        }
+        Ok(())
+    }
 }
 
 fn default_prefix() -> String {
@@ -84,6 +149,7 @@ impl FleetConfig {
         if !(self.time_scale >= 0.0 && self.time_scale.is_finite()) {
             return Err(ConfigError(format!("time_scale = {} must be >= 0", self.time_scale)));
         }
+        self.rul.validate()?;
         if self.batch_samples == 0 {
             return Err(ConfigError("batch_samples must be > 0".into()));
         }
@@ -132,6 +198,10 @@ mod tests {
         assert!(FleetConfig::from_toml_str(&bad).unwrap_err().to_string().contains("cycle_period_s"));
         let bad = FLEET_TOML.replacen("growth = { filter_clogging", "growth = { filter_cloging", 1);
         assert!(FleetConfig::from_toml_str(&bad).unwrap_err().to_string().contains("filter_cloging"));
+        let bad = FLEET_TOML.replace("warning_cycles = 10.0", "warning_cycles = 50.0");
+        assert!(FleetConfig::from_toml_str(&bad).unwrap_err().to_string().contains("rul.warning_cycles"));
+        let bad = FLEET_TOML.replace("min_reports = 6", "min_reports = 1");
+        assert!(FleetConfig::from_toml_str(&bad).unwrap_err().to_string().contains("min_reports"));
         let bad = format!("{FLEET_TOML}\nsurprise = 1\n");
         assert!(FleetConfig::from_toml_str(&bad).unwrap_err().to_string().contains("surprise"));
     }

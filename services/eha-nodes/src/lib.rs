@@ -4,7 +4,9 @@
 //!   prognostics node asks, publishes LVDT spool and jack telemetry, serves remote fault commands;
 //! - [`monitor`]: runs the monitoring model on the same check inputs and publishes the expected telemetry;
 //! - [`prognostics`]: triggers a preflight per flight cycle and on demand, assembles both telemetry streams per check,
-//!   computes the precursors, identifies the faults, publishes health reports.
+//!   computes the precursors, identifies the faults, publishes health reports;
+//! - [`store`]: the prognostics node's durable health history (every published report, each unit's last started
+//!   check and degradation trend) in an embedded SQLite file, WAL mode, group-committed by one writer thread.
 //!
 //! They are thin adapters: the physics and the estimation live in `eha-model` and `eha-estimation`, the wire formats
 //! and key expressions in `eha-proto`. Each node counts the malformed payloads it rejected ([`Counters`]).
@@ -13,6 +15,7 @@ pub mod config;
 pub mod monitor;
 pub mod plant;
 pub mod prognostics;
+pub mod store;
 mod telemetry;
 
 use std::sync::atomic::{AtomicU64, Ordering};

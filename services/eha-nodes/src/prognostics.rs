@@ -1,18 +1,27 @@
 //! The prognostics node: triggers a preflight on every unit once per flight cycle and on demand
 //! (`<prefix>/<unit>/preflight`), assembles the plant and monitor telemetry of each check (in any order; a check
 //! missing data when `check_timeout_s` expires is reported incomplete, never used), computes the precursors,
-//! identifies the six faults and publishes a health report on `<prefix>/<unit>/health`.
+//! identifies the six faults, fits each resolvable fault's degradation trend over the unit's history, predicts the
+//! remaining useful life and publishes a health report on `<prefix>/<unit>/health`.
+//!
+//! Every report is committed to the [`Store`] before it is published (a published report is never lost, even to
+//! `kill -9`), and so is every check id before its request is sent (ids never repeat across restarts). On start the
+//! node resumes each unit's check counter and trend from the store. `<prefix>/<unit>/health/history` serves the
+//! stored reports.
 //!
 //! Units are discovered from their liveliness tokens (`<prefix>/alive/unit/*`), so the node needs no fleet list.
 
-use crate::config::FleetConfig;
+use crate::config::{FleetConfig, RulSettings};
+use crate::store::Store;
 use crate::telemetry::Side;
 use crate::{zerr, Counters};
 use eha_estimation::alerts::AlertThresholds;
 use eha_estimation::estimator::Estimator;
 use eha_estimation::{identify, precursors};
 use eha_model::{Fault, Preflight};
-use eha_proto::{keys, CheckRequest, FaultEstimate, HealthReport, TelemetryBatch};
+use eha_proto::{keys, CheckRequest, FaultEstimate, FaultRul, HealthReport, HistoryQuery, Rul, TelemetryBatch};
+use eha_rul::unit::{assess as assess_life, current_life_start};
+use eha_rul::{FaultSeries, Observation};
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::future::Future;
 use std::sync::{Arc, Mutex};
@@ -28,6 +37,10 @@ pub struct Deps {
     pub estimator: Arc<Estimator>,
     /// Alert thresholds.
     pub thresholds: AlertThresholds,
+    /// The health history.
+    pub store: Store,
+    /// Remaining-useful-life settings.
+    pub rul: RulSettings,
 }
 
 struct Pending {
@@ -44,6 +57,8 @@ struct State {
     pending: HashMap<(String, u64), Pending>,
     /// Last complete report per unit: what an incomplete one carries over.
     last: HashMap<String, (f64, String)>,
+    /// Complete reports per unit, by check id: the trend's data.
+    history: HashMap<String, BTreeMap<u64, HealthReport>>,
 }
 
 type Shared = Arc<Mutex<State>>;
@@ -66,6 +81,19 @@ pub async fn run(
     let prefix = cfg.prefix.clone();
     let def = Arc::new(Preflight::default());
     let state: Shared = Arc::new(Mutex::new(State::default()));
+    {
+        let resumed =
+            deps.store.resume().map_err(|e| anyhow::anyhow!("resuming from {}: {e}", deps.store.path().display()))?;
+        let mut st = state.lock().unwrap();
+        for u in resumed {
+            tracing::info!(unit = %u.unit, last_check = u.last_check, reports = u.reports.len(), "resumed");
+            st.next_check.insert(u.unit.clone(), u.last_check);
+            if let Some(r) = u.reports.iter().rev().find(|r| r.complete) {
+                st.last.insert(u.unit.clone(), (r.health_index, r.alert.clone()));
+            }
+            st.history.insert(u.unit, u.reports.into_iter().filter(|r| r.complete).map(|r| (r.check, r)).collect());
+        }
+    }
     let _token = session.liveliness().declare_token(keys::node_token(&prefix, "prognostics")).await.map_err(zerr)?;
     let alive =
         session.liveliness().declare_subscriber(keys::unit_token(&prefix, "*")).history(true).await.map_err(zerr)?;
@@ -81,6 +109,7 @@ pub async fn run(
         .await
         .map_err(zerr)?;
     let preflight_q = session.declare_queryable(keys::preflight_all(&prefix)).await.map_err(zerr)?;
+    let history_q = session.declare_queryable(keys::health_history_all(&prefix)).await.map_err(zerr)?;
     let mut cycle = tokio::time::interval(Duration::from_secs_f64(cfg.cycle_period_s));
     cycle.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut sweep = tokio::time::interval(Duration::from_millis(100));
@@ -95,7 +124,7 @@ pub async fn run(
                 for unit in units {
                     let busy = state.lock().unwrap().pending.keys().any(|(u, _)| *u == unit);
                     if !busy {
-                        start_check(&session, &prefix, &state, &unit, None).await;
+                        start_check(&session, &prefix, &state, &deps.store, &unit, None).await;
                     }
                 }
             }
@@ -110,7 +139,7 @@ pub async fn run(
                     let reason = format!("telemetry incomplete after {:.1} s: plant {}; monitor {}",
                         timeout.as_secs_f64(), describe(&p.plant), describe(&p.monitor));
                     let report = incomplete(&state, &unit, check, p.plant.cycle, reason);
-                    publish(&session, &prefix, report, p.waiters).await;
+                    publish(&session, &prefix, &state, &deps.store, report, p.waiters).await;
                 }
             }
             s = alive.recv_async() => {
@@ -131,6 +160,13 @@ pub async fn run(
                 let Ok(sample) = s else { break };
                 on_batch(&session, &prefix, &state, &def, &deps, &counters, &sample, false).await;
             }
+            q = history_q.recv_async() => {
+                let Ok(query) = q else { break };
+                let store = deps.store.clone();
+                let prefix = prefix.clone();
+                let counters = counters.clone();
+                tokio::spawn(async move { serve_history(&prefix, &store, &counters, query).await });
+            }
             q = preflight_q.recv_async() => {
                 let Ok(query) = q else { break };
                 let unit = match keys::unit_of(&prefix, query.key_expr().as_str()) {
@@ -147,7 +183,7 @@ pub async fn run(
                     }
                 };
                 let (tx, rx) = oneshot::channel();
-                start_check(&session, &prefix, &state, &unit, Some(tx)).await;
+                start_check(&session, &prefix, &state, &deps.store, &unit, Some(tx)).await;
                 tokio::spawn(async move {
                     match tokio::time::timeout(timeout + Duration::from_secs(1), rx).await {
                         Ok(Ok(report)) => {
@@ -171,10 +207,47 @@ fn describe(s: &Side) -> String {
     }
 }
 
+/// Serves `<prefix>/<unit>/health/history`: the stored reports as a JSON array, oldest first.
+async fn serve_history(prefix: &str, store: &Store, counters: &Counters, query: zenoh::query::Query) {
+    let reject = |e: String| {
+        counters.reject();
+        eha_proto::to_json(&serde_json::json!({ "error": e }))
+    };
+    let unit = match keys::unit_of(prefix, query.key_expr().as_str()) {
+        Ok(u) => u,
+        Err(e) => {
+            let _ = query.reply_err(reject(e.to_string())).await;
+            return;
+        }
+    };
+    let q = match HistoryQuery::from_parameters(query.parameters().as_str()) {
+        Ok(q) => q,
+        Err(e) => {
+            let _ = query.reply_err(reject(e.to_string())).await;
+            return;
+        }
+    };
+    let store = store.clone();
+    let u = unit.clone();
+    match tokio::task::spawn_blocking(move || store.history(&u, &q)).await.expect("history task") {
+        Ok(reports) => {
+            let _ = query
+                .reply(keys::health_history(prefix, &unit), eha_proto::to_json(&reports))
+                .encoding(Encoding::APPLICATION_JSON)
+                .await;
+        }
+        Err(e) => {
+            tracing::error!(%unit, error = %e, "history query failed");
+            let _ = query.reply_err(eha_proto::to_json(&serde_json::json!({ "error": e.to_string() }))).await;
+        }
+    }
+}
+
 async fn start_check(
     session: &zenoh::Session,
     prefix: &str,
     state: &Shared,
+    store: &Store,
     unit: &str,
     waiter: Option<oneshot::Sender<HealthReport>>,
 ) {
@@ -194,6 +267,12 @@ async fn start_check(
         );
         check
     };
+    // Durable before the request goes out: after a restart the node never reuses a check id.
+    if let Err(e) = store.record_check_started(unit, check).await {
+        tracing::error!(%unit, check, error = %e, "check not started: the store refused its id");
+        state.lock().unwrap().pending.remove(&(unit.to_owned(), check));
+        return;
+    }
     let req = eha_proto::encode(&CheckRequest::new(unit, check));
     if let Err(e) = session.put(keys::check_request(prefix, unit), req).await {
         tracing::warn!(%unit, error = %e, "check request not sent");
@@ -244,6 +323,8 @@ async fn on_batch(
         let def = def.clone();
         let deps = deps.clone();
         let st = state.clone();
+        let st2 = state.clone();
+        let deps2 = deps.clone();
         let session = session.clone();
         let prefix = prefix.to_owned();
         tokio::spawn(async move {
@@ -251,7 +332,7 @@ async fn on_batch(
                 tokio::task::spawn_blocking(move || assess(&st, &def, &deps, &unit, check, &p.plant, &p.monitor))
                     .await
                     .expect("assessment task");
-            publish(&session, &prefix, report, p.waiters).await;
+            publish(&session, &prefix, &st2, &deps2.store, report, p.waiters).await;
         });
     }
 }
@@ -290,9 +371,7 @@ fn assess(
         }
     }
     let health_index = (1.0 - worst).clamp(0.0, 1.0);
-    let alert = id.alert.as_str().to_owned();
-    state.lock().unwrap().last.insert(unit.to_owned(), (health_index, alert.clone()));
-    HealthReport {
+    let mut report = HealthReport {
         unit: unit.to_owned(),
         check,
         cycle,
@@ -302,10 +381,90 @@ fn assess(
         faults,
         alerts,
         health_index,
-        alert,
+        alert: id.alert.as_str().to_owned(),
         rul: None,
-        rul_reason: Some("remaining useful life needs the health history (not yet built)".into()),
+        rul_reason: None,
         precursors: p.names.iter().cloned().zip(p.values.iter().cloned()).collect(),
+    };
+    let history: Vec<HealthReport> =
+        state.lock().unwrap().history.get(unit).map(|h| h.values().cloned().collect()).unwrap_or_default();
+    remaining_life(&mut report, &history, deps);
+    state.lock().unwrap().last.insert(unit.to_owned(), (report.health_index, report.alert.clone()));
+    report
+}
+
+/// Fills the report's `rul` (or `rul_reason`) from the unit's earlier complete reports and this one, and raises
+/// the alerts the remaining life calls for: `warning` / `caution` when the lower end of a fault's (and the unit's)
+/// 90 % interval is at or under `warning_cycles` / `caution_cycles`.
+fn remaining_life(report: &mut HealthReport, history: &[HealthReport], deps: &Deps) {
+    let mut reports: Vec<&HealthReport> = history.iter().filter(|r| r.check < report.check).collect();
+    reports.push(report);
+    let cycles: Vec<u64> = reports.iter().map(|r| r.cycle).collect();
+    let life = &reports[current_life_start(&cycles)..];
+    let series: Vec<FaultSeries> = Fault::ALL
+        .iter()
+        .filter(|f| deps.estimator.identifiable(**f))
+        .map(|f| FaultSeries {
+            name: f.as_str().to_owned(),
+            obs: life
+                .iter()
+                .filter_map(|r| {
+                    let e = r.faults.get(f.as_str())?;
+                    Some(Observation { cycle: r.cycle as f64, level: e.level, low: e.low, high: e.high })
+                })
+                .collect(),
+        })
+        .collect();
+    let outcome = match assess_life(&series, &deps.rul.unit_config()) {
+        Ok(o) => o,
+        Err(e) => {
+            tracing::warn!(unit = %report.unit, error = %e, "remaining life not computed");
+            report.rul_reason = Some(format!("remaining life not computed: {e}"));
+            return;
+        }
+    };
+    let finite = |v: f64| v.is_finite().then_some(v);
+    let rul_alert = |low: f64| {
+        if low <= deps.rul.warning_cycles {
+            Some("warning")
+        } else if low <= deps.rul.caution_cycles {
+            Some("caution")
+        } else {
+            None
+        }
+    };
+    let mut per_fault = BTreeMap::new();
+    for f in &outcome.faults {
+        per_fault.insert(
+            f.name.clone(),
+            FaultRul {
+                cycles: finite(f.life.median),
+                low: finite(f.life.median).and(finite(f.life.low)),
+                high: finite(f.life.median).and(finite(f.life.high)),
+                models: f.life.models.iter().map(|(k, w)| (k.as_str().to_owned(), *w)).collect(),
+            },
+        );
+        if let Some(a) = rul_alert(f.life.low) {
+            raise(report.alerts.entry(f.name.clone()).or_insert_with(|| "nominal".into()), a);
+        }
+    }
+    match outcome.life {
+        Some(l) => {
+            if let Some(a) = rul_alert(l.low) {
+                raise(&mut report.alert, a);
+            }
+            report.rul =
+                Some(Rul { cycles: l.median, low: l.low, high: finite(l.high), fault: l.driver, faults: per_fault });
+        }
+        None => report.rul_reason = outcome.reason,
+    }
+}
+
+/// Raises `alert` to at least `to` (alerts are ordered nominal < advisory < caution < warning).
+fn raise(alert: &mut String, to: &str) {
+    let rank = |a: &str| ["nominal", "advisory", "caution", "warning"].iter().position(|x| *x == a).unwrap_or(0);
+    if rank(to) > rank(alert) {
+        *alert = to.to_owned();
     }
 }
 
@@ -328,12 +487,25 @@ fn incomplete(state: &Shared, unit: &str, check: u64, cycle: u64, reason: String
     }
 }
 
+/// Commits the report to the store, then publishes it. A report the store refuses is not published (and the
+/// waiting preflight queries get no report): what subscribers see is always in the history.
 async fn publish(
     session: &zenoh::Session,
     prefix: &str,
+    state: &Shared,
+    store: &Store,
     report: HealthReport,
     waiters: Vec<oneshot::Sender<HealthReport>>,
 ) {
+    let trend = serde_json::json!({ "check": report.check, "cycle": report.cycle, "rul": report.rul,
+        "rul_reason": report.rul_reason, "health_index": report.health_index, "alert": report.alert });
+    if let Err(e) = store.append(&report, Some(trend.to_string())).await {
+        tracing::error!(unit = %report.unit, check = report.check, error = %e, "report not stored, so not published");
+        return;
+    }
+    if report.complete {
+        state.lock().unwrap().history.entry(report.unit.clone()).or_default().insert(report.check, report.clone());
+    }
     let body = eha_proto::to_json(&report);
     if let Err(e) = session.put(keys::health(prefix, &report.unit), body).encoding(Encoding::APPLICATION_JSON).await {
         tracing::warn!(error = %e, "health report not published");

@@ -1,0 +1,245 @@
+//! Behaviour of the trend models, the unit prediction and the metrics.
+
+use crate::metrics::{Prediction, Profile};
+use crate::trend::{ln_gamma_for_tests, ModelKind, Observation, Trend, TrendConfig};
+use crate::unit::{assess, current_life_start, FaultSeries, UnitConfig};
+use crate::RulError;
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+use rand_pcg::Pcg64;
+
+/// Noisy observations of `f` at cycles `0..n` (step `dt`), with a 95 % interval of ±1.96 σ.
+fn series(f: impl Fn(f64) -> f64, n: usize, dt: f64, sigma: f64, seed: u64) -> Vec<Observation> {
+    let mut rng = Pcg64::seed_from_u64(seed);
+    let noise = Normal::new(0.0, sigma).unwrap();
+    (0..n)
+        .map(|i| {
+            let t = i as f64 * dt;
+            let level = (f(t) + noise.sample(&mut rng)).clamp(0.0, 1.0);
+            Observation { cycle: t, level, low: (level - 1.96 * sigma).max(0.0), high: (level + 1.96 * sigma).min(1.0) }
+        })
+        .collect()
+}
+
+fn weight(t: &Trend, k: ModelKind) -> f64 {
+    t.model_weights().into_iter().find(|(m, _)| *m == k).unwrap().1
+}
+
+#[test]
+fn ln_gamma_matches_known_values() {
+    for (x, v) in [
+        (1.0, 0.0),
+        (2.0, 0.0),
+        (0.5, 0.572_364_942_924_700_1),
+        (10.0, 12.801_827_480_081_469),
+        (3.7, 1.428_072_326_665_390_5),
+    ] {
+        assert!((ln_gamma_for_tests(x) - v).abs() < 1e-8, "lnΓ({x}) = {} vs {v}", ln_gamma_for_tests(x));
+    }
+}
+
+#[test]
+fn evidence_of_the_stationary_model_matches_numerical_integration() {
+    // Stationary model y_i ~ N(a, s²σ_i²), a | s² ~ N(m, s²v), s² ~ IG(α, β): the closed-form evidence against a
+    // brute-force integral over a and s².
+    let obs = series(|_| 0.2, 6, 1.0, 0.05, 9);
+    let cfg = TrendConfig::default();
+    let (m, v, a0, b0) = (cfg.level_prior_mean, cfg.level_prior_sd.powi(2), cfg.noise_shape, cfg.noise_scale);
+    let sig: Vec<f64> = obs.iter().map(|o| ((o.high - o.low) / 3.92).max(cfg.sigma_floor)).collect();
+    // Brute force: ∫∫ Π N(y_i; a, s²σ_i²) N(a; m, s²v) IG(s²; a0, b0) da ds².
+    let mut total = 0.0;
+    let (na, ns) = (2000, 2000);
+    let (alo, ahi) = (-1.0, 1.5);
+    let (slo, shi) = (1e-4f64.ln(), 10.0f64.ln());
+    let da = (ahi - alo) / na as f64;
+    let dls = (shi - slo) / ns as f64;
+    let ln_ig = |s2: f64| a0 * b0.ln() - ln_gamma_for_tests(a0) - (a0 + 1.0) * s2.ln() - b0 / s2;
+    for j in 0..ns {
+        let s2 = (slo + (j as f64 + 0.5) * dls).exp();
+        let mut inner = 0.0;
+        for i in 0..na {
+            let a = alo + (i as f64 + 0.5) * da;
+            let mut ll = -0.5 * (a - m).powi(2) / (s2 * v) - 0.5 * (2.0 * std::f64::consts::PI * s2 * v).ln();
+            for (o, s) in obs.iter().zip(&sig) {
+                let var = s2 * s * s;
+                ll += -0.5 * (o.level - a).powi(2) / var - 0.5 * (2.0 * std::f64::consts::PI * var).ln();
+            }
+            inner += ll.exp() * da;
+        }
+        total += inner * ln_ig(s2).exp() * s2 * dls; // ds² = s² d(ln s²)
+    }
+    let brute = total.ln();
+    let closed = crate::trend::stationary_log_evidence_for_tests(&obs, &cfg);
+    assert!((brute - closed).abs() < 1e-3, "brute force {brute} vs closed form {closed}");
+}
+
+/// Fraction of `medians` within `rel` of `truth`, and their median.
+fn accuracy(medians: &mut [f64], truth: f64, rel: f64) -> (f64, f64) {
+    let within = medians.iter().filter(|m| (*m - truth).abs() <= rel * truth).count() as f64 / medians.len() as f64;
+    medians.sort_by(f64::total_cmp);
+    (within, medians[medians.len() / 2])
+}
+
+#[test]
+fn a_linear_trend_is_found_and_its_crossing_predicted() {
+    // Level 0.1 + 0.01 t observed for 30 cycles (σ = 0.03): 0.4 at cycle 30, 60 cycles to go. Twenty noise draws.
+    let mut medians = Vec::new();
+    let mut covered = 0;
+    for seed in 0..20 {
+        let obs = series(|t| 0.1 + 0.01 * t, 31, 1.0, 0.03, seed);
+        let trend = Trend::fit(&obs, &TrendConfig::default()).unwrap();
+        assert!(weight(&trend, ModelKind::Stationary) < 0.01, "{:?}", trend.model_weights());
+        let life = trend.life();
+        covered += (life.low < 60.0 && life.high > 60.0) as usize;
+        medians.push(life.median);
+    }
+    let (within, median) = accuracy(&mut medians, 60.0, 0.2);
+    assert!(within >= 0.7, "{within} within 20 %: {medians:?}");
+    assert!((median - 60.0).abs() < 6.0, "median of medians {median}");
+    assert!(covered >= 17, "{covered}/20 intervals cover the truth");
+}
+
+#[test]
+fn a_healthy_unit_has_no_finite_remaining_life() {
+    let obs = series(|_| 0.04, 30, 1.0, 0.03, 2);
+    let trend = Trend::fit(&obs, &TrendConfig::default()).unwrap();
+    assert!(weight(&trend, ModelKind::Stationary) > 0.5, "{:?}", trend.model_weights());
+    let life = trend.life();
+    assert!(life.median.is_infinite(), "median {}", life.median);
+}
+
+#[test]
+fn an_exponential_trend_beats_the_linear_one_and_is_extrapolated() {
+    // Level 0.05 + 0.05 (e^{t/25} − 1), reaching 1 at t = 25 ln 20 = 74.9, observed for 50 cycles.
+    let f = |t: f64| 0.05 + 0.05 * ((t / 25.0).exp() - 1.0);
+    let truth = 25.0 * 20f64.ln() - 50.0;
+    let mut medians = Vec::new();
+    for seed in 0..20 {
+        let obs = series(f, 51, 1.0, 0.02, 100 + seed);
+        let trend = Trend::fit(&obs, &TrendConfig::default()).unwrap();
+        let (e, l) = (weight(&trend, ModelKind::Exponential), weight(&trend, ModelKind::Linear));
+        assert!(e > l, "exponential {e} linear {l}");
+        medians.push(trend.life().median);
+    }
+    let (within, median) = accuracy(&mut medians, truth, 0.2);
+    assert!(within >= 0.7, "{within} within 20 %: {medians:?}");
+    assert!((median - truth).abs() < 0.1 * truth, "median of medians {median} vs {truth}");
+}
+
+#[test]
+fn a_change_of_rate_is_followed() {
+    // 0.002/cycle for 40 cycles, then 0.02/cycle: at t = 60 the level is 0.48, 26 cycles to go at the new rate.
+    let f = |t: f64| if t < 40.0 { 0.002 * t } else { 0.08 + 0.02 * (t - 40.0) };
+    let obs = series(f, 61, 1.0, 0.02, 4);
+    let trend = Trend::fit(&obs, &TrendConfig::default()).unwrap();
+    let life = trend.life();
+    let truth = (1.0 - 0.48) / 0.02;
+    assert!(
+        (life.median - truth).abs() < 0.2 * truth,
+        "median {} vs {truth}; {:?}",
+        life.median,
+        trend.model_weights()
+    );
+    assert!(weight(&trend, ModelKind::Linear) < 0.5, "{:?}", trend.model_weights());
+}
+
+#[test]
+fn the_90_percent_interval_covers_the_truth_about_as_often_as_it_says() {
+    // 200 linear trajectories with random rates and noise, observed over their first half.
+    let mut rng = Pcg64::seed_from_u64(77);
+    let mut covered = 0;
+    let n = 200;
+    for k in 0..n {
+        let rate = rand::Rng::gen_range(&mut rng, 0.004..0.02);
+        let sigma = rand::Rng::gen_range(&mut rng, 0.01..0.05);
+        let life = 1.0 / rate;
+        let obs = series(|t| rate * t, 25, 0.5 * life / 24.0, sigma, 1000 + k);
+        let trend = Trend::fit(&obs, &TrendConfig::default()).unwrap();
+        let l = trend.life();
+        let truth = life - obs.last().unwrap().cycle;
+        if l.low <= truth && truth <= l.high {
+            covered += 1;
+        }
+    }
+    let c = covered as f64 / n as f64;
+    assert!((0.8..=0.99).contains(&c), "coverage {c}");
+}
+
+#[test]
+fn same_history_same_answer() {
+    let obs = series(|t| 0.1 + 0.01 * t, 20, 1.0, 0.03, 5);
+    let a = Trend::fit(&obs, &TrendConfig::default()).unwrap().life();
+    let b = Trend::fit(&obs, &TrendConfig::default()).unwrap().life();
+    assert_eq!(a, b);
+}
+
+#[test]
+fn bad_inputs_are_rejected_naming_what() {
+    let mut obs = series(|t| 0.01 * t, 10, 1.0, 0.03, 6);
+    obs[3].level = f64::NAN;
+    assert!(matches!(Trend::fit(&obs, &TrendConfig::default()), Err(RulError::Observation { index: 3, .. })));
+    let cfg = TrendConfig { rate_prior_sd: -1.0, ..TrendConfig::default() };
+    let e = Trend::fit(&series(|t| 0.01 * t, 10, 1.0, 0.03, 6), &cfg).unwrap_err();
+    assert!(e.to_string().contains("rate_prior_sd"), "{e}");
+    let u = UnitConfig { min_reports: 1, ..UnitConfig::default() };
+    assert!(assess(&[], &u).unwrap_err().to_string().contains("min_reports"));
+}
+
+#[test]
+fn the_unit_life_is_the_earliest_fault_and_waits_for_history() {
+    let cfg = UnitConfig::default();
+    let slow = FaultSeries { name: "slow".into(), obs: series(|t| 0.005 * t, 30, 1.0, 0.02, 7) };
+    let fast = FaultSeries { name: "fast".into(), obs: series(|t| 0.02 * t, 30, 1.0, 0.02, 8) };
+    let u = assess(&[slow.clone(), fast.clone()], &cfg).unwrap();
+    let life = u.life.expect("a life");
+    assert_eq!(life.driver, "fast");
+    // fast: level 0.58 at cycle 29, 21 cycles to go; never later than fast alone.
+    assert!((life.median - 21.0).abs() < 0.2 * 21.0, "median {}", life.median);
+    let fast_only = assess(&[fast], &cfg).unwrap().life.unwrap();
+    assert!(life.median <= fast_only.median + 1e-9);
+    let short = FaultSeries { name: "fast".into(), obs: series(|t| 0.02 * t, 4, 1.0, 0.02, 8) };
+    let u = assess(&[short], &cfg).unwrap();
+    assert!(u.life.is_none() && u.reason.unwrap().contains("needed"));
+    let flat = FaultSeries { name: "flat".into(), obs: series(|_| 0.03, 30, 1.0, 0.02, 9) };
+    let u = assess(&[flat], &cfg).unwrap();
+    assert!(u.life.is_none() && u.reason.unwrap().contains("no resolvable fault trends"));
+}
+
+#[test]
+fn a_reset_unit_starts_a_new_life() {
+    assert_eq!(current_life_start(&[1, 2, 3]), 0);
+    assert_eq!(current_life_start(&[1, 2, 3, 1, 2]), 3);
+    assert_eq!(current_life_start(&[5, 1, 2, 0, 1]), 3);
+    assert_eq!(current_life_start(&[]), 0);
+}
+
+fn point(t: f64, median: f64) -> Prediction {
+    Prediction { t, draws: vec![median * 0.95, median, median * 1.05] }
+}
+
+#[test]
+fn saxena_metrics_of_perfect_biased_and_missing_predictions() {
+    let eol = 100.0;
+    let perfect =
+        Profile { t_eol: eol, predictions: (1..10).map(|i| point(i as f64 * 10.0, eol - i as f64 * 10.0)).collect() };
+    let a = perfect.alpha_lambda(0.5, 0.2, 0.5).unwrap();
+    assert!(a.pass_median && a.pass_mass && (a.relative_accuracy - 1.0).abs() < 1e-12);
+    assert_eq!(a.t, 60.0, "t_P = 10, t_λ = 10 + 0.5·90 = 55 -> first prediction at 60");
+    let h = perfect.horizon(0.2);
+    assert_eq!((h.first, h.stable), (90.0, 90.0));
+    assert!(perfect.convergence().unwrap() < 0.6);
+    // 40 % late everywhere: fails α-λ, inside the wide PH band only when 0.4 r* <= 20 i.e. r* <= 50.
+    let late = Profile {
+        t_eol: eol,
+        predictions: (1..10).map(|i| point(i as f64 * 10.0, 1.4 * (eol - i as f64 * 10.0))).collect(),
+    };
+    let a = late.alpha_lambda(0.5, 0.2, 0.5).unwrap();
+    assert!(!a.pass_median && !a.pass_mass && (a.relative_accuracy - 0.6).abs() < 1e-9);
+    assert_eq!(late.horizon(0.2).first, 50.0);
+    // A prediction that goes missing after it was right: first horizon stays, stable one moves.
+    let mut gap = perfect.clone();
+    gap.predictions[3].draws.clear();
+    let h = gap.horizon(0.2);
+    assert_eq!((h.first, h.stable), (90.0, 50.0));
+    assert!(gap.convergence().unwrap() > perfect.convergence().unwrap());
+}

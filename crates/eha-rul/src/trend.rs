@@ -1,0 +1,520 @@
+//! One fault's degradation trend: a Bayesian mixture of four models of the level over flight cycles, fitted to the
+//! successive estimates with their intervals, and the flight cycles until the level reaches the maintenance limit.
+//!
+//! Every model is linear in its parameters once its shape parameter is fixed, written at the last observation
+//! (`τ = t − t_last`, flight cycles) so that `a` is the level now and `b` its rate now (severity per cycle):
+//!
+//! | model | mean level | shape parameter, marginalised on a grid |
+//! |---|---|---|
+//! | `stationary` | `a` | — |
+//! | `linear` | `a + b·τ` | — |
+//! | `exponential` | `a + b·(e^{βτ} − 1)/β` | `β·span` in [0.3, 8], log-spaced |
+//! | `rate_change` | `a + b·τ + d·min(0, τ − τc)` (slope `b + d` before `τc`, `b` after) | `τc` in [15 %, 70 %] of the span (the latest rate rests on at least 30 % of it) |
+//!
+//! The exponential basis tends to the linear one as β → 0, so the two nest smoothly; its `a` is MATLAB's φ + θ and
+//! its `b` is θβ. Observation `i` has noise `s·σ_i`, with `σ_i` from its 95 % interval (`(high − low)/3.92`, at least
+//! `sigma_floor`) and an unknown common scale `s² ~ InvGamma(a0, b0)`: the estimator's intervals set the relative
+//! weights, the data the absolute noise. With the conjugate normal-inverse-gamma prior
+//! (`w | s² ~ N(m0, s²·V0)`), each model's posterior is a Student-t in closed form and its evidence (marginal
+//! likelihood) is exact; models and grid points are weighted by evidence (equal prior mass per model, shared
+//! uniformly over its grid).
+//!
+//! The remaining life is sampled: a model by its weight, `s²`, the parameters, then the first `τ > 0` where the mean
+//! level reaches the limit (the future of `rate_change` continues at the latest rate `b`). Draws that never reach it
+//! within `horizon_cycles` are +∞. Seeded: the same history gives the same answer.
+
+use crate::RulError;
+use nalgebra::{DMatrix, DVector};
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, Gamma, StandardNormal};
+use rand_pcg::Pcg64;
+use serde::{Deserialize, Serialize};
+
+/// One estimate of a fault's level at a check.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Observation {
+    /// Flight cycle of the check.
+    pub cycle: f64,
+    /// Estimated level (median), severity in [0, 1].
+    pub level: f64,
+    /// Lower end of its 95 % interval.
+    pub low: f64,
+    /// Upper end of its 95 % interval.
+    pub high: f64,
+}
+
+/// The degradation models.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelKind {
+    /// The level does not change.
+    Stationary,
+    /// Constant rate.
+    Linear,
+    /// Rate growing exponentially.
+    Exponential,
+    /// Linear with one change of rate in the past.
+    RateChange,
+}
+
+impl ModelKind {
+    /// Every model, in a fixed order.
+    pub const ALL: [ModelKind; 4] =
+        [ModelKind::Stationary, ModelKind::Linear, ModelKind::Exponential, ModelKind::RateChange];
+
+    /// Public name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ModelKind::Stationary => "stationary",
+            ModelKind::Linear => "linear",
+            ModelKind::Exponential => "exponential",
+            ModelKind::RateChange => "rate_change",
+        }
+    }
+}
+
+/// Settings of the trend fit and the remaining-life prediction.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrendConfig {
+    /// Level at which the fault reaches its maintenance limit (severity).
+    pub limit: f64,
+    /// Prior mean of the level now (severity).
+    pub level_prior_mean: f64,
+    /// Prior standard deviation of the level now (severity, times the noise scale `s`).
+    pub level_prior_sd: f64,
+    /// Prior standard deviation of a rate and of a change of rate, severity per flight cycle.
+    pub rate_prior_sd: f64,
+    /// Shape of the inverse-gamma prior on the noise scale `s²`.
+    pub noise_shape: f64,
+    /// Scale of the inverse-gamma prior on `s²` (prior mean `noise_scale / (noise_shape − 1)`).
+    pub noise_scale: f64,
+    /// Smallest observation standard deviation, severity (the estimator's intervals can be optimistic near 0 and 1).
+    pub sigma_floor: f64,
+    /// Points of the exponential-rate grid.
+    pub exp_grid: usize,
+    /// Points of the change-time grid.
+    pub change_grid: usize,
+    /// Draws of the remaining-life distribution.
+    pub draws: usize,
+    /// Draws beyond this many flight cycles count as "not within the horizon" (+∞).
+    pub horizon_cycles: f64,
+    /// Seed of the sampler.
+    pub seed: u64,
+}
+
+impl Default for TrendConfig {
+    fn default() -> Self {
+        TrendConfig {
+            limit: 1.0,
+            level_prior_mean: 0.3,
+            level_prior_sd: 0.5,
+            rate_prior_sd: 0.02,
+            noise_shape: 3.0,
+            noise_scale: 2.0,
+            sigma_floor: 0.02,
+            exp_grid: 12,
+            change_grid: 10,
+            draws: 1000,
+            horizon_cycles: 100_000.0,
+            seed: 0x5eed,
+        }
+    }
+}
+
+impl TrendConfig {
+    /// Checks every field, naming the bad one.
+    pub fn validate(&self) -> Result<(), RulError> {
+        let pos = |name: &'static str, v: f64| {
+            if v > 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err(RulError::Config { field: name, reason: format!("{v} must be > 0 and finite") })
+            }
+        };
+        pos("limit", self.limit)?;
+        pos("level_prior_sd", self.level_prior_sd)?;
+        pos("rate_prior_sd", self.rate_prior_sd)?;
+        pos("noise_scale", self.noise_scale)?;
+        pos("sigma_floor", self.sigma_floor)?;
+        pos("horizon_cycles", self.horizon_cycles)?;
+        if !(self.noise_shape > 1.0 && self.noise_shape.is_finite()) {
+            return Err(RulError::Config { field: "noise_shape", reason: format!("{} must be > 1", self.noise_shape) });
+        }
+        if !self.level_prior_mean.is_finite() {
+            return Err(RulError::Config { field: "level_prior_mean", reason: "must be finite".into() });
+        }
+        for (name, v) in [("exp_grid", self.exp_grid), ("change_grid", self.change_grid), ("draws", self.draws)] {
+            if v == 0 {
+                return Err(RulError::Config { field: name, reason: "must be > 0".into() });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One posterior draw of a model's mean path.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Draw {
+    kind: ModelKind,
+    beta: f64,
+    a: f64,
+    b: f64,
+}
+
+impl Draw {
+    /// Mean level `tau` cycles after the last observation (tau >= 0).
+    fn level(&self, tau: f64) -> f64 {
+        match self.kind {
+            ModelKind::Stationary => self.a,
+            ModelKind::Linear | ModelKind::RateChange => self.a + self.b * tau,
+            ModelKind::Exponential => self.a + self.b * g_exp(self.beta, tau),
+        }
+    }
+
+    /// Cycles after the last observation until the mean level reaches `limit` (+∞ if never).
+    fn crossing(&self, limit: f64) -> f64 {
+        if self.a >= limit {
+            return 0.0;
+        }
+        if self.kind == ModelKind::Stationary || self.b <= 0.0 {
+            return f64::INFINITY;
+        }
+        let gap = limit - self.a;
+        match self.kind {
+            ModelKind::Exponential => (1.0 + self.beta * gap / self.b).ln() / self.beta,
+            _ => gap / self.b,
+        }
+    }
+}
+
+/// `(e^{βτ} − 1)/β`, → τ as β → 0.
+fn g_exp(beta: f64, tau: f64) -> f64 {
+    let x = beta * tau;
+    if x.abs() < 1e-8 {
+        tau
+    } else {
+        x.exp_m1() / beta
+    }
+}
+
+/// A conjugate normal-inverse-gamma posterior.
+#[derive(Debug, Clone)]
+struct Posterior {
+    mean: DVector<f64>,
+    chol: DMatrix<f64>,
+    an: f64,
+    bn: f64,
+    log_evidence: f64,
+}
+
+/// Natural log of the gamma function (Lanczos, g = 7, |error| < 1e-13 for x > 0.5).
+fn ln_gamma(x: f64) -> f64 {
+    const C: [f64; 9] = [
+        0.999_999_999_999_809_9,
+        676.520_368_121_885_1,
+        -1_259.139_216_722_402_8,
+        771.323_428_777_653_1,
+        -176.615_029_162_140_6,
+        12.507_343_278_686_905,
+        -0.138_571_095_265_720_12,
+        9.984_369_578_019_572e-6,
+        1.505_632_735_149_311_6e-7,
+    ];
+    if x < 0.5 {
+        return (std::f64::consts::PI / (std::f64::consts::PI * x).sin()).ln() - ln_gamma(1.0 - x);
+    }
+    let x = x - 1.0;
+    let mut s = C[0];
+    for (i, c) in C.iter().enumerate().skip(1) {
+        s += c / (x + i as f64);
+    }
+    let t = x + 7.5;
+    0.5 * (2.0 * std::f64::consts::PI).ln() + (x + 0.5) * t.ln() - t + s.ln()
+}
+
+/// Fits `y_i ~ N(x_i·w, s²σ_i²)` with `w | s² ~ N(m0, s² diag(v0))`, `s² ~ IG(a0, b0)`.
+fn fit_nig(rows: &[Vec<f64>], y: &[f64], sigma: &[f64], m0: &[f64], v0: &[f64], a0: f64, b0: f64) -> Option<Posterior> {
+    let n = y.len();
+    let p = m0.len();
+    let mut lam = DMatrix::<f64>::zeros(p, p);
+    let mut rhs = DVector::<f64>::zeros(p);
+    let mut yy = 0.0;
+    let mut log_sigma = 0.0;
+    for i in 0..n {
+        let w = 1.0 / (sigma[i] * sigma[i]);
+        for r in 0..p {
+            rhs[r] += w * rows[i][r] * y[i];
+            for c in 0..p {
+                lam[(r, c)] += w * rows[i][r] * rows[i][c];
+            }
+        }
+        yy += w * y[i] * y[i];
+        log_sigma += sigma[i].ln();
+    }
+    let mut m0v0 = 0.0;
+    let mut log_det_v0 = 0.0;
+    for r in 0..p {
+        lam[(r, r)] += 1.0 / v0[r];
+        rhs[r] += m0[r] / v0[r];
+        m0v0 += m0[r] * m0[r] / v0[r];
+        log_det_v0 += v0[r].ln();
+    }
+    let ch = lam.clone().cholesky()?;
+    let mean = ch.solve(&rhs);
+    let quad = mean.dot(&(&lam * &mean));
+    let an = a0 + n as f64 / 2.0;
+    let bn = b0 + 0.5 * (yy + m0v0 - quad).max(1e-300);
+    // log|Vn| = −log|Λn| = −2 Σ log L_ii.
+    let l = ch.l();
+    let log_det_lam: f64 = (0..p).map(|i| 2.0 * l[(i, i)].ln()).sum();
+    let log_evidence = -0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln() - log_sigma
+        + 0.5 * (-log_det_lam - log_det_v0)
+        + a0 * b0.ln()
+        - an * bn.ln()
+        + ln_gamma(an)
+        - ln_gamma(a0);
+    // Cholesky factor of Vn = Λn⁻¹ for sampling: Vn = (L Lᵀ)⁻¹ = L⁻ᵀ L⁻¹, so x = L⁻ᵀ z has covariance Vn.
+    let linv = l.clone().try_inverse()?;
+    let chol = linv.transpose();
+    if !(log_evidence.is_finite() && mean.iter().all(|v| v.is_finite())) {
+        return None;
+    }
+    Some(Posterior { mean, chol, an, bn, log_evidence })
+}
+
+/// One fitted component: a model at one grid point.
+#[derive(Debug, Clone)]
+struct Component {
+    kind: ModelKind,
+    /// Exponential rate β (per cycle), 0 otherwise.
+    beta: f64,
+    /// Change time τc (cycles from the last observation, < 0) of `rate_change`, 0 otherwise.
+    tc: f64,
+    /// Log of prior mass times evidence.
+    log_weight: f64,
+    post: Posterior,
+}
+
+/// A fault's fitted trend.
+#[derive(Debug, Clone)]
+pub struct Trend {
+    components: Vec<Component>,
+    /// Normalised posterior weight of each component.
+    weights: Vec<f64>,
+    draws: Vec<Draw>,
+    /// Cycle of the last observation.
+    pub last_cycle: f64,
+    /// Observations used.
+    pub n: usize,
+    limit: f64,
+    horizon: f64,
+}
+
+/// Summary of a fault's remaining life.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FaultLife {
+    /// Median flight cycles from the last observation until the limit (+∞ when not reached within the horizon).
+    pub median: f64,
+    /// 5 % quantile (+∞ as `median`).
+    pub low: f64,
+    /// 95 % quantile (+∞ when beyond the horizon).
+    pub high: f64,
+    /// Posterior weight of each model.
+    pub models: Vec<(ModelKind, f64)>,
+}
+
+/// The `q` quantile of sorted values (nearest rank, interpolated), +∞ allowed.
+pub fn quantile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let pos = q.clamp(0.0, 1.0) * (sorted.len() - 1) as f64;
+    let i = pos.floor() as usize;
+    let j = (i + 1).min(sorted.len() - 1);
+    let f = pos - i as f64;
+    if f == 0.0 || sorted[i] == sorted[j] {
+        sorted[i]
+    } else if sorted[j].is_infinite() {
+        if f < 0.5 {
+            sorted[i]
+        } else {
+            sorted[j]
+        }
+    } else {
+        sorted[i] + f * (sorted[j] - sorted[i])
+    }
+}
+
+impl Trend {
+    /// Fits the four models to `obs` (any order; at least 3 observations spanning at least one cycle).
+    pub fn fit(obs: &[Observation], cfg: &TrendConfig) -> Result<Trend, RulError> {
+        cfg.validate()?;
+        for (i, o) in obs.iter().enumerate() {
+            if !(o.cycle.is_finite() && o.level.is_finite() && o.low.is_finite() && o.high.is_finite())
+                || o.low > o.high
+            {
+                return Err(RulError::Observation { index: i, reason: format!("{o:?} is not finite or low > high") });
+            }
+        }
+        let mut obs = obs.to_vec();
+        obs.sort_by(|a, b| a.cycle.total_cmp(&b.cycle));
+        let n = obs.len();
+        if n < 3 {
+            return Err(RulError::NotEnough { have: n, need: 3, what: "observations" });
+        }
+        let t_last = obs[n - 1].cycle;
+        let span = t_last - obs[0].cycle;
+        if span < 1.0 {
+            return Err(RulError::NotEnough { have: span as usize, need: 1, what: "cycles of history" });
+        }
+        let tau: Vec<f64> = obs.iter().map(|o| o.cycle - t_last).collect();
+        let y: Vec<f64> = obs.iter().map(|o| o.level).collect();
+        let sigma: Vec<f64> = obs.iter().map(|o| ((o.high - o.low) / 3.92).max(cfg.sigma_floor)).collect();
+        let (a0, b0) = (cfg.noise_shape, cfg.noise_scale);
+        let lv = cfg.level_prior_sd.powi(2);
+        let rv = cfg.rate_prior_sd.powi(2);
+        let m = cfg.level_prior_mean;
+        let mut comps = Vec::new();
+        let mut push =
+            |kind: ModelKind, (beta, tc): (f64, f64), log_prior: f64, rows: Vec<Vec<f64>>, m0: &[f64], v0: &[f64]| {
+                if let Some(post) = fit_nig(&rows, &y, &sigma, m0, v0, a0, b0) {
+                    comps.push(Component { kind, beta, tc, log_weight: log_prior + post.log_evidence, post });
+                }
+            };
+        push(ModelKind::Stationary, (0.0, 0.0), 0.0, tau.iter().map(|_| vec![1.0]).collect(), &[m], &[lv]);
+        push(ModelKind::Linear, (0.0, 0.0), 0.0, tau.iter().map(|&t| vec![1.0, t]).collect(), &[m, 0.0], &[lv, rv]);
+        let ne = cfg.exp_grid;
+        for k in 0..ne {
+            let f = if ne == 1 { 0.5 } else { k as f64 / (ne - 1) as f64 };
+            let beta = (0.3f64.ln() + f * (8.0f64 / 0.3).ln()).exp() / span;
+            let rows = tau.iter().map(|&t| vec![1.0, g_exp(beta, t)]).collect();
+            push(ModelKind::Exponential, (beta, 0.0), -(ne as f64).ln(), rows, &[m, 0.0], &[lv, rv]);
+        }
+        let nc = cfg.change_grid;
+        for k in 0..nc {
+            let f = if nc == 1 { 0.5 } else { 0.15 + 0.55 * k as f64 / (nc - 1) as f64 };
+            let tc = -span * (1.0 - f);
+            let rows = tau.iter().map(|&t| vec![1.0, t, (t - tc).min(0.0)]).collect();
+            push(ModelKind::RateChange, (0.0, tc), -(nc as f64).ln(), rows, &[m, 0.0, 0.0], &[lv, rv, rv]);
+        }
+        if comps.is_empty() {
+            return Err(RulError::Numerical("no model could be fitted".into()));
+        }
+        let max = comps.iter().map(|c| c.log_weight).fold(f64::NEG_INFINITY, f64::max);
+        let mut weights: Vec<f64> = comps.iter().map(|c| (c.log_weight - max).exp()).collect();
+        let total: f64 = weights.iter().sum();
+        weights.iter_mut().for_each(|w| *w /= total);
+        let mut trend = Trend {
+            components: comps,
+            weights,
+            draws: Vec::new(),
+            last_cycle: t_last,
+            n,
+            limit: cfg.limit,
+            horizon: cfg.horizon_cycles,
+        };
+        trend.draws = trend.sample(cfg.draws, cfg.seed ^ (n as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
+        Ok(trend)
+    }
+
+    fn sample(&self, count: usize, seed: u64) -> Vec<Draw> {
+        let mut rng = Pcg64::seed_from_u64(seed);
+        // Systematic resampling of components: draw counts proportional to the weights, low variance.
+        let mut draws = Vec::with_capacity(count);
+        let u0: f64 = rng.gen::<f64>() / count as f64;
+        let mut cum = 0.0;
+        let mut next = u0;
+        for (c, w) in self.components.iter().zip(&self.weights) {
+            cum += w;
+            while next < cum && draws.len() < count {
+                let s2 = 1.0 / Gamma::new(c.post.an, 1.0 / c.post.bn).expect("positive shape").sample(&mut rng);
+                let p = c.post.mean.len();
+                let z = DVector::<f64>::from_fn(p, |_, _| StandardNormal.sample(&mut rng));
+                let w = &c.post.mean + (&c.post.chol * z) * s2.sqrt();
+                let b = if p > 1 { w[1] } else { 0.0 };
+                draws.push(Draw { kind: c.kind, beta: c.beta, a: w[0], b });
+                next += 1.0 / count as f64;
+            }
+        }
+        draws
+    }
+
+    /// Posterior weight of each model.
+    pub fn model_weights(&self) -> Vec<(ModelKind, f64)> {
+        ModelKind::ALL
+            .iter()
+            .map(|&k| (k, self.components.iter().zip(&self.weights).filter(|(c, _)| c.kind == k).map(|(_, w)| w).sum()))
+            .collect()
+    }
+
+    /// Sampled flight cycles from the last observation until the limit, in draw order (+∞ beyond the horizon).
+    /// Draw `j` of two trends fitted with the same settings are independent, so a draw-by-draw minimum samples the
+    /// earliest of two faults.
+    pub fn crossings(&self) -> Vec<f64> {
+        self.draws
+            .iter()
+            .map(|d| {
+                let c = d.crossing(self.limit);
+                if c > self.horizon {
+                    f64::INFINITY
+                } else {
+                    c
+                }
+            })
+            .collect()
+    }
+
+    /// The remaining-life summary (median and 90 % interval).
+    pub fn life(&self) -> FaultLife {
+        let mut c = self.crossings();
+        c.sort_by(f64::total_cmp);
+        FaultLife {
+            median: quantile(&c, 0.5),
+            low: quantile(&c, 0.05),
+            high: quantile(&c, 0.95),
+            models: self.model_weights(),
+        }
+    }
+
+    /// Quantiles `qs` of the mean level `tau` cycles after the last observation, clamped to [0, limit·1.2]: the
+    /// fitted trend and its cone.
+    pub fn level_quantiles(&self, tau: f64, qs: &[f64]) -> Vec<f64> {
+        let mut v: Vec<f64> = self.draws.iter().map(|d| d.level(tau.max(0.0)).clamp(0.0, self.limit * 1.2)).collect();
+        v.sort_by(f64::total_cmp);
+        qs.iter().map(|&q| quantile(&v, q)).collect()
+    }
+
+    /// Posterior mean level at `tau` cycles after the last observation (may be negative: the past is fitted too).
+    pub fn mean_level(&self, tau: f64) -> f64 {
+        self.components
+            .iter()
+            .zip(&self.weights)
+            .map(|(c, w)| {
+                let m = &c.post.mean;
+                let v = match c.kind {
+                    ModelKind::Stationary => m[0],
+                    ModelKind::Linear => m[0] + m[1] * tau,
+                    ModelKind::Exponential => m[0] + m[1] * g_exp(c.beta, tau),
+                    ModelKind::RateChange => m[0] + m[1] * tau + m[2] * (tau - c.tc).min(0.0),
+                };
+                w * v
+            })
+            .sum()
+    }
+}
+
+#[cfg(test)]
+pub(crate) fn stationary_log_evidence_for_tests(obs: &[Observation], cfg: &TrendConfig) -> f64 {
+    let y: Vec<f64> = obs.iter().map(|o| o.level).collect();
+    let sigma: Vec<f64> = obs.iter().map(|o| ((o.high - o.low) / 3.92).max(cfg.sigma_floor)).collect();
+    let rows: Vec<Vec<f64>> = obs.iter().map(|_| vec![1.0]).collect();
+    fit_nig(&rows, &y, &sigma, &[cfg.level_prior_mean], &[cfg.level_prior_sd.powi(2)], cfg.noise_shape, cfg.noise_scale)
+        .expect("fit")
+        .log_evidence
+}
+
+#[cfg(test)]
+pub(crate) fn ln_gamma_for_tests(x: f64) -> f64 {
+    ln_gamma(x)
+}

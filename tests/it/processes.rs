@@ -1,7 +1,10 @@
 //! The nodes as separate `eha` processes on loopback, driven by the operator commands, as a user runs them.
 
 use crate::util::eha;
+use std::collections::BTreeMap;
+use std::io::BufRead;
 use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 struct Killed(Vec<Child>);
@@ -48,7 +51,14 @@ fn nodes_as_processes_inject_then_preflight() {
     let _nodes = Killed(vec![
         spawn(&["plant", "--config", fleet, "-l", &ep, "--no-multicast-scouting"]),
         spawn(&["monitor", "--config", fleet, "-e", &ep, "--no-multicast-scouting"]),
-        spawn(&[&["prognostics", "--config", fleet, "-e", &ep, "--no-multicast-scouting"][..], &small[..]].concat()),
+        spawn(
+            &[
+                &["prognostics", "--config", fleet, "-e", &ep, "--no-multicast-scouting"][..],
+                &["--data-dir", dir.join("data").to_str().unwrap()][..],
+                &small[..],
+            ]
+            .concat(),
+        ),
     ]);
     let client = ["-e", ep.as_str(), "--no-multicast-scouting", "--prefix", prefix.as_str()];
 
@@ -126,5 +136,123 @@ fn demo_serves_outside_clients() {
     assert_eq!(v["unit"], "u2");
     let out = eha(&[&["watch", "--count", "1"][..], &client[..]].concat());
     assert!(out.status.success() && String::from_utf8_lossy(&out.stdout).contains("check"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Every report a subscriber saw is in the history after the prognostics node was killed with SIGKILL at random
+/// moments and restarted, check ids never repeat, and a restarted node resumes the trends it had.
+#[test]
+fn history_survives_kill_9() {
+    let _serial = crate::util::serial();
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let dir = std::env::temp_dir().join(format!("eha-kill-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let prefix = format!("kill{port}");
+    let data = dir.join("data");
+    let fleet = dir.join("fleet.toml");
+    std::fs::write(
+        &fleet,
+        format!(
+            "prefix = \"{prefix}\"\ncycle_period_s = 0.25\nbatch_samples = 400\ncheck_timeout_s = 5.0\n\
+             data_dir = \"{}\"\n\
+             [[units]]\nid = \"u1\"\nseed = 11\ngrowth = {{ filter_clogging = 0.01 }}\n\
+             [[units]]\nid = \"u2\"\nseed = 12\n",
+            data.display()
+        ),
+    )
+    .unwrap();
+    let fleet = fleet.to_str().unwrap();
+    let cache = dir.join("cache");
+    let cache = cache.to_str().unwrap();
+    let small = ["--cache-dir", cache, "--training", "200", "--calibration", "40", "--quiet"];
+    let prognostics =
+        || spawn(&[&["prognostics", "--config", fleet, "-e", &ep, "--no-multicast-scouting"][..], &small[..]].concat());
+    let _nodes = Killed(vec![
+        spawn(&["plant", "--config", fleet, "-l", &ep, "--no-multicast-scouting"]),
+        spawn(&["monitor", "--config", fleet, "-e", &ep, "--no-multicast-scouting"]),
+    ]);
+    // What subscribers saw: (unit, check) -> report, from an `eha watch --json` process.
+    let seen: Arc<Mutex<BTreeMap<(String, u64), serde_json::Value>>> = Default::default();
+    let mut watch = Command::new(env!("CARGO_BIN_EXE_eha"))
+        .args(["watch", "--json", "-e", &ep, "--no-multicast-scouting", "--prefix", &prefix])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let out = watch.stdout.take().unwrap();
+    let repeated: Arc<Mutex<Vec<(String, u64)>>> = Default::default();
+    let (s2, r2) = (seen.clone(), repeated.clone());
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(out).lines() {
+            let Ok(line) = line else { break };
+            let Ok(v) = serde_json::from_str::<serde_json::Value>(&line) else { continue };
+            let key = (v["unit"].as_str().unwrap_or("").to_owned(), v["check"].as_u64().unwrap_or(0));
+            if s2.lock().unwrap().insert(key.clone(), v).is_some() {
+                r2.lock().unwrap().push(key);
+            }
+        }
+    });
+    let _watch = Killed(vec![watch]);
+    let count = || seen.lock().unwrap().len();
+    let wait_for = |n: usize, what: &str| {
+        let start = Instant::now();
+        while count() < n {
+            assert!(start.elapsed() < Duration::from_secs(120), "{what}: {} reports, waited for {n}", count());
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    };
+    // Kill it five times, at a different moment of its work each time (after 1..=5 new reports plus a jitter).
+    for round in 0..5u64 {
+        let mut node = prognostics();
+        wait_for(count() + 1 + round as usize, "before the kill");
+        std::thread::sleep(Duration::from_millis(37 * round));
+        node.kill().unwrap(); // SIGKILL
+        node.wait().unwrap();
+    }
+    // A restarted node resumes the trends: u1's remaining life is back within its first few checks, before this
+    // node alone could have collected the reports a trend needs.
+    let before = count();
+    let _last = Killed(vec![prognostics()]);
+    wait_for(before + 4, "after the last restart");
+    let resumed = seen
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|((u, _), _)| u == "u1")
+        .rev()
+        .take(2)
+        .any(|(_, v)| v["complete"] == true && !v["rul_reason"].as_str().unwrap_or("").contains("needed"));
+    let client = ["-e", ep.as_str(), "--no-multicast-scouting", "--prefix", prefix.as_str()];
+    let seen = seen.lock().unwrap().clone();
+    for unit in ["u1", "u2"] {
+        let out = eha(&[&["history", "--unit", unit, "--format", "json"][..], &client[..]].concat());
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let history: Vec<serde_json::Value> = serde_json::from_slice(&out.stdout).unwrap();
+        let checks: Vec<u64> = history.iter().map(|r| r["check"].as_u64().unwrap()).collect();
+        assert!(checks.windows(2).all(|w| w[0] < w[1]), "{unit}: history not oldest first or repeats: {checks:?}");
+        let stored: BTreeMap<u64, &serde_json::Value> =
+            history.iter().map(|r| (r["check"].as_u64().unwrap(), r)).collect();
+        let published: Vec<_> = seen.iter().filter(|((u, _), _)| u == unit).collect();
+        assert!(published.len() >= 3, "{unit}: only {} reports published", published.len());
+        for ((_, check), report) in published {
+            let s = stored.get(check).unwrap_or_else(|| panic!("{unit} check {check} was published but is not stored"));
+            assert_eq!(*s, report, "{unit} check {check}: stored report differs from the published one");
+        }
+        // Selector parameters: a check range and the most recent ones.
+        let (lo, hi) = (checks[1], checks[checks.len() - 2]);
+        let lo_s = lo.to_string();
+        let hi_s = hi.to_string();
+        let args = ["history", "--unit", unit, "--format", "json", "--from-check", &lo_s, "--to-check", &hi_s];
+        let out = eha(&[&args[..], &client[..]].concat());
+        let part: Vec<serde_json::Value> = serde_json::from_slice(&out.stdout).unwrap();
+        let want: Vec<u64> = checks.iter().copied().filter(|c| (lo..=hi).contains(c)).collect();
+        assert_eq!(part.iter().map(|r| r["check"].as_u64().unwrap()).collect::<Vec<_>>(), want);
+    }
+    assert!(resumed, "the restarted node did not resume u1's trend");
+    assert!(repeated.lock().unwrap().is_empty(), "check ids published twice: {:?}", repeated.lock().unwrap());
+    let bad = eha(&[&["history", "--unit", "u1", "--since", "yesterday"][..], &client[..]].concat());
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("since"));
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -63,7 +63,14 @@ pub fn run(args: DemoArgs) -> Result<()> {
     rt.block_on(demo(args, cfg, estimator))
 }
 
+/// The unit's stored reports, from the prognostics node's history queryable.
+async fn stored_history(client: &zenoh::Session, prefix: &str, unit: &str) -> Result<Vec<HealthReport>> {
+    let body = crate::nodes_cmd::query_json(client, &keys::health_history(prefix, unit), None).await?;
+    eha_proto::from_json(body.as_bytes()).context("history reply")
+}
+
 async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::estimator::Estimator>) -> Result<()> {
+    let estimator_ref = estimator.clone();
     let endpoint = match &args.listen {
         Some(e) => e.clone(),
         None => format!("tcp/127.0.0.1:{}", std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port()),
@@ -161,11 +168,30 @@ async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::e
                 })
                 .collect();
             println!("{:4} {:>6} {:>6.2} {:>8}  {}", u.id, rs.len(), r.health_index, r.alert, present.join("; "));
+            let rul = match &r.rul {
+                Some(l) => format!(
+                    "remaining life {:.0} flight cycles [{:.0}, {}] (90 %), driven by {}",
+                    l.cycles,
+                    l.low,
+                    l.high.map_or("beyond horizon".into(), |h| format!("{h:.0}")),
+                    l.fault
+                ),
+                None => format!("remaining life: none ({})", r.rul_reason.as_deref().unwrap_or("")),
+            };
+            println!("{:30}{rul}", "");
         }
-        let hist: Vec<(String, plot::FaultHistory)> = Fault::ALL
+        // The history as the node stored it, and each resolvable fault's trend fitted to it as the node does.
+        let stored = stored_history(&client, &cfg.prefix, &u.id).await.unwrap_or_else(|e| {
+            eprintln!("history of {}: {e:#}; drawing the reports received instead", u.id);
+            rs.clone()
+        });
+        let refs: Vec<&HealthReport> = stored.iter().collect();
+        let series = eha_nodes::prognostics::trend_series(&refs, &estimator_ref);
+        let outcome = eha_rul::unit::assess(&series, &cfg.rul.unit_config()).ok();
+        let hist: Vec<plot::FaultPanel> = Fault::ALL
             .iter()
             .map(|f| {
-                let h = rs
+                let h = stored
                     .iter()
                     .filter(|r| r.complete)
                     .map(|r| {
@@ -173,7 +199,32 @@ async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::e
                         (r.cycle as f64, e.level, e.low, e.high, truth(*f, r.cycle))
                     })
                     .collect();
-                (f.as_str().to_owned(), h)
+                let trend = outcome.as_ref().and_then(|o| o.faults.iter().find(|t| t.name == f.as_str())).map(|t| {
+                    let last = t.trend.last_cycle;
+                    let first =
+                        series.iter().find(|s| s.name == t.name).and_then(|s| s.obs.first()).map_or(0.0, |o| o.cycle);
+                    let reach = if t.life.high.is_finite() { t.life.high } else { 2.0 * (last - first).max(10.0) };
+                    let ahead = reach.min(2.0 * (last - first).max(10.0)).max(1.0);
+                    plot::TrendPlot {
+                        fitted: (0..=50)
+                            .map(|i| first + (last - first) * i as f64 / 50.0)
+                            .map(|c| (c, t.trend.mean_level(c - last)))
+                            .collect(),
+                        cone: (0..=40)
+                            .map(|i| {
+                                let tau = ahead * i as f64 / 40.0;
+                                let q = t.trend.level_quantiles(tau, &[0.05, 0.5, 0.95]);
+                                (last + tau, q[0], q[1], q[2])
+                            })
+                            .collect(),
+                        crossing: t.life.median.is_finite().then_some((
+                            last + t.life.median,
+                            last + t.life.low,
+                            last + t.life.high,
+                        )),
+                    }
+                });
+                (f.as_str().to_owned(), h, trend)
             })
             .collect();
         plot::unit_history_svg(&u.id, &hist, &args.out.join(format!("unit_{}.svg", u.id)))?;

@@ -5,6 +5,8 @@
 mod artifacts;
 mod demo;
 mod evaluate;
+mod evaluate_rul;
+mod history;
 mod identify;
 mod maps_cmd;
 mod nodes_cmd;
@@ -32,6 +34,10 @@ enum Cmd {
     Identify(identify::IdentifyArgs),
     /// Identification campaign: accuracy, interval coverage, alarms and speed of both methods.
     Evaluate(evaluate::EvaluateArgs),
+    /// Remaining-useful-life campaign over run-to-failure trajectories: Saxena α-λ, horizon, accuracy.
+    EvaluateRul(evaluate_rul::EvaluateRulArgs),
+    /// Print a unit's stored health history (from the prognostics node's history queryable).
+    History(history::HistoryArgs),
     /// The three nodes in one process on the built-in fleet: flight cycles, health table, report folder.
     Demo(demo::DemoArgs),
     /// Run the plant-simulator node (a fleet of simulated actuators).
@@ -61,6 +67,8 @@ fn main() -> ExitCode {
         Cmd::Maps(args) => maps_cmd::run(args),
         Cmd::Identify(args) => identify::run(args),
         Cmd::Evaluate(args) => evaluate::run(args),
+        Cmd::EvaluateRul(args) => evaluate_rul::run(args),
+        Cmd::History(args) => history::run(args),
         Cmd::Demo(args) => demo::run(args),
         Cmd::Plant(args) => nodes_cmd::plant(args),
         Cmd::Monitor(args) => nodes_cmd::monitor(args),

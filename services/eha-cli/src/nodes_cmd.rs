@@ -26,7 +26,7 @@ pub struct ZenohArgs {
 }
 
 impl ZenohArgs {
-    fn config(&self) -> Result<zenoh::Config> {
+    pub(crate) fn config(&self) -> Result<zenoh::Config> {
         eha_nodes::zenoh_config(&self.listen, &self.connect, !self.no_multicast_scouting)
     }
 }
@@ -51,7 +51,7 @@ fn fleet_config(path: &Option<PathBuf>) -> Result<FleetConfig> {
     }
 }
 
-fn runtime() -> Result<tokio::runtime::Runtime> {
+pub(crate) fn runtime() -> Result<tokio::runtime::Runtime> {
     tokio::runtime::Builder::new_multi_thread().enable_all().build().context("starting the async runtime")
 }
 
@@ -111,9 +111,9 @@ pub fn prognostics(args: PrognosticsArgs) -> Result<()> {
 pub struct ClientArgs {
     /// Key prefix.
     #[arg(long, default_value = keys::DEFAULT_PREFIX)]
-    prefix: String,
+    pub prefix: String,
     #[command(flatten)]
-    zenoh: ZenohArgs,
+    pub zenoh: ZenohArgs,
 }
 
 /// `eha watch`: subscribe to every unit's health and pretty-print it.
@@ -208,7 +208,7 @@ fn assignments(what: &str, items: &[String]) -> Result<std::collections::BTreeMa
 
 /// One query, retried while nothing answers: right after a session opens, the routes to the remote queryables are
 /// still being learnt and a query can find no one. Gives up after 20 s.
-async fn query_json(session: &zenoh::Session, key: &str, payload: Option<Vec<u8>>) -> Result<String> {
+pub(crate) async fn query_json(session: &zenoh::Session, key: &str, payload: Option<Vec<u8>>) -> Result<String> {
     let deadline = std::time::Instant::now() + Duration::from_secs(20);
     loop {
         let mut get = session.get(key).timeout(Duration::from_secs(20));

@@ -320,30 +320,53 @@ fn draw_sensitivity_legend(area: &DrawingArea<SVGBackend<'_>, Shift>, names: &[S
 /// One fault's trajectory over a unit's health reports: (cycle, estimate, low, high, truth).
 pub type FaultHistory = Vec<(f64, f64, f64, f64, f64)>;
 
-/// A unit's health history: six panels (one per fault), the estimate with its interval band and the true level.
-pub fn unit_history_svg(unit: &str, faults: &[(String, FaultHistory)], path: &Path) -> Result<()> {
+/// A fault's fitted degradation trend: the posterior-mean level over the past checks, the cone of the future level
+/// (cycle, 5 %, 50 %, 95 %), and the predicted crossing of the limit (median, low, high cycle; high +∞ allowed).
+#[derive(Debug, Clone, Default)]
+pub struct TrendPlot {
+    /// (cycle, fitted level).
+    pub fitted: Vec<(f64, f64)>,
+    /// (cycle, 5 %, median, 95 %) of the future level.
+    pub cone: Vec<(f64, f64, f64, f64)>,
+    /// Predicted cycle at which the level reaches the limit: (median, low, high).
+    pub crossing: Option<(f64, f64, f64)>,
+}
+
+/// One panel of [`unit_history_svg`].
+pub type FaultPanel = (String, FaultHistory, Option<TrendPlot>);
+
+/// A unit's health history: six panels (one per fault), the estimate with its interval band, the true level and,
+/// for the faults with a trend, the fitted trend, the cone of the future level and the remaining-life interval.
+pub fn unit_history_svg(unit: &str, faults: &[FaultPanel], path: &Path) -> Result<()> {
     draw_unit_history(unit, faults, path).with_context(|| format!("drawing {}", path.display()))
 }
 
-fn draw_unit_history(unit: &str, faults: &[(String, FaultHistory)], path: &Path) -> Result<()> {
+fn draw_unit_history(unit: &str, faults: &[FaultPanel], path: &Path) -> Result<()> {
     let root = SVGBackend::new(path, (1500, 800)).into_drawing_area();
     root.fill(&WHITE)?;
     let (title, body) = root.split_vertically(40);
-    title.titled(&format!("unit {unit}: fault estimates (95 % interval) and true levels"), ("sans-serif", 22))?;
+    title.titled(
+        &format!("unit {unit}: fault estimates (95 % interval), true levels, fitted trends and RUL cones"),
+        ("sans-serif", 22),
+    )?;
     let panels = body.split_evenly((2, 3));
-    let x_hi = faults.iter().flat_map(|(_, h)| h.iter().map(|p| p.0)).fold(1.0, f64::max);
-    for ((name, h), panel) in faults.iter().zip(&panels) {
+    let x_hi = faults
+        .iter()
+        .flat_map(|(_, h, t)| h.iter().map(|p| p.0).chain(t.iter().flat_map(|t| t.cone.iter().map(|c| c.0))))
+        .fold(1.0, f64::max);
+    for ((name, h, trend), panel) in faults.iter().zip(&panels) {
         let mut chart = ChartBuilder::on(panel)
             .caption(name, ("sans-serif", 18))
             .margin(10)
             .x_label_area_size(35)
             .y_label_area_size(45)
-            .build_cartesian_2d(0.0..x_hi, 0.0..1.0)?;
+            .build_cartesian_2d(0.0..x_hi, 0.0..1.1)?;
         chart.configure_mesh().x_desc("flight cycle").y_desc("severity").draw()?;
         let band: Vec<(f64, f64)> = h.iter().map(|p| (p.0, p.3)).chain(h.iter().rev().map(|p| (p.0, p.2))).collect();
         if band.len() >= 3 {
             chart.draw_series(std::iter::once(Polygon::new(band, PALETTE[0].mix(0.2).filled())))?;
         }
+        chart.draw_series(std::iter::once(PathElement::new(vec![(0.0, 1.0), (x_hi, 1.0)], BLACK.mix(0.5))))?;
         chart
             .draw_series(LineSeries::new(h.iter().map(|p| (p.0, p.1)), PALETTE[0].stroke_width(2)))?
             .label("estimate")
@@ -352,6 +375,37 @@ fn draw_unit_history(unit: &str, faults: &[(String, FaultHistory)], path: &Path)
             .draw_series(DashedLineSeries::new(h.iter().map(|p| (p.0, p.4)), 6, 4, PALETTE[3].stroke_width(2)))?
             .label("true level")
             .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], PALETTE[3].stroke_width(2)));
+        if let Some(t) = trend {
+            let cone: Vec<(f64, f64)> =
+                t.cone.iter().map(|c| (c.0, c.3.min(1.1))).chain(t.cone.iter().rev().map(|c| (c.0, c.1))).collect();
+            if cone.len() >= 3 {
+                chart.draw_series(std::iter::once(Polygon::new(cone, PALETTE[1].mix(0.25).filled())))?;
+            }
+            chart
+                .draw_series(LineSeries::new(t.fitted.iter().copied(), PALETTE[2].stroke_width(2)))?
+                .label("fitted trend")
+                .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], PALETTE[2].stroke_width(2)));
+            chart
+                .draw_series(DashedLineSeries::new(
+                    t.cone.iter().map(|c| (c.0, c.2.min(1.1))),
+                    4,
+                    3,
+                    PALETTE[1].stroke_width(2),
+                ))?
+                .label("forecast (90 % cone)")
+                .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], PALETTE[1].stroke_width(2)));
+            if let Some((m, lo, hi)) = t.crossing {
+                let hi = if hi.is_finite() { hi.min(x_hi) } else { x_hi };
+                chart.draw_series(std::iter::once(PathElement::new(
+                    vec![(lo, 1.0), (hi, 1.0)],
+                    PALETTE[1].stroke_width(5),
+                )))?;
+                chart
+                    .draw_series(std::iter::once(Circle::new((m, 1.0), 5, PALETTE[1].filled())))?
+                    .label("RUL: median, 90 % interval")
+                    .legend(|(x, y)| Circle::new((x + 10, y), 4, PALETTE[1].filled()));
+            }
+        }
         chart.configure_series_labels().position(SeriesLabelPosition::UpperLeft).border_style(BLACK).draw()?;
     }
     root.present()?;

@@ -399,22 +399,7 @@ fn assess(
 fn remaining_life(report: &mut HealthReport, history: &[HealthReport], deps: &Deps) {
     let mut reports: Vec<&HealthReport> = history.iter().filter(|r| r.check < report.check).collect();
     reports.push(report);
-    let cycles: Vec<u64> = reports.iter().map(|r| r.cycle).collect();
-    let life = &reports[current_life_start(&cycles)..];
-    let series: Vec<FaultSeries> = Fault::ALL
-        .iter()
-        .filter(|f| deps.estimator.identifiable(**f))
-        .map(|f| FaultSeries {
-            name: f.as_str().to_owned(),
-            obs: life
-                .iter()
-                .filter_map(|r| {
-                    let e = r.faults.get(f.as_str())?;
-                    Some(Observation { cycle: r.cycle as f64, level: e.level, low: e.low, high: e.high })
-                })
-                .collect(),
-        })
-        .collect();
+    let series = trend_series(&reports, &deps.estimator);
     let outcome = match assess_life(&series, &deps.rul.unit_config()) {
         Ok(o) => o,
         Err(e) => {
@@ -458,6 +443,29 @@ fn remaining_life(report: &mut HealthReport, history: &[HealthReport], deps: &De
         }
         None => report.rul_reason = outcome.reason,
     }
+}
+
+/// The series a unit's trend is fitted to: for each fault the checks resolve, its estimates over the complete
+/// reports of the unit's current life (`reports` in check order; a flight-cycle counter that went back marks a
+/// replaced or reset unit, whose trend starts afresh).
+pub fn trend_series(reports: &[&HealthReport], estimator: &Estimator) -> Vec<FaultSeries> {
+    let complete: Vec<&HealthReport> = reports.iter().copied().filter(|r| r.complete).collect();
+    let cycles: Vec<u64> = complete.iter().map(|r| r.cycle).collect();
+    let life = &complete[current_life_start(&cycles)..];
+    Fault::ALL
+        .iter()
+        .filter(|f| estimator.identifiable(**f))
+        .map(|f| FaultSeries {
+            name: f.as_str().to_owned(),
+            obs: life
+                .iter()
+                .filter_map(|r| {
+                    let e = r.faults.get(f.as_str())?;
+                    Some(Observation { cycle: r.cycle as f64, level: e.level, low: e.low, high: e.high })
+                })
+                .collect(),
+        })
+        .collect()
 }
 
 /// Raises `alert` to at least `to` (alerts are ordered nominal < advisory < caution < warning).

@@ -1,0 +1,410 @@
+//! `eha evaluate-rul`: simulated run-to-failure trajectories through the real estimation chain (detailed-model
+//! preflight with unit variability and noise → precursors → six-fault estimator → trend → remaining life), scored
+//! with the Saxena metrics.
+//!
+//! A trajectory is one unit (its own manufacturing variability) with one to three of the faults the checks resolve
+//! growing, each by its own law, until the first of them reaches 1 (the true end of life):
+//! - `linear`: constant rate from a random initial level in [0, 0.2];
+//! - `exponential`: `L0 + (1 − L0)(e^{k t/T} − 1)/(e^k − 1)`, curvature `k` in [1, 3];
+//! - `rate_change`: linear, the rate multiplied by a factor in [0.5, 3] at 30–70 % of the fault's life.
+//!
+//! Each fault's life is drawn in [100, 400] flight cycles; the other faults stay at constant random levels (the two
+//! the checks do not resolve up to 0.3, the others up to 0.15 or 0). A preflight runs every `life/50` cycles, so
+//! about 50 per trajectory. Healthy trajectories (nothing grows) measure RUL false alarms.
+//!
+//! Seeds: the estimator is trained on seed 1 and calibrated on seed 2; the trajectories use `--seed` (default 4).
+
+use crate::artifacts::{self, ArtifactArgs};
+use crate::evaluate::Format;
+use anyhow::{Context, Result};
+use clap::Args;
+use eha_estimation::alerts::AlertThresholds;
+use eha_estimation::estimator::Estimator;
+use eha_estimation::{identify, precursors, preflight};
+use eha_model::{Fault, FaultLevels, Params, Preflight, Tolerances};
+use eha_nodes::config::RulSettings;
+use eha_rul::metrics::{Prediction, Profile};
+use eha_rul::unit::assess;
+use eha_rul::{FaultSeries, Observation, UnitConfig};
+use rand::{Rng, SeedableRng};
+use rayon::prelude::*;
+use serde_json::{json, Value};
+use std::time::Instant;
+
+/// Arguments of `eha evaluate-rul`.
+#[derive(Debug, Args)]
+pub struct EvaluateRulArgs {
+    /// Run-to-failure trajectories.
+    #[arg(long, default_value_t = 200)]
+    trajectories: usize,
+    /// Healthy trajectories (nothing grows), for RUL false alarms.
+    #[arg(long, default_value_t = 40)]
+    healthy: usize,
+    /// Preflight checks per trajectory's life.
+    #[arg(long, default_value_t = 50)]
+    checks: usize,
+    /// Seed of the trajectories (units, laws, noise).
+    #[arg(long, default_value_t = 4)]
+    seed: u64,
+    /// α of the α-λ accuracy and of the prognostic-horizon band.
+    #[arg(long, default_value_t = 0.2)]
+    alpha: f64,
+    /// β: the probability mass the stricter α-λ criterion asks inside the cone.
+    #[arg(long, default_value_t = 0.5)]
+    beta: f64,
+    /// Output format.
+    #[arg(long, value_enum, default_value = "text")]
+    format: Format,
+    #[command(flatten)]
+    artifacts: ArtifactArgs,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Law {
+    Linear,
+    Exponential { k: f64 },
+    RateChange { at: f64, factor: f64 },
+}
+
+impl Law {
+    fn name(&self) -> &'static str {
+        match self {
+            Law::Linear => "linear",
+            Law::Exponential { .. } => "exponential",
+            Law::RateChange { .. } => "rate_change",
+        }
+    }
+
+    /// Level at cycle `t` of a fault starting at `l0` and reaching 1 at `life`.
+    fn level(&self, l0: f64, life: f64, t: f64) -> f64 {
+        let x = (t / life).max(0.0);
+        let v = match *self {
+            Law::Linear => l0 + (1.0 - l0) * x,
+            Law::Exponential { k } => l0 + (1.0 - l0) * (k * x).exp_m1() / k.exp_m1(),
+            Law::RateChange { at, factor } => {
+                // r1·at + r2·(1 − at) = 1 − l0 with r2 = factor·r1 (in units of the life).
+                let r1 = (1.0 - l0) / (at + factor * (1.0 - at));
+                l0 + if x <= at { r1 * x } else { r1 * at + factor * r1 * (x - at) }
+            }
+        };
+        v.clamp(0.0, 1.0)
+    }
+}
+
+#[derive(Debug, Clone)]
+struct Growth {
+    fault: Fault,
+    law: Law,
+    l0: f64,
+    life: f64,
+}
+
+#[derive(Debug, Clone)]
+struct Trajectory {
+    unit_seed: u64,
+    base: [f64; 6],
+    growing: Vec<Growth>,
+    /// True end of life (cycles); +∞ when nothing grows.
+    eol: f64,
+    step: f64,
+}
+
+impl Trajectory {
+    fn levels(&self, t: f64) -> [f64; 6] {
+        let mut l = self.base;
+        for g in &self.growing {
+            l[g.fault.index()] = g.law.level(g.l0, g.life, t);
+        }
+        l
+    }
+}
+
+fn draw(rng: &mut impl Rng, est: &Estimator, healthy: bool, checks: usize) -> Trajectory {
+    let resolvable: Vec<Fault> = Fault::ALL.iter().copied().filter(|f| est.identifiable(*f)).collect();
+    let mut base = [0.0; 6];
+    for f in Fault::ALL {
+        base[f.index()] = if !est.identifiable(f) {
+            rng.gen_range(0.0..0.3)
+        } else if rng.gen_bool(0.5) {
+            rng.gen_range(0.0..0.15)
+        } else {
+            0.0
+        };
+    }
+    let mut growing = Vec::new();
+    if !healthy {
+        let n = match rng.gen_range(0.0..1.0) {
+            x if x < 0.5 => 1,
+            x if x < 0.8 => 2,
+            _ => 3,
+        }
+        .min(resolvable.len());
+        let mut pool = resolvable.clone();
+        for _ in 0..n {
+            let fault = pool.remove(rng.gen_range(0..pool.len()));
+            let law = match rng.gen_range(0..3) {
+                0 => Law::Linear,
+                1 => Law::Exponential { k: rng.gen_range(1.0..3.0) },
+                _ => Law::RateChange {
+                    at: rng.gen_range(0.3..0.7),
+                    factor: (rng.gen_range(0.5f64.ln()..3f64.ln())).exp(),
+                },
+            };
+            growing.push(Growth { fault, law, l0: rng.gen_range(0.0..0.2), life: rng.gen_range(100.0..400.0) });
+        }
+    }
+    let eol = growing.iter().map(|g| g.life).fold(f64::INFINITY, f64::min);
+    let span = if eol.is_finite() { eol } else { 250.0 };
+    Trajectory { unit_seed: rng.gen(), base, growing, eol, step: (span / checks as f64).max(1.0).round() }
+}
+
+/// One trajectory's outcome.
+struct Run {
+    traj: Trajectory,
+    profile: Profile,
+    /// Checks whose RUL raised caution or warning (healthy trajectories: false alarms).
+    rul_alarms: usize,
+    /// Checks with a RUL (healthy trajectories).
+    with_rul: usize,
+    checks: usize,
+    /// Predictions whose 90 % interval holds the true remaining life.
+    covered: usize,
+    /// RUL computation times, ms.
+    rul_ms: Vec<f64>,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_one(
+    traj: Trajectory,
+    nominal: &Params,
+    pf: &Preflight,
+    expected: &preflight::PreflightTraces,
+    est: &Estimator,
+    ucfg: &UnitConfig,
+    settings: &RulSettings,
+) -> Result<Run> {
+    let unit = nominal.with_variability(&Tolerances::default(), traj.unit_seed);
+    let resolvable: Vec<Fault> = Fault::ALL.iter().copied().filter(|f| est.identifiable(*f)).collect();
+    let mut series: Vec<FaultSeries> =
+        resolvable.iter().map(|f| FaultSeries { name: f.as_str().into(), obs: Vec::new() }).collect();
+    let end = if traj.eol.is_finite() { traj.eol } else { traj.step * 50.0 };
+    let (mut predictions, mut rul_alarms, mut with_rul, mut covered, mut checks) = (Vec::new(), 0, 0, 0, 0);
+    let mut rul_ms = Vec::new();
+    let mut k = 0u64;
+    loop {
+        let t = k as f64 * traj.step;
+        if t >= end {
+            break;
+        }
+        let levels = FaultLevels::from_array(traj.levels(t))?;
+        let noise = traj.unit_seed.wrapping_mul(1_000_003).wrapping_add(k);
+        let traces = preflight::run_unit(&unit, &levels, noise, pf)?;
+        let p = precursors::compute(&traces, expected)?;
+        let id = identify(est, &AlertThresholds::default(), &p)?;
+        for (s, f) in series.iter_mut().zip(&resolvable) {
+            let e = id.estimate[f.index()];
+            s.obs.push(Observation { cycle: t, level: e.level, low: e.low, high: e.high });
+        }
+        checks += 1;
+        let t0 = Instant::now();
+        let life = assess(&series, ucfg)?;
+        rul_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        let started = series[0].obs.len() >= ucfg.min_reports;
+        if let Some(l) = &life.life {
+            with_rul += 1;
+            if l.low <= settings.caution_cycles {
+                rul_alarms += 1;
+            }
+            if traj.eol.is_finite() {
+                let r = traj.eol - t;
+                covered += usize::from(l.low <= r && (r <= l.high || l.high.is_infinite()));
+            }
+        }
+        if started && (life.life.is_some() || !predictions.is_empty()) {
+            // From the first prediction on, a check without one counts as a prediction at +∞.
+            predictions.push(Prediction { t, draws: if life.life.is_some() { life.draws } else { Vec::new() } });
+        }
+        k += 1;
+    }
+    Ok(Run { profile: Profile { t_eol: traj.eol, predictions }, traj, rul_alarms, with_rul, checks, covered, rul_ms })
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn pct(v: &mut [f64], p: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * p).round() as usize]
+}
+
+/// Scores of a group of trajectories.
+fn score(runs: &[&Run], alpha: f64, beta: f64) -> Value {
+    let n = runs.len();
+    let mut out = serde_json::Map::new();
+    out.insert("trajectories".into(), json!(n));
+    for lambda in [0.5, 0.75] {
+        let tests: Vec<_> = runs.iter().map(|r| r.profile.alpha_lambda(lambda, alpha, beta)).collect();
+        let pass_m = tests.iter().filter(|t| t.is_some_and(|t| t.pass_median)).count();
+        let pass_p = tests.iter().filter(|t| t.is_some_and(|t| t.pass_mass)).count();
+        let mut ra: Vec<f64> = tests.iter().map(|t| t.map_or(f64::NEG_INFINITY, |t| t.relative_accuracy)).collect();
+        out.insert(
+            format!("lambda_{lambda}"),
+            json!({
+                "alpha_lambda_median": pass_m as f64 / n.max(1) as f64,
+                "alpha_lambda_mass": pass_p as f64 / n.max(1) as f64,
+                "relative_accuracy_median": median(&mut ra),
+            }),
+        );
+    }
+    let mut ph: Vec<f64> = runs.iter().map(|r| r.profile.horizon(alpha).first / r.profile.t_eol).collect();
+    let mut phs: Vec<f64> = runs.iter().map(|r| r.profile.horizon(alpha).stable / r.profile.t_eol).collect();
+    let mut conv: Vec<f64> = runs.iter().filter_map(|r| r.profile.convergence()).collect();
+    let mut tp: Vec<f64> =
+        runs.iter().map(|r| r.profile.predictions.first().map_or(f64::NAN, |p| p.t / r.profile.t_eol)).collect();
+    let preds: usize = runs.iter().map(|r| r.profile.predictions.iter().filter(|p| !p.draws.is_empty()).count()).sum();
+    let covered: usize = runs.iter().map(|r| r.covered).sum();
+    out.insert("horizon_over_life_median".into(), json!(median(&mut ph)));
+    out.insert("stable_horizon_over_life_median".into(), json!(median(&mut phs)));
+    out.insert("convergence_over_life_median".into(), json!(median(&mut conv)));
+    out.insert("first_prediction_over_life_median".into(), json!(median(&mut tp)));
+    out.insert("interval_coverage".into(), json!(covered as f64 / preds.max(1) as f64));
+    Value::Object(out)
+}
+
+/// `eha evaluate-rul`.
+pub fn run(args: EvaluateRulArgs) -> Result<()> {
+    anyhow::ensure!(args.trajectories >= 1, "--trajectories must be at least 1");
+    anyhow::ensure!(args.checks >= 10, "--checks must be at least 10, got {}", args.checks);
+    anyhow::ensure!(args.alpha > 0.0 && args.alpha < 1.0, "--alpha must be in (0, 1), got {}", args.alpha);
+    anyhow::ensure!(args.beta > 0.0 && args.beta <= 1.0, "--beta must be in (0, 1], got {}", args.beta);
+    let est = artifacts::estimator(&args.artifacts)?;
+    let nominal = Params::nominal();
+    let pf = Preflight::default();
+    let expected = preflight::run_monitor(&nominal, &pf).context("monitoring-model preflight")?;
+    let settings = RulSettings::default();
+    let ucfg = settings.unit_config();
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(args.seed);
+    let trajs: Vec<Trajectory> = (0..args.trajectories + args.healthy)
+        .map(|i| draw(&mut rng, &est, i >= args.trajectories, args.checks))
+        .collect();
+    let pb = if args.artifacts.quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(trajs.len() as u64)
+    };
+    let t0 = Instant::now();
+    let runs: Vec<Run> = trajs
+        .into_par_iter()
+        .map(|t| {
+            let r = run_one(t, &nominal, &pf, &expected, &est, &ucfg, &settings);
+            pb.inc(1);
+            r
+        })
+        .collect::<Result<_>>()?;
+    pb.finish_and_clear();
+    let wall = t0.elapsed().as_secs_f64();
+    let (failing, healthy): (Vec<&Run>, Vec<&Run>) = runs.iter().partition(|r| r.traj.eol.is_finite());
+    let mut by_law = serde_json::Map::new();
+    for law in ["linear", "exponential", "rate_change"] {
+        let group: Vec<&Run> = failing
+            .iter()
+            .copied()
+            .filter(|r| {
+                let first = r.traj.growing.iter().min_by(|a, b| a.life.total_cmp(&b.life));
+                first.is_some_and(|g| g.law.name() == law)
+            })
+            .collect();
+        by_law.insert(law.into(), score(&group, args.alpha, args.beta));
+    }
+    let mut multi = serde_json::Map::new();
+    for n in 1..=3 {
+        let group: Vec<&Run> = failing.iter().copied().filter(|r| r.traj.growing.len() == n).collect();
+        multi.insert(format!("{n}_growing"), score(&group, args.alpha, args.beta));
+    }
+    let healthy_checks: usize = healthy.iter().map(|r| r.checks).sum();
+    let mut ms: Vec<f64> = runs.iter().flat_map(|r| r.rul_ms.iter().copied()).collect();
+    let report = json!({
+        "alpha": args.alpha,
+        "beta": args.beta,
+        "seed": args.seed,
+        "all": score(&failing, args.alpha, args.beta),
+        "by_law_of_the_first_fault": by_law,
+        "by_number_of_growing_faults": multi,
+        "healthy": {
+            "trajectories": healthy.len(),
+            "checks": healthy_checks,
+            "checks_with_a_rul": healthy.iter().map(|r| r.with_rul).sum::<usize>(),
+            "checks_with_rul_caution_or_warning": healthy.iter().map(|r| r.rul_alarms).sum::<usize>(),
+            "trajectories_with_any_rul_alarm": healthy.iter().filter(|r| r.rul_alarms > 0).count(),
+        },
+        "rul_update_ms": {"p50": pct(&mut ms, 0.5), "p95": pct(&mut ms, 0.95)},
+        "preflights": runs.iter().map(|r| r.checks).sum::<usize>(),
+        "wall_s": wall,
+    });
+    match args.format {
+        Format::Json => println!("{}", serde_json::to_string_pretty(&report)?),
+        Format::Text => print_text(&report),
+    }
+    Ok(())
+}
+
+fn print_text(r: &Value) {
+    let f = |v: &Value| v.as_f64().map_or("-".to_owned(), |x| format!("{x:.3}"));
+    println!(
+        "remaining useful life over {} run-to-failure trajectories ({} preflights, {:.0} s), α = {}, β = {}",
+        r["all"]["trajectories"],
+        r["preflights"],
+        r["wall_s"].as_f64().unwrap_or(0.0),
+        r["alpha"],
+        r["beta"]
+    );
+    println!(
+        "{:28} {:>6} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8}",
+        "group", "n", "αλ0.5", "αλ0.75", "mass0.5", "mass0.75", "RA0.5", "PH/life", "PHst/l", "cover"
+    );
+    let row = |name: &str, s: &Value| {
+        println!(
+            "{:28} {:>6} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8}",
+            name,
+            s["trajectories"],
+            f(&s["lambda_0.5"]["alpha_lambda_median"]),
+            f(&s["lambda_0.75"]["alpha_lambda_median"]),
+            f(&s["lambda_0.5"]["alpha_lambda_mass"]),
+            f(&s["lambda_0.75"]["alpha_lambda_mass"]),
+            f(&s["lambda_0.5"]["relative_accuracy_median"]),
+            f(&s["horizon_over_life_median"]),
+            f(&s["stable_horizon_over_life_median"]),
+            f(&s["interval_coverage"]),
+        )
+    };
+    row("all", &r["all"]);
+    for (k, v) in r["by_law_of_the_first_fault"].as_object().into_iter().flatten() {
+        row(&format!("first fault {k}"), v);
+    }
+    for (k, v) in r["by_number_of_growing_faults"].as_object().into_iter().flatten() {
+        row(&k.replace('_', " "), v);
+    }
+    println!(
+        "median first prediction at {} of life; median convergence {} of life",
+        f(&r["all"]["first_prediction_over_life_median"]),
+        f(&r["all"]["convergence_over_life_median"])
+    );
+    let h = &r["healthy"];
+    println!(
+        "healthy: {} trajectories, {} checks: {} with a RUL, {} with a RUL caution/warning ({} trajectories)",
+        h["trajectories"],
+        h["checks"],
+        h["checks_with_a_rul"],
+        h["checks_with_rul_caution_or_warning"],
+        h["trajectories_with_any_rul_alarm"]
+    );
+    println!("RUL update: p50 {} ms, p95 {} ms", f(&r["rul_update_ms"]["p50"]), f(&r["rul_update_ms"]["p95"]));
+}

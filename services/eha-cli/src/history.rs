@@ -1,0 +1,86 @@
+//! `eha history --unit U`: a unit's stored health reports, from the prognostics node's
+//! `<prefix>/<unit>/health/history` queryable.
+
+use crate::evaluate::Format;
+use crate::nodes_cmd::{query_json, runtime, ClientArgs};
+use anyhow::{Context, Result};
+use clap::Args;
+use eha_proto::{keys, HealthReport, HistoryQuery};
+
+/// Arguments of `eha history`.
+#[derive(Debug, Args)]
+pub struct HistoryArgs {
+    /// Unit id.
+    #[arg(long)]
+    unit: String,
+    /// Lowest check id.
+    #[arg(long)]
+    from_check: Option<u64>,
+    /// Highest check id.
+    #[arg(long)]
+    to_check: Option<u64>,
+    /// Earliest report time (RFC 3339, e.g. 2026-12-13T10:00:00Z).
+    #[arg(long)]
+    since: Option<String>,
+    /// Latest report time (RFC 3339).
+    #[arg(long)]
+    until: Option<String>,
+    /// Only the most recent N reports.
+    #[arg(long)]
+    last: Option<usize>,
+    /// Output format: a line per report, or the JSON array as served.
+    #[arg(long, value_enum, default_value = "text")]
+    format: Format,
+    #[command(flatten)]
+    client: ClientArgs,
+}
+
+/// One line of the history table.
+pub fn line(r: &HealthReport) -> String {
+    let rul = match &r.rul {
+        Some(l) => format!(
+            "RUL {:.0} [{:.0}, {}] cycles ({})",
+            l.cycles,
+            l.low,
+            l.high.map_or("beyond horizon".to_owned(), |h| format!("{h:.0}")),
+            l.fault
+        ),
+        None => format!("RUL -: {}", r.rul_reason.as_deref().unwrap_or("")),
+    };
+    format!("{}  {}", crate::nodes_cmd::health_line(r), rul)
+}
+
+/// `eha history`.
+pub fn run(args: HistoryArgs) -> Result<()> {
+    keys::validate_id("--unit", &args.unit)?;
+    // Validated here with the node's own parser, so a bad bound is reported before anything is sent.
+    let q = HistoryQuery {
+        from_check: args.from_check,
+        to_check: args.to_check,
+        since: args.since.clone(),
+        until: args.until.clone(),
+        last: args.last,
+    };
+    let q = HistoryQuery::from_parameters(&q.to_parameters()).context("invalid history bounds")?;
+    let params = q.to_parameters();
+    let key = keys::health_history(&args.client.prefix, &args.unit);
+    let selector = if params.is_empty() { key } else { format!("{key}?{params}") };
+    runtime()?.block_on(async {
+        let session = eha_nodes::open(args.client.zenoh.config()?).await?;
+        let body = query_json(&session, &selector, None).await?;
+        match args.format {
+            Format::Json => println!("{body}"),
+            Format::Text => {
+                let reports: Vec<HealthReport> =
+                    eha_proto::from_json(body.as_bytes()).context("the history reply is not a report array")?;
+                if reports.is_empty() {
+                    println!("no stored report for {} matches", args.unit);
+                }
+                for r in &reports {
+                    println!("{}", line(r));
+                }
+            }
+        }
+        Ok(())
+    })
+}

@@ -2,6 +2,7 @@
 
 use crate::*;
 use proptest::prelude::*;
+use std::collections::BTreeMap;
 
 fn hex(b: &[u8]) -> String {
     b.iter().map(|x| format!("{x:02x}")).collect()
@@ -97,4 +98,45 @@ proptest! {
         let m = CheckRequest::new(unit, check);
         prop_assert_eq!(decode::<CheckRequest>(&encode(&m)).unwrap(), m);
     }
+}
+
+#[test]
+fn history_queries_parse_validate_and_round_trip() {
+    let q = HistoryQuery::from_parameters("from_check=3;to_check=9;since=2026-12-13T10:00:00Z;last=2").unwrap();
+    assert_eq!(q.from_check, Some(3));
+    assert_eq!(q.to_check, Some(9));
+    assert_eq!(q.since.as_deref(), Some("2026-12-13T10:00:00.000Z"), "normalised to the reports' format");
+    assert_eq!(q.last, Some(2));
+    assert_eq!(HistoryQuery::from_parameters(&q.to_parameters()).unwrap(), q);
+    assert_eq!(HistoryQuery::from_parameters("").unwrap(), HistoryQuery::default());
+    assert!(q.matches(3, "2026-12-13T10:00:00.000Z") && !q.matches(2, "2026-12-13T11:00:00.000Z"));
+    assert!(!q.matches(5, "2026-12-13T09:59:59.999Z"));
+    // Percent-encoded values (what URL-style clients send).
+    let q = HistoryQuery::from_parameters("until=2026-12-13T10%3A00%3A00Z").unwrap();
+    assert_eq!(q.until.as_deref(), Some("2026-12-13T10:00:00.000Z"));
+    for (bad, field) in [
+        ("from_chek=1", "from_chek"),
+        ("last=-1", "last"),
+        ("since=yesterday", "since"),
+        ("from_check=1;from_check=2", "from_check"),
+        ("from_check=9;to_check=3", "from_check"),
+        ("since=2026-12-14T00:00:00Z;until=2026-12-13T00:00:00Z", "since"),
+        ("until=%zz", "until"),
+    ] {
+        let e = HistoryQuery::from_parameters(bad).unwrap_err().to_string();
+        assert!(e.contains(field), "`{bad}`: {e}");
+    }
+}
+
+#[test]
+fn a_report_with_a_rul_round_trips_through_json() {
+    let mut faults = BTreeMap::new();
+    faults.insert(
+        "torque_motor".to_owned(),
+        FaultRul { cycles: Some(41.0), low: Some(22.5), high: None, models: BTreeMap::from([("linear".into(), 1.0)]) },
+    );
+    let rul = Rul { cycles: 41.0, low: 22.5, high: None, fault: "torque_motor".into(), faults };
+    let text = String::from_utf8(crate::to_json(&rul)).unwrap();
+    assert!(text.contains("\"high\":null"), "{text}");
+    assert_eq!(crate::from_json::<Rul>(text.as_bytes()).unwrap(), rul);
 }

@@ -22,6 +22,12 @@
 //! The remaining life is sampled: a model by its weight, `s²`, the parameters, then the first `τ > 0` where the mean
 //! level reaches the limit (the future of `rate_change` continues at the latest rate `b`). Draws that never reach it
 //! within `horizon_cycles` are +∞. Seeded: the same history gives the same answer.
+//!
+//! The estimator's errors on one unit are mostly systematic, not independent from check to check (measured by
+//! `eha evaluate-rul --trace`: check-to-check scatter 0.005–0.014, unit-to-unit bias 0.035–0.08 severity): a level
+//! the estimates put at 1 may be a true 0.93 or 1.07. The fit cannot average that away, so each draw also takes its
+//! own limit, `limit + systematic_scale · σ_last · z` with `σ_last` the latest estimate's standard deviation and
+//! `z ~ N(0, 1)`: the crossing of the estimated level is read with the uncertainty of what the estimate means.
 
 use crate::RulError;
 use nalgebra::{DMatrix, DVector};
@@ -99,6 +105,10 @@ pub struct TrendConfig {
     pub draws: usize,
     /// Draws beyond this many flight cycles count as "not within the horizon" (+∞).
     pub horizon_cycles: f64,
+    /// The models weighed (default all four; `stationary` is always kept: "no trend" must stay a possible answer).
+    pub models: Vec<ModelKind>,
+    /// Scale of the per-draw limit uncertainty, in standard deviations of the latest estimate (0: a sharp limit).
+    pub systematic_scale: f64,
     /// Seed of the sampler.
     pub seed: u64,
 }
@@ -117,6 +127,8 @@ impl Default for TrendConfig {
             change_grid: 10,
             draws: 1000,
             horizon_cycles: 100_000.0,
+            models: ModelKind::ALL.to_vec(),
+            systematic_scale: 1.0,
             seed: 0x5eed,
         }
     }
@@ -141,6 +153,12 @@ impl TrendConfig {
         if !(self.noise_shape > 1.0 && self.noise_shape.is_finite()) {
             return Err(RulError::Config { field: "noise_shape", reason: format!("{} must be > 1", self.noise_shape) });
         }
+        if !(self.systematic_scale >= 0.0 && self.systematic_scale.is_finite()) {
+            return Err(RulError::Config {
+                field: "systematic_scale",
+                reason: format!("{} must be >= 0", self.systematic_scale),
+            });
+        }
         if !self.level_prior_mean.is_finite() {
             return Err(RulError::Config { field: "level_prior_mean", reason: "must be finite".into() });
         }
@@ -160,6 +178,8 @@ struct Draw {
     beta: f64,
     a: f64,
     b: f64,
+    /// This draw's limit (severity).
+    limit: f64,
 }
 
 impl Draw {
@@ -172,8 +192,9 @@ impl Draw {
         }
     }
 
-    /// Cycles after the last observation until the mean level reaches `limit` (+∞ if never).
-    fn crossing(&self, limit: f64) -> f64 {
+    /// Cycles after the last observation until the mean level reaches the draw's limit (+∞ if never).
+    fn crossing(&self) -> f64 {
+        let limit = self.limit;
         if self.a >= limit {
             return 0.0;
         }
@@ -308,6 +329,8 @@ pub struct Trend {
     /// Observations used.
     pub n: usize,
     limit: f64,
+    /// Standard deviation of the per-draw limit.
+    limit_sd: f64,
     horizon: f64,
 }
 
@@ -376,8 +399,12 @@ impl Trend {
         let rv = cfg.rate_prior_sd.powi(2);
         let m = cfg.level_prior_mean;
         let mut comps = Vec::new();
+        let on = |k: ModelKind| k == ModelKind::Stationary || cfg.models.contains(&k);
         let mut push =
             |kind: ModelKind, (beta, tc): (f64, f64), log_prior: f64, rows: Vec<Vec<f64>>, m0: &[f64], v0: &[f64]| {
+                if !on(kind) {
+                    return;
+                }
                 if let Some(post) = fit_nig(&rows, &y, &sigma, m0, v0, a0, b0) {
                     comps.push(Component { kind, beta, tc, log_weight: log_prior + post.log_evidence, post });
                 }
@@ -405,6 +432,7 @@ impl Trend {
         let mut weights: Vec<f64> = comps.iter().map(|c| (c.log_weight - max).exp()).collect();
         let total: f64 = weights.iter().sum();
         weights.iter_mut().for_each(|w| *w /= total);
+        let limit_sd = cfg.systematic_scale * sigma[n - 1];
         let mut trend = Trend {
             components: comps,
             weights,
@@ -412,6 +440,7 @@ impl Trend {
             last_cycle: t_last,
             n,
             limit: cfg.limit,
+            limit_sd,
             horizon: cfg.horizon_cycles,
         };
         trend.draws = trend.sample(cfg.draws, cfg.seed ^ (n as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
@@ -433,7 +462,8 @@ impl Trend {
                 let z = DVector::<f64>::from_fn(p, |_, _| StandardNormal.sample(&mut rng));
                 let w = &c.post.mean + (&c.post.chol * z) * s2.sqrt();
                 let b = if p > 1 { w[1] } else { 0.0 };
-                draws.push(Draw { kind: c.kind, beta: c.beta, a: w[0], b });
+                let z: f64 = StandardNormal.sample(&mut rng);
+                draws.push(Draw { kind: c.kind, beta: c.beta, a: w[0], b, limit: self.limit + self.limit_sd * z });
                 next += 1.0 / count as f64;
             }
         }
@@ -455,7 +485,7 @@ impl Trend {
         self.draws
             .iter()
             .map(|d| {
-                let c = d.crossing(self.limit);
+                let c = d.crossing();
                 if c > self.horizon {
                     f64::INFINITY
                 } else {

@@ -52,11 +52,28 @@ pub struct EvaluateRulArgs {
     /// β: the probability mass the stricter α-λ criterion asks inside the cone.
     #[arg(long, default_value_t = 0.5)]
     beta: f64,
+    /// Degradation models to weigh, comma-separated (`linear`, `exponential`, `rate_change`; `stationary` is always
+    /// in). Default: all.
+    #[arg(long, value_delimiter = ',', value_parser = parse_model)]
+    models: Vec<eha_rul::ModelKind>,
+    /// Scale of the limit's uncertainty from the estimator's systematic error (0: a sharp limit).
+    #[arg(long, default_value_t = 1.0)]
+    systematic_scale: f64,
     /// Output format.
     #[arg(long, value_enum, default_value = "text")]
     format: Format,
+    /// Also write every trajectory, check by check (true levels, estimates, predicted and true RUL), as JSON lines.
+    #[arg(long, value_name = "FILE")]
+    trace: Option<std::path::PathBuf>,
     #[command(flatten)]
     artifacts: ArtifactArgs,
+}
+
+fn parse_model(s: &str) -> Result<eha_rul::ModelKind, String> {
+    eha_rul::ModelKind::ALL
+        .into_iter()
+        .find(|m| m.as_str() == s)
+        .ok_or_else(|| format!("unknown model `{s}` (linear, exponential, rate_change, stationary)"))
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -171,6 +188,8 @@ struct Run {
     covered: usize,
     /// RUL computation times, ms.
     rul_ms: Vec<f64>,
+    /// Check by check: (cycle, true levels, estimates (level, low, high) of the resolvable faults, RUL (median, low, high)).
+    log: Vec<Value>,
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -190,6 +209,7 @@ fn run_one(
     let end = if traj.eol.is_finite() { traj.eol } else { traj.step * 50.0 };
     let (mut predictions, mut rul_alarms, mut with_rul, mut covered, mut checks) = (Vec::new(), 0, 0, 0, 0);
     let mut rul_ms = Vec::new();
+    let mut log = Vec::new();
     let mut k = 0u64;
     loop {
         let t = k as f64 * traj.step;
@@ -210,6 +230,15 @@ fn run_one(
         let life = assess(&series, ucfg)?;
         rul_ms.push(t0.elapsed().as_secs_f64() * 1e3);
         let started = series[0].obs.len() >= ucfg.min_reports;
+        let fin = |v: f64| if v.is_finite() { json!(v) } else { Value::Null };
+        log.push(json!({
+            "cycle": t,
+            "truth": traj.levels(t),
+            "estimates": series.iter().map(|s| { let o = s.obs.last().unwrap(); (s.name.clone(), [o.level, o.low, o.high]) })
+                .collect::<std::collections::BTreeMap<_, _>>(),
+            "rul": life.life.as_ref().map(|l| json!([fin(l.median), fin(l.low), fin(l.high), l.driver])),
+            "true_rul": fin(traj.eol - t),
+        }));
         if let Some(l) = &life.life {
             with_rul += 1;
             if l.low <= settings.caution_cycles {
@@ -226,7 +255,16 @@ fn run_one(
         }
         k += 1;
     }
-    Ok(Run { profile: Profile { t_eol: traj.eol, predictions }, traj, rul_alarms, with_rul, checks, covered, rul_ms })
+    Ok(Run {
+        profile: Profile { t_eol: traj.eol, predictions },
+        traj,
+        rul_alarms,
+        with_rul,
+        checks,
+        covered,
+        rul_ms,
+        log,
+    })
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -290,7 +328,12 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
     let pf = Preflight::default();
     let expected = preflight::run_monitor(&nominal, &pf).context("monitoring-model preflight")?;
     let settings = RulSettings::default();
-    let ucfg = settings.unit_config();
+    let mut ucfg = settings.unit_config();
+    if !args.models.is_empty() {
+        ucfg.trend.models = args.models.clone();
+    }
+    ucfg.trend.systematic_scale = args.systematic_scale;
+    ucfg.validate().context("--models / --systematic-scale")?;
     let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(args.seed);
     let trajs: Vec<Trajectory> = (0..args.trajectories + args.healthy)
         .map(|i| draw(&mut rng, &est, i >= args.trajectories, args.checks))
@@ -311,6 +354,27 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
         .collect::<Result<_>>()?;
     pb.finish_and_clear();
     let wall = t0.elapsed().as_secs_f64();
+    if let Some(path) = &args.trace {
+        use std::io::Write;
+        let mut f = std::io::BufWriter::new(
+            std::fs::File::create(path).with_context(|| format!("creating --trace {}", path.display()))?,
+        );
+        for r in &runs {
+            let growing: Vec<Value> = r
+                .traj
+                .growing
+                .iter()
+                .map(|g| json!({"fault": g.fault.as_str(), "law": format!("{:?}", g.law), "l0": g.l0, "life": g.life}))
+                .collect();
+            let t = |l| r.profile.alpha_lambda(l, args.alpha, args.beta);
+            writeln!(
+                f,
+                "{}",
+                json!({"eol": if r.traj.eol.is_finite() { json!(r.traj.eol) } else { Value::Null },
+                "growing": growing, "alpha_lambda_0.5": t(0.5), "alpha_lambda_0.75": t(0.75), "checks": r.log})
+            )?;
+        }
+    }
     let (failing, healthy): (Vec<&Run>, Vec<&Run>) = runs.iter().partition(|r| r.traj.eol.is_finite());
     let mut by_law = serde_json::Map::new();
     for law in ["linear", "exponential", "rate_change"] {

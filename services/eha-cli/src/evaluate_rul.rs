@@ -59,6 +59,15 @@ pub struct EvaluateRulArgs {
     /// Scale of the limit's uncertainty from the estimator's systematic error (0: a sharp limit).
     #[arg(long, default_value_t = 1.0)]
     systematic_scale: f64,
+    /// Diagnostic: skip the preflight and the estimator, and feed the trend the true levels plus independent
+    /// Gaussian noise of this standard deviation (severity), with matching 95 % intervals. Separates the RUL
+    /// method's own accuracy from the estimator's.
+    #[arg(long, value_name = "SD")]
+    oracle_noise: Option<f64>,
+    /// With `--oracle-noise`: add a constant per-unit, per-fault bias of this standard deviation (severity), the
+    /// kind of systematic error the estimator makes.
+    #[arg(long, value_name = "SD", default_value_t = 0.0, requires = "oracle_noise")]
+    oracle_bias: f64,
     /// Output format.
     #[arg(long, value_enum, default_value = "text")]
     format: Format,
@@ -194,6 +203,7 @@ struct Run {
 
 #[allow(clippy::too_many_arguments)]
 fn run_one(
+    oracle: Option<(f64, f64)>,
     traj: Trajectory,
     nominal: &Params,
     pf: &Preflight,
@@ -216,14 +226,33 @@ fn run_one(
         if t >= end {
             break;
         }
-        let levels = FaultLevels::from_array(traj.levels(t))?;
         let noise = traj.unit_seed.wrapping_mul(1_000_003).wrapping_add(k);
-        let traces = preflight::run_unit(&unit, &levels, noise, pf)?;
-        let p = precursors::compute(&traces, expected)?;
-        let id = identify(est, &AlertThresholds::default(), &p)?;
-        for (s, f) in series.iter_mut().zip(&resolvable) {
-            let e = id.estimate[f.index()];
-            s.obs.push(Observation { cycle: t, level: e.level, low: e.low, high: e.high });
+        if let Some((sd, bias_sd)) = oracle {
+            let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(noise);
+            let truth = traj.levels(t);
+            for (s, f) in series.iter_mut().zip(&resolvable) {
+                // The bias is fixed per unit and fault: drawn from a generator seeded by them only.
+                let mut brng = rand_pcg::Pcg64Mcg::seed_from_u64(traj.unit_seed ^ (f.index() as u64 + 1) * 0x9e37);
+                let bias = bias_sd * rand_distr::Distribution::<f64>::sample(&rand_distr::StandardNormal, &mut brng);
+                let e: f64 = rand_distr::Distribution::<f64>::sample(&rand_distr::StandardNormal, &mut rng);
+                let level = (truth[f.index()] + bias + sd * e).clamp(0.0, 1.0);
+                let half = 1.96 * (sd * sd + bias_sd * bias_sd).sqrt();
+                s.obs.push(Observation {
+                    cycle: t,
+                    level,
+                    low: (level - half).max(0.0),
+                    high: (level + half).min(1.0),
+                });
+            }
+        } else {
+            let levels = FaultLevels::from_array(traj.levels(t))?;
+            let traces = preflight::run_unit(&unit, &levels, noise, pf)?;
+            let p = precursors::compute(&traces, expected)?;
+            let id = identify(est, &AlertThresholds::default(), &p)?;
+            for (s, f) in series.iter_mut().zip(&resolvable) {
+                let e = id.estimate[f.index()];
+                s.obs.push(Observation { cycle: t, level: e.level, low: e.low, high: e.high });
+            }
         }
         checks += 1;
         let t0 = Instant::now();
@@ -334,6 +363,18 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
     }
     ucfg.trend.systematic_scale = args.systematic_scale;
     ucfg.validate().context("--models / --systematic-scale")?;
+    let oracle = match args.oracle_noise {
+        Some(sd) => {
+            anyhow::ensure!(sd > 0.0 && sd < 0.5, "--oracle-noise must be in (0, 0.5), got {sd}");
+            anyhow::ensure!(
+                (0.0..0.5).contains(&args.oracle_bias),
+                "--oracle-bias must be in [0, 0.5), got {}",
+                args.oracle_bias
+            );
+            Some((sd, args.oracle_bias))
+        }
+        None => None,
+    };
     let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(args.seed);
     let trajs: Vec<Trajectory> = (0..args.trajectories + args.healthy)
         .map(|i| draw(&mut rng, &est, i >= args.trajectories, args.checks))
@@ -347,7 +388,7 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
     let runs: Vec<Run> = trajs
         .into_par_iter()
         .map(|t| {
-            let r = run_one(t, &nominal, &pf, &expected, &est, &ucfg, &settings);
+            let r = run_one(oracle, t, &nominal, &pf, &expected, &est, &ucfg, &settings);
             pb.inc(1);
             r
         })

@@ -232,7 +232,7 @@ fn run_one(
             let truth = traj.levels(t);
             for (s, f) in series.iter_mut().zip(&resolvable) {
                 // The bias is fixed per unit and fault: drawn from a generator seeded by them only.
-                let mut brng = rand_pcg::Pcg64Mcg::seed_from_u64(traj.unit_seed ^ (f.index() as u64 + 1) * 0x9e37);
+                let mut brng = rand_pcg::Pcg64Mcg::seed_from_u64(traj.unit_seed ^ ((f.index() as u64 + 1) * 0x9e37));
                 let bias = bias_sd * rand_distr::Distribution::<f64>::sample(&rand_distr::StandardNormal, &mut brng);
                 let e: f64 = rand_distr::Distribution::<f64>::sample(&rand_distr::StandardNormal, &mut rng);
                 let level = (truth[f.index()] + bias + sd * e).clamp(0.0, 1.0);

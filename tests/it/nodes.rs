@@ -156,6 +156,13 @@ async fn inject_a_fault_run_a_preflight_read_the_estimate() {
     let published: HealthReport = serde_json::from_slice(&sample.payload().to_bytes()).unwrap();
     assert_eq!(published.check, report.check);
     assert_eq!(n.plant_counters.rejected(), 0);
+    // And it is in the history, unchanged.
+    let history: Vec<HealthReport> =
+        serde_json::from_str(&ztimeout!(query(&n.client, &keys::health_history(p, "u1"), None)).unwrap()).unwrap();
+    assert_eq!(history.last(), Some(&report));
+    let sel = format!("{}?from_check={};last=1", keys::health_history(p, "u1"), report.check);
+    let one: Vec<HealthReport> = serde_json::from_str(&ztimeout!(query(&n.client, &sel, None)).unwrap()).unwrap();
+    assert_eq!(one, vec![report]);
     let _ = n.stop.send(true);
 }
 
@@ -191,6 +198,14 @@ async fn malformed_payloads_are_rejected_counted_and_change_nothing() {
     assert!(n.plant_counters.rejected() >= 5 + 2, "plant rejected {}", n.plant_counters.rejected());
     assert!(n.monitor_counters.rejected() >= 2, "monitor rejected {}", n.monitor_counters.rejected());
     assert!(n.prog_counters.rejected() >= 4, "prognostics rejected {}", n.prog_counters.rejected());
+    // Bad history selectors: an error naming the parameter, counted; the history still answers.
+    let before = n.prog_counters.rejected();
+    for (params, field) in [("form_check=1", "form_check"), ("since=soon", "since"), ("last=x", "last")] {
+        let sel = format!("{}?{params}", keys::health_history(p, "u1"));
+        let err = ztimeout!(query_once(&n.client, &sel, None)).expect_err("an error reply");
+        assert!(err.contains(field), "{params}: {err}");
+    }
+    assert_eq!(n.prog_counters.rejected(), before + 3);
     // Still alive and serving.
     let report: HealthReport =
         serde_json::from_str(&ztimeout!(query(&n.client, &keys::preflight(p, "u1"), None)).unwrap()).unwrap();

@@ -243,6 +243,8 @@ async fn serve_history(prefix: &str, store: &Store, counters: &Counters, query: 
     }
 }
 
+/// Starts a check: its id and pending entry now (so the caller's "busy" test sees it at once), then, on its own
+/// task, the durable record of the id and the request. Many units starting together share one store commit.
 async fn start_check(
     session: &zenoh::Session,
     prefix: &str,
@@ -267,16 +269,20 @@ async fn start_check(
         );
         check
     };
-    // Durable before the request goes out: after a restart the node never reuses a check id.
-    if let Err(e) = store.record_check_started(unit, check).await {
-        tracing::error!(%unit, check, error = %e, "check not started: the store refused its id");
-        state.lock().unwrap().pending.remove(&(unit.to_owned(), check));
-        return;
-    }
-    let req = eha_proto::encode(&CheckRequest::new(unit, check));
-    if let Err(e) = session.put(keys::check_request(prefix, unit), req).await {
-        tracing::warn!(%unit, error = %e, "check request not sent");
-    }
+    let (session, prefix, state, store, unit) =
+        (session.clone(), prefix.to_owned(), state.clone(), store.clone(), unit.to_owned());
+    tokio::spawn(async move {
+        // Durable before the request goes out: after a restart the node never reuses a check id.
+        if let Err(e) = store.record_check_started(&unit, check).await {
+            tracing::error!(%unit, check, error = %e, "check not started: the store refused its id");
+            state.lock().unwrap().pending.remove(&(unit.clone(), check));
+            return;
+        }
+        let req = eha_proto::encode(&CheckRequest::new(&unit, check));
+        if let Err(e) = session.put(keys::check_request(&prefix, &unit), req).await {
+            tracing::warn!(%unit, error = %e, "check request not sent");
+        }
+    });
 }
 
 #[allow(clippy::too_many_arguments)]

@@ -57,11 +57,26 @@ struct State {
     pending: HashMap<(String, u64), Pending>,
     /// Last complete report per unit: what an incomplete one carries over.
     last: HashMap<String, (f64, String)>,
-    /// Complete reports per unit, by check id: the trend's data.
+    /// Complete reports per unit, by check id, without their precursors: the trend's data (the last
+    /// [`TREND_WINDOW`]).
     history: HashMap<String, BTreeMap<u64, HealthReport>>,
 }
 
 type Shared = Arc<Mutex<State>>;
+
+/// Complete checks per unit the trend is fitted to (the most recent): bounds the node's memory and the fit's cost
+/// on a unit with a long life (a few thousand checks, ~1 kB each in memory).
+pub const TREND_WINDOW: usize = 2000;
+
+/// Keeps a complete report in the unit's in-memory trend data (precursors dropped, window bounded).
+fn remember(history: &mut BTreeMap<u64, HealthReport>, report: &HealthReport) {
+    let mut r = report.clone();
+    r.precursors.clear();
+    history.insert(r.check, r);
+    while history.len() > TREND_WINDOW {
+        history.pop_first();
+    }
+}
 
 /// Telemetry batches the node can hold unprocessed per stream.
 const TELEMETRY_QUEUE: usize = 1 << 16;
@@ -91,7 +106,10 @@ pub async fn run(
             if let Some(r) = u.reports.iter().rev().find(|r| r.complete) {
                 st.last.insert(u.unit.clone(), (r.health_index, r.alert.clone()));
             }
-            st.history.insert(u.unit, u.reports.into_iter().filter(|r| r.complete).map(|r| (r.check, r)).collect());
+            let h = st.history.entry(u.unit).or_default();
+            for r in u.reports.iter().filter(|r| r.complete) {
+                remember(h, r);
+            }
         }
     }
     let _token = session.liveliness().declare_token(keys::node_token(&prefix, "prognostics")).await.map_err(zerr)?;
@@ -518,7 +536,7 @@ async fn publish(
         return;
     }
     if report.complete {
-        state.lock().unwrap().history.entry(report.unit.clone()).or_default().insert(report.check, report.clone());
+        remember(state.lock().unwrap().history.entry(report.unit.clone()).or_default(), &report);
     }
     let body = eha_proto::to_json(&report);
     if let Err(e) = session.put(keys::health(prefix, &report.unit), body).encoding(Encoding::APPLICATION_JSON).await {

@@ -98,3 +98,30 @@ fn maps_inspect_and_evaluate_report_in_json() {
     }
     assert!(r["estimator"]["time_ms"]["p95"].is_f64());
 }
+
+/// `eha evaluate-rul` prints the Saxena metrics; fed unbiased estimates (the oracle), the remaining-life chain is
+/// accurate late in life, and healthy units raise no remaining-life alarm. Also through the real estimator, briefly.
+#[test]
+fn evaluate_rul_scores_trajectories_with_the_saxena_metrics() {
+    let _serial = crate::util::serial();
+    let opts = small("evaluate-rul");
+    let oracle =
+        ["evaluate-rul", "--trajectories", "12", "--healthy", "3", "--oracle-noise", "0.005", "--format", "json"];
+    let v: serde_json::Value = serde_json::from_str(&eha_ok(&with(&oracle, &opts))).unwrap();
+    let all = &v["all"];
+    assert_eq!(all["trajectories"], 12);
+    let al75 = all["lambda_0.75"]["alpha_lambda_median"].as_f64().unwrap();
+    assert!(al75 >= 0.75, "α-λ at λ = 0.75 with near-perfect estimates: {al75}");
+    let ph = all["horizon_over_life_median"].as_f64().unwrap();
+    assert!((0.5..=1.0).contains(&ph), "prognostic horizon / life {ph}");
+    assert_eq!(v["healthy"]["checks_with_rul_caution_or_warning"], 0);
+    assert!(v["healthy"]["checks"].as_u64().unwrap() >= 3 * 40);
+    // Through the real chain (detailed-model preflights and the estimator): the figures exist and are in range.
+    let real = ["evaluate-rul", "--trajectories", "2", "--healthy", "0", "--checks", "12", "--format", "json"];
+    let v: serde_json::Value = serde_json::from_str(&eha_ok(&with(&real, &opts))).unwrap();
+    assert_eq!(v["preflights"].as_u64().map(|n| n >= 2 * 11), Some(true), "{}", v["preflights"]);
+    let ra = v["all"]["lambda_0.5"]["relative_accuracy_median"].as_f64().unwrap_or(f64::NAN);
+    assert!(ra <= 1.0, "relative accuracy {ra}");
+    let err = eha_err(&["evaluate-rul", "--alpha", "1.5"]);
+    assert!(err.contains("--alpha"), "{err}");
+}

@@ -168,17 +168,7 @@ async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::e
                 })
                 .collect();
             println!("{:4} {:>6} {:>6.2} {:>8}  {}", u.id, rs.len(), r.health_index, r.alert, present.join("; "));
-            let rul = match &r.rul {
-                Some(l) => format!(
-                    "remaining life {:.0} flight cycles [{:.0}, {}] (90 %), driven by {}",
-                    l.cycles,
-                    l.low,
-                    l.high.map_or("beyond horizon".into(), |h| format!("{h:.0}")),
-                    l.fault
-                ),
-                None => format!("remaining life: none ({})", r.rul_reason.as_deref().unwrap_or("")),
-            };
-            println!("{:30}{rul}", "");
+            println!("{:30}{}", "", crate::history::rul_text(r));
         }
         // The history as the node stored it, and each resolvable fault's trend fitted to it as the node does.
         let stored = stored_history(&client, &cfg.prefix, &u.id).await.unwrap_or_else(|e| {

@@ -15,7 +15,7 @@
 //! Seeds: the estimator is trained on seed 1 and calibrated on seed 2; the trajectories use `--seed` (default 4).
 
 use crate::artifacts::{self, ArtifactArgs};
-use crate::evaluate::Format;
+use crate::evaluate::{percentile, Format};
 use anyhow::{Context, Result};
 use clap::Args;
 use eha_estimation::alerts::AlertThresholds;
@@ -304,14 +304,6 @@ fn median(v: &mut [f64]) -> f64 {
     v[v.len() / 2]
 }
 
-fn pct(v: &mut [f64], p: f64) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * p).round() as usize]
-}
-
 /// Scores of a group of trajectories.
 fn score(runs: &[&Run], alpha: f64, beta: f64) -> Value {
     let n = runs.len();
@@ -450,7 +442,7 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
             "checks_with_rul_caution_or_warning": healthy.iter().map(|r| r.rul_alarms).sum::<usize>(),
             "trajectories_with_any_rul_alarm": healthy.iter().filter(|r| r.rul_alarms > 0).count(),
         },
-        "rul_update_ms": {"p50": pct(&mut ms, 0.5), "p95": pct(&mut ms, 0.95)},
+        "rul_update_ms": {"p50": percentile(&mut ms, 0.5), "p95": percentile(&mut ms, 0.95)},
         "preflights": runs.iter().map(|r| r.checks).sum::<usize>(),
         "wall_s": wall,
     });

@@ -35,19 +35,23 @@ pub struct HistoryArgs {
     client: ClientArgs,
 }
 
-/// One line of the history table.
-pub fn line(r: &HealthReport) -> String {
-    let rul = match &r.rul {
+/// The report's remaining life in words: median, 90 % interval and driving fault, or why there is none.
+pub fn rul_text(r: &HealthReport) -> String {
+    match &r.rul {
         Some(l) => format!(
-            "RUL {:.0} [{:.0}, {}] cycles ({})",
+            "remaining life {:.0} flight cycles [{:.0}, {}] (90 %), driven by {}",
             l.cycles,
             l.low,
             l.high.map_or("beyond horizon".to_owned(), |h| format!("{h:.0}")),
             l.fault
         ),
-        None => format!("RUL -: {}", r.rul_reason.as_deref().unwrap_or("")),
-    };
-    format!("{}  {}", crate::nodes_cmd::health_line(r), rul)
+        None => format!("remaining life: none ({})", r.rul_reason.as_deref().unwrap_or("")),
+    }
+}
+
+/// One line of the history table.
+pub fn line(r: &HealthReport) -> String {
+    format!("{}  {}", crate::nodes_cmd::health_line(r), rul_text(r))
 }
 
 /// `eha history`.

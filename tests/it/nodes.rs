@@ -35,6 +35,20 @@ fn small_estimator() -> Arc<Estimator> {
     .clone()
 }
 
+/// The prognostics node's dependencies: the small estimator and a history store in a fresh temporary directory
+/// (kept while the returned guard lives).
+fn prognostics_deps(cfg: &FleetConfig) -> (prognostics::Deps, tempfile::TempDir) {
+    let data = tempfile::tempdir().unwrap();
+    let store = eha_nodes::store::Store::open(data.path()).unwrap();
+    let deps = prognostics::Deps {
+        estimator: small_estimator(),
+        thresholds: AlertThresholds::default(),
+        store,
+        rul: cfg.rul.clone(),
+    };
+    (deps, data)
+}
+
 fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
@@ -79,14 +93,7 @@ async fn start(cfg: FleetConfig) -> Nodes {
     let (pc, mc, gc) = (Arc::new(Counters::default()), Arc::new(Counters::default()), Arc::new(Counters::default()));
     tokio::spawn(plant::run(plant_s, cfg.clone(), fleet.clone(), pc.clone(), until(rx.clone())));
     tokio::spawn(monitor::run(mon_s, cfg.clone(), mc.clone(), until(rx.clone())));
-    let data = tempfile::tempdir().unwrap();
-    let store = eha_nodes::store::Store::open(data.path()).unwrap();
-    let deps = prognostics::Deps {
-        estimator: small_estimator(),
-        thresholds: AlertThresholds::default(),
-        store,
-        rul: cfg.rul.clone(),
-    };
+    let (deps, data) = prognostics_deps(&cfg);
     tokio::spawn(prognostics::run(prog_s, cfg.clone(), deps, gc.clone(), until(rx)));
     // Let the sessions connect and the declarations propagate.
     tokio::time::sleep(Duration::from_millis(1500)).await;
@@ -233,14 +240,7 @@ async fn a_plant_restarted_mid_check_gives_an_incomplete_check_then_a_complete_o
     let mon_s = eha_nodes::open(connect(())).await.unwrap();
     let prog_s = eha_nodes::open(connect(())).await.unwrap();
     tokio::spawn(monitor::run(mon_s, cfg.clone(), Arc::new(Counters::default()), until(rx.clone())));
-    let data = tempfile::tempdir().unwrap();
-    let store = eha_nodes::store::Store::open(data.path()).unwrap();
-    let deps = prognostics::Deps {
-        estimator: small_estimator(),
-        thresholds: AlertThresholds::default(),
-        store,
-        rul: cfg.rul.clone(),
-    };
+    let (deps, _data) = prognostics_deps(&cfg);
     tokio::spawn(prognostics::run(prog_s, cfg.clone(), deps, Arc::new(Counters::default()), until(rx.clone())));
     let health = client.declare_subscriber(keys::health(&p, "u1")).await.unwrap();
     let plant_tm = client.declare_subscriber(keys::telemetry(&p, "u1", keys::Source::Plant)).await.unwrap();

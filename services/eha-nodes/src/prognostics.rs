@@ -59,7 +59,8 @@ struct State {
     last: HashMap<String, (f64, String)>,
     /// Complete reports per unit, by check id, without their precursors: the trend's data (the last
     /// [`TREND_WINDOW`]).
-    history: HashMap<String, BTreeMap<u64, HealthReport>>,
+    /// Shared, so that an assessment takes the window without copying the reports.
+    history: HashMap<String, BTreeMap<u64, Arc<HealthReport>>>,
 }
 
 type Shared = Arc<Mutex<State>>;
@@ -69,10 +70,10 @@ type Shared = Arc<Mutex<State>>;
 pub const TREND_WINDOW: usize = 2000;
 
 /// Keeps a complete report in the unit's in-memory trend data (precursors dropped, window bounded).
-fn remember(history: &mut BTreeMap<u64, HealthReport>, report: &HealthReport) {
+fn remember(history: &mut BTreeMap<u64, Arc<HealthReport>>, report: &HealthReport) {
     let mut r = report.clone();
     r.precursors.clear();
-    history.insert(r.check, r);
+    history.insert(r.check, Arc::new(r));
     while history.len() > TREND_WINDOW {
         history.pop_first();
     }
@@ -410,7 +411,7 @@ fn assess(
         rul_reason: None,
         precursors: p.names.iter().cloned().zip(p.values.iter().cloned()).collect(),
     };
-    let history: Vec<HealthReport> =
+    let history: Vec<Arc<HealthReport>> =
         state.lock().unwrap().history.get(unit).map(|h| h.values().cloned().collect()).unwrap_or_default();
     remaining_life(&mut report, &history, deps);
     state.lock().unwrap().last.insert(unit.to_owned(), (report.health_index, report.alert.clone()));
@@ -420,8 +421,8 @@ fn assess(
 /// Fills the report's `rul` (or `rul_reason`) from the unit's earlier complete reports and this one, and raises
 /// the alerts the remaining life calls for: `warning` / `caution` when the lower end of a fault's (and the unit's)
 /// 90 % interval is at or under `warning_cycles` / `caution_cycles`.
-fn remaining_life(report: &mut HealthReport, history: &[HealthReport], deps: &Deps) {
-    let mut reports: Vec<&HealthReport> = history.iter().filter(|r| r.check < report.check).collect();
+fn remaining_life(report: &mut HealthReport, history: &[Arc<HealthReport>], deps: &Deps) {
+    let mut reports: Vec<&HealthReport> = history.iter().map(|r| &**r).filter(|r| r.check < report.check).collect();
     reports.push(report);
     let series = trend_series(&reports, &deps.estimator);
     let outcome = match assess_life(&series, &deps.rul.unit_config()) {

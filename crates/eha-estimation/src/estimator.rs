@@ -6,10 +6,18 @@
 //!    noise. The residual covariance (healthy scatter plus surrogate error, all precursors jointly) is the noise
 //!    model of the likelihood.
 //! 2. **Bayesian inversion.** Uniform prior on [0,1]^6, Gaussian likelihood with that covariance. The posterior is
-//!    explored by population Monte Carlo: a Halton design, then two rounds of importance sampling from Gaussian
-//!    mixtures centred on resampled particles. Each level is reported as the posterior median with the 95 %
-//!    credible interval. Where the precursors cannot tell two faults apart the posterior is wide along them, and so
-//!    are the intervals: the estimator does not guess.
+//!    explored by adaptive Metropolis chains started from the best points of a Halton design. Each level is
+//!    reported as the posterior median with the 95 % credible interval. Where the precursors cannot tell two faults
+//!    apart the posterior is wide along them, and so are the intervals: the estimator does not guess.
+//! 3. **The unit's own reference (beyond the paper).** Most of a healthy unit's precursor scatter is the unit's
+//!    build (manufacturing tolerances), not sensor noise: a repeat preflight of the same healthy unit scatters about
+//!    20 times less than the population (`cargo run --release -p eha-estimation --example baseline_probe`). When
+//!    the unit's acceptance preflight (its *baseline*, taken healthy) is known, a second surrogate models the change
+//!    of the precursors from that baseline, `y - y_base = D(levels) + sum_k z_k H_k(levels)`, where `z` are the
+//!    whitened principal components of the baseline (how this unit differs from the fleet) and `H_k` quadratic
+//!    polynomials: the same fault moves a precursor more or less depending on the unit. Its residual covariance
+//!    is that of the changes, far tighter at small levels, so small faults are seen earlier and the unit-specific
+//!    bias of the population estimate goes away.
 
 use crate::error::EstimationError;
 use crate::precursors::{self, Precursors};
@@ -22,7 +30,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Current [`Surrogate::format`].
-pub const SURROGATE_FORMAT: u32 = 2;
+pub const SURROGATE_FORMAT: u32 = 3;
 
 /// Smooth, bounded scale on which precursor `name` is modelled.
 ///
@@ -93,6 +101,61 @@ pub struct Surrogate {
     /// Median calibrated interval width of each fault on the calibration cases, severity: a fault whose median
     /// width exceeds [`IDENTIFIABLE_WIDTH`] is one the preflight signals cannot resolve.
     pub median_width: [f64; 6],
+    /// The baseline-relative model, when the training set was large enough to fit it.
+    pub relative: Option<RelativeModel>,
+}
+
+/// The model of the change of the precursors from the unit's healthy baseline (module docs, point 3).
+///
+/// All in the surrogate's scaled units. Terms of the design: the surrogate's cubic monomials of the levels, then
+/// for each of `interaction_terms` (monomials of the levels) its product with each baseline component
+/// `z_1..z_K` (term-major).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RelativeModel {
+    /// Number of baseline components `K`.
+    pub components: usize,
+    /// Mean scaled baseline over the training units, length `k`.
+    pub mean: Vec<f64>,
+    /// Whitened principal directions of the baselines, row-major `K x k`: `z = basis (y_base - mean)`.
+    pub basis: Vec<f64>,
+    /// Monomials multiplied by the baseline components.
+    pub interaction_terms: Vec<[u8; 6]>,
+    /// Coefficients, `[precursor][term]`.
+    pub coef: Vec<Vec<f64>>,
+    /// Residual covariance of the scaled changes, row-major `k x k`.
+    pub residual_cov: Vec<f64>,
+    /// Coefficient of determination of each precursor's change.
+    pub r2: Vec<f64>,
+    /// As [`Surrogate::interval_scale`], for estimates relative to a baseline.
+    pub interval_scale: [f64; 6],
+    /// As [`Surrogate::median_width`], for estimates relative to a baseline.
+    pub median_width: [f64; 6],
+}
+
+/// Largest number of baseline components of the relative model.
+pub const MAX_COMPONENTS: usize = 6;
+
+/// Degree of the monomials multiplied by the baseline components.
+pub const INTERACTION_DEGREE: u32 = 2;
+
+/// What an estimate is relative to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Reference {
+    /// The fleet: the unit is compared with the population of healthy units.
+    Population,
+    /// The unit's own healthy baseline (its acceptance preflight).
+    Baseline,
+}
+
+impl Reference {
+    /// The public name (`population`, `baseline`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Reference::Population => "population",
+            Reference::Baseline => "baseline",
+        }
+    }
 }
 
 /// Largest median interval width of a fault the estimator calls identifiable, severity.
@@ -111,8 +174,22 @@ pub struct TrainingSet {
     pub levels: Vec<[f64; 6]>,
     /// Transformed precursors.
     pub values: Vec<Vec<f64>>,
+    /// Transformed precursors of each case's unit when healthy (its baseline, another noise draw).
+    pub baselines: Vec<Vec<f64>>,
     /// Precursor names.
     pub names: Vec<String>,
+}
+
+/// One simulated preflight: the unit's fault levels, its precursors, and the precursors of the same unit healthy
+/// (its baseline, with its own sensor noise).
+#[derive(Debug, Clone)]
+pub struct Case {
+    /// Fault levels, canonical order.
+    pub levels: [f64; 6],
+    /// Precursors of the preflight.
+    pub precursors: Precursors,
+    /// Precursors of the same unit's healthy preflight.
+    pub baseline: Precursors,
 }
 
 /// Random fault levels as used for training and evaluation: each fault absent with probability `p_zero`, else
@@ -128,7 +205,8 @@ pub fn random_levels(rng: &mut impl Rng, p_zero: f64) -> [f64; 6] {
 }
 
 /// Simulates `n` preflights of random units on all cores: fault levels from [`random_levels`] (absent with
-/// probability `p_zero`), unit variability and noise all drawn from `seed`. `progress` is called once per case.
+/// probability `p_zero`), unit variability and noise all drawn from `seed`, plus each unit's healthy baseline
+/// preflight. `progress` is called once per case.
 #[allow(clippy::too_many_arguments)]
 pub fn simulate_cases(
     nominal: &Params,
@@ -139,7 +217,7 @@ pub fn simulate_cases(
     seed: u64,
     p_zero: f64,
     progress: &(dyn Fn() + Sync),
-) -> Result<Vec<([f64; 6], Precursors)>, EstimationError> {
+) -> Result<Vec<Case>, EstimationError> {
     (0..n as u64)
         .into_par_iter()
         .map(|i| {
@@ -147,19 +225,22 @@ pub fn simulate_cases(
             let levels = random_levels(&mut rng, p_zero);
             let unit = nominal.with_variability(tol, rng.gen());
             let tr = preflight::run_unit(&unit, &FaultLevels::from_array(levels)?, rng.gen(), preflight)?;
-            let p = precursors::compute(&tr, expected)?;
+            let precursors = precursors::compute(&tr, expected)?;
+            let base = preflight::run_unit(&unit, &FaultLevels::default(), rng.gen(), preflight)?;
+            let baseline = precursors::compute(&base, expected)?;
             progress();
-            Ok((levels, p))
+            Ok(Case { levels, precursors, baseline })
         })
         .collect()
 }
 
 impl TrainingSet {
     /// The training set of simulated cases.
-    pub fn from_cases(cases: &[([f64; 6], Precursors)]) -> Self {
-        let names = transformed(&cases[0].1).0;
-        let values = cases.iter().map(|(_, p)| transformed(p).1).collect();
-        TrainingSet { levels: cases.iter().map(|c| c.0).collect(), values, names }
+    pub fn from_cases(cases: &[Case]) -> Self {
+        let names = transformed(&cases[0].precursors).0;
+        let values = cases.iter().map(|c| transformed(&c.precursors).1).collect();
+        let baselines = cases.iter().map(|c| transformed(&c.baseline).1).collect();
+        TrainingSet { levels: cases.iter().map(|c| c.levels).collect(), values, baselines, names }
     }
 }
 
@@ -234,25 +315,8 @@ impl Surrogate {
             }
         }
         let y = DMatrix::<f64>::from_fn(n, k, |i, j| set.values[i][j] / scale[j]);
-        let mut xtx = x.transpose() * &x;
-        for d in 0..t {
-            xtx[(d, d)] += 1e-8 * n as f64;
-        }
-        let chol = xtx
-            .cholesky()
-            .ok_or(EstimationError::Incompatible { what: "surrogate", reason: "singular normal equations".into() })?;
-        let b = chol.solve(&(x.transpose() * &y));
-        let resid = &y - &x * &b;
-        let dof = (n - t) as f64;
-        let cov = resid.transpose() * &resid / dof;
-        let r2 = (0..k)
-            .map(|j| {
-                let col = y.column(j);
-                let m = col.mean();
-                let tot: f64 = col.iter().map(|v| (v - m).powi(2)).sum();
-                1.0 - resid.column(j).norm_squared() / tot.max(1e-300)
-            })
-            .collect();
+        let (b, cov, r2) = ridge(&x, &y)?;
+        let relative = RelativeModel::fit(set, &terms, &scale)?;
         Ok(Surrogate {
             format: SURROGATE_FORMAT,
             key,
@@ -266,7 +330,100 @@ impl Surrogate {
             training_cases: n,
             interval_scale: [1.0; 6],
             median_width: [1.0; 6],
+            relative,
         })
+    }
+}
+
+/// A least-squares fit: coefficients (`terms x k`), residual covariance (`k x k`) and R^2 per column.
+type Fit = (DMatrix<f64>, DMatrix<f64>, Vec<f64>);
+
+/// Ridge least squares of `y` on `x`.
+fn ridge(x: &DMatrix<f64>, y: &DMatrix<f64>) -> Result<Fit, EstimationError> {
+    let (n, t) = (x.nrows(), x.ncols());
+    let mut xtx = x.transpose() * x;
+    for d in 0..t {
+        xtx[(d, d)] += 1e-8 * n as f64;
+    }
+    let chol = xtx
+        .cholesky()
+        .ok_or(EstimationError::Incompatible { what: "surrogate", reason: "singular normal equations".into() })?;
+    let b = chol.solve(&(x.transpose() * y));
+    let resid = y - x * &b;
+    let dof = (n - t) as f64;
+    let cov = resid.transpose() * &resid / dof;
+    let r2 = (0..y.ncols())
+        .map(|j| {
+            let col = y.column(j);
+            let m = col.mean();
+            let tot: f64 = col.iter().map(|v| (v - m).powi(2)).sum();
+            1.0 - resid.column(j).norm_squared() / tot.max(1e-300)
+        })
+        .collect();
+    Ok((b, cov, r2))
+}
+
+impl RelativeModel {
+    /// Fits the change from the baseline on `set` (see the module docs), with the surrogate's `terms` and `scale`.
+    /// `None` when the training set is too small for even one baseline component.
+    fn fit(set: &TrainingSet, terms: &[[u8; 6]], scale: &[f64]) -> Result<Option<Self>, EstimationError> {
+        let (n, k, t) = (set.levels.len(), set.names.len(), terms.len());
+        let inter = monomials(INTERACTION_DEGREE);
+        // At least four cases per coefficient: the interactions must not overfit a small training set.
+        let budget = (n / 4).saturating_sub(t) / inter.len();
+        let kmax = budget.min(MAX_COMPONENTS).min(k);
+        if kmax == 0 || set.baselines.len() != n {
+            return Ok(None);
+        }
+        let base = DMatrix::<f64>::from_fn(n, k, |i, j| set.baselines[i][j] / scale[j]);
+        let mean: Vec<f64> = (0..k).map(|j| base.column(j).mean()).collect();
+        let centred = DMatrix::<f64>::from_fn(n, k, |i, j| base[(i, j)] - mean[j]);
+        let cov = centred.transpose() * &centred / (n as f64 - 1.0);
+        let eig = nalgebra::SymmetricEigen::new(cov);
+        let mut order: Vec<usize> = (0..k).collect();
+        order.sort_by(|a, b| eig.eigenvalues[*b].total_cmp(&eig.eigenvalues[*a]));
+        let top = eig.eigenvalues[order[0]].max(1e-300);
+        // Components that carry the unit's build, not round-off: at least 1e-3 of the largest variance.
+        let chosen: Vec<usize> = order.into_iter().take(kmax).filter(|c| eig.eigenvalues[*c] >= 1e-3 * top).collect();
+        let kc = chosen.len();
+        let mut basis = vec![0.0; kc * k];
+        for (r, c) in chosen.iter().enumerate() {
+            let s = eig.eigenvalues[*c].sqrt();
+            for j in 0..k {
+                basis[r * k + j] = eig.eigenvectors[(j, *c)] / s;
+            }
+        }
+        let width = t + inter.len() * kc;
+        let mut x = DMatrix::<f64>::zeros(n, width);
+        let mut row = vec![0.0; t];
+        let mut irow = vec![0.0; inter.len()];
+        for (i, l) in set.levels.iter().enumerate() {
+            design_row(terms, l, &mut row);
+            design_row(&inter, l, &mut irow);
+            let z: Vec<f64> =
+                (0..kc).map(|r| (0..k).map(|j| basis[r * k + j] * (base[(i, j)] - mean[j])).sum()).collect();
+            for (c, v) in row.iter().enumerate() {
+                x[(i, c)] = *v;
+            }
+            for (m, v) in irow.iter().enumerate() {
+                for (r, zr) in z.iter().enumerate() {
+                    x[(i, t + m * kc + r)] = v * zr;
+                }
+            }
+        }
+        let y = DMatrix::<f64>::from_fn(n, k, |i, j| set.values[i][j] / scale[j] - base[(i, j)]);
+        let (b, cov, r2) = ridge(&x, &y)?;
+        Ok(Some(RelativeModel {
+            components: kc,
+            mean,
+            basis,
+            interaction_terms: inter,
+            coef: (0..k).map(|j| b.column(j).iter().cloned().collect()).collect(),
+            residual_cov: cov.iter().cloned().collect(),
+            r2,
+            interval_scale: [1.0; 6],
+            median_width: [1.0; 6],
+        }))
     }
 }
 
@@ -281,12 +438,23 @@ pub struct LevelEstimate {
     pub high: f64,
 }
 
-/// The estimator ready to run: surrogate plus the factorised noise model.
+/// The estimator ready to run: surrogate plus the factorised noise models.
 pub struct Estimator {
     s: Surrogate,
     /// Inverse Cholesky factor of the residual covariance (whitening), `k x k`.
     whiten: DMatrix<f64>,
     coef: DMatrix<f64>,
+    relative: Option<PreparedRelative>,
+}
+
+/// The relative model's matrices.
+struct PreparedRelative {
+    whiten: DMatrix<f64>,
+    coef: DMatrix<f64>,
+    basis: DMatrix<f64>,
+    mean: DVector<f64>,
+    /// Column of the surrogate's terms that each interaction term is.
+    position: Vec<usize>,
 }
 
 /// Halton radical inverse in base `b`.
@@ -300,26 +468,86 @@ fn halton(i: u64, b: u64) -> f64 {
     r
 }
 
+fn whitening(k: usize, cov: &[f64]) -> Result<DMatrix<f64>, EstimationError> {
+    let cov = DMatrix::from_row_slice(k, k, cov);
+    let chol = cov.cholesky().ok_or(EstimationError::Incompatible {
+        what: "surrogate",
+        reason: "residual covariance not positive definite".into(),
+    })?;
+    chol.l()
+        .try_inverse()
+        .ok_or(EstimationError::Incompatible { what: "surrogate", reason: "singular residual covariance".into() })
+}
+
+/// One posterior: the surrogate's prediction `coef * monomials(levels)` of the target `y`, whitened residuals.
+struct Likelihood<'a> {
+    terms: &'a [[u8; 6]],
+    coef: DMatrix<f64>,
+    whiten: &'a DMatrix<f64>,
+    y: DVector<f64>,
+}
+
+impl Likelihood<'_> {
+    /// Multivariate Student-t log-likelihood (nu = 4): the surrogate's misfit is heavier-tailed than Gaussian where
+    /// the physics turns sharply (a spool that starts to seize), and a Gaussian would be overconfident there.
+    fn log_lik(&self, l: &[f64; 6], row: &mut [f64]) -> f64 {
+        const NU: f64 = 4.0;
+        design_row(self.terms, l, row);
+        let r = &self.y - &self.coef * DVector::from_column_slice(row);
+        let m2 = (self.whiten * r).norm_squared();
+        -0.5 * (NU + self.y.len() as f64) * (1.0 + m2 / NU).ln()
+    }
+}
+
 impl Estimator {
     /// Prepares `s` for estimation.
     pub fn new(s: Surrogate) -> Result<Self, EstimationError> {
         let k = s.precursors.len();
-        if s.residual_cov.len() != k * k || s.coef.len() != k || s.scale.len() != k {
+        let t = s.terms.len();
+        if s.residual_cov.len() != k * k
+            || s.coef.len() != k
+            || s.scale.len() != k
+            || s.coef.iter().any(|c| c.len() != t)
+        {
             return Err(EstimationError::Incompatible { what: "surrogate", reason: "inconsistent dimensions".into() });
         }
-        let cov = DMatrix::from_row_slice(k, k, &s.residual_cov);
-        let chol = cov.cholesky().ok_or(EstimationError::Incompatible {
-            what: "surrogate",
-            reason: "residual covariance not positive definite".into(),
-        })?;
-        let l = chol.l();
-        let whiten = l.try_inverse().ok_or(EstimationError::Incompatible {
-            what: "surrogate",
-            reason: "singular residual covariance".into(),
-        })?;
-        let t = s.terms.len();
+        let whiten = whitening(k, &s.residual_cov)?;
         let coef = DMatrix::from_fn(k, t, |j, c| s.coef[j][c]);
-        Ok(Estimator { s, whiten, coef })
+        let relative = match &s.relative {
+            None => None,
+            Some(r) => {
+                let kc = r.components;
+                let width = t + r.interaction_terms.len() * kc;
+                if r.residual_cov.len() != k * k
+                    || r.coef.len() != k
+                    || r.coef.iter().any(|c| c.len() != width)
+                    || r.mean.len() != k
+                    || r.basis.len() != kc * k
+                {
+                    return Err(EstimationError::Incompatible {
+                        what: "surrogate",
+                        reason: "inconsistent dimensions of the relative model".into(),
+                    });
+                }
+                let position = r
+                    .interaction_terms
+                    .iter()
+                    .map(|m| s.terms.iter().position(|x| x == m))
+                    .collect::<Option<Vec<usize>>>()
+                    .ok_or(EstimationError::Incompatible {
+                        what: "surrogate",
+                        reason: "an interaction term is not a term of the surrogate".into(),
+                    })?;
+                Some(PreparedRelative {
+                    whiten: whitening(k, &r.residual_cov)?,
+                    coef: DMatrix::from_fn(k, width, |j, c| r.coef[j][c]),
+                    basis: DMatrix::from_row_slice(kc, k, &r.basis),
+                    mean: DVector::from_column_slice(&r.mean),
+                    position,
+                })
+            }
+        };
+        Ok(Estimator { s, whiten, coef, relative })
     }
 
     /// The surrogate in use.
@@ -327,43 +555,84 @@ impl Estimator {
         &self.s
     }
 
-    /// Whether the preflight signals resolve `fault` (from the calibration, see [`Surrogate::median_width`]).
+    /// Whether estimates relative to a unit's baseline are available (the surrogate has a relative model).
+    pub fn has_relative(&self) -> bool {
+        self.relative.is_some()
+    }
+
+    /// Whether the preflight signals resolve `fault` against the population (see [`Surrogate::median_width`]).
     pub fn identifiable(&self, fault: Fault) -> bool {
-        self.s.median_width[fault.index()] <= IDENTIFIABLE_WIDTH
+        self.identifiable_with(fault, Reference::Population)
     }
 
-    /// Surrogate prediction of the scaled precursors at `l`.
-    fn predict(&self, l: &[f64; 6], row: &mut [f64]) -> DVector<f64> {
-        design_row(&self.s.terms, l, row);
-        &self.coef * DVector::from_column_slice(row)
+    /// Whether the preflight signals resolve `fault` when estimating against `reference`.
+    pub fn identifiable_with(&self, fault: Fault, reference: Reference) -> bool {
+        let w = match (reference, &self.s.relative) {
+            (Reference::Baseline, Some(r)) => r.median_width[fault.index()],
+            _ => self.s.median_width[fault.index()],
+        };
+        w <= IDENTIFIABLE_WIDTH
     }
 
-    /// Multivariate Student-t log-likelihood (nu = 4): the surrogate's misfit is heavier-tailed than Gaussian where
-    /// the physics turns sharply (a spool that starts to seize), and a Gaussian would be overconfident there.
-    fn log_lik(&self, l: &[f64; 6], y: &DVector<f64>, row: &mut [f64]) -> f64 {
-        const NU: f64 = 4.0;
-        let r = y - self.predict(l, row);
-        let m2 = (&self.whiten * r).norm_squared();
-        -0.5 * (NU + y.len() as f64) * (1.0 + m2 / NU).ln()
-    }
-
-    /// Estimates the six levels from measured precursors `p` (names must match the surrogate's).
-    pub fn estimate(&self, p: &Precursors) -> Result<[LevelEstimate; 6], EstimationError> {
+    /// The scaled, transformed precursors of `p`, checked against the surrogate.
+    fn scaled(&self, p: &Precursors, what: &'static str) -> Result<DVector<f64>, EstimationError> {
         let (names, z) = transformed(p);
         if names != self.s.precursors {
             return Err(EstimationError::Incompatible {
-                what: "precursors",
+                what,
                 reason: "names differ from the surrogate's (different preflight definition?)".into(),
             });
         }
         if z.iter().any(|v| !v.is_finite()) {
             return Err(EstimationError::OutOfRange {
-                field: "precursors".into(),
+                field: what.into(),
                 value: f64::NAN,
                 reason: "non-finite precursor".into(),
             });
         }
-        let y = DVector::from_iterator(z.len(), z.iter().zip(&self.s.scale).map(|(v, s)| v / s));
+        Ok(DVector::from_iterator(z.len(), z.iter().zip(&self.s.scale).map(|(v, s)| v / s)))
+    }
+
+    /// Estimates the six levels from measured precursors `p` (names must match the surrogate's), against the
+    /// population of healthy units.
+    pub fn estimate(&self, p: &Precursors) -> Result<[LevelEstimate; 6], EstimationError> {
+        Ok(self.estimate_with(p, None)?.0)
+    }
+
+    /// Estimates the six levels from `p`, relative to the unit's healthy `baseline` preflight when one is given
+    /// and the surrogate has a relative model, else against the population. Returns the reference used.
+    pub fn estimate_with(
+        &self,
+        p: &Precursors,
+        baseline: Option<&Precursors>,
+    ) -> Result<([LevelEstimate; 6], Reference), EstimationError> {
+        let y = self.scaled(p, "precursors")?;
+        match (baseline, &self.relative, &self.s.relative) {
+            (Some(b), Some(rel), Some(model)) => {
+                let yb = self.scaled(b, "baseline precursors")?;
+                let z = &rel.basis * (&yb - &rel.mean);
+                let t = self.s.terms.len();
+                let mut coef = rel.coef.columns(0, t).into_owned();
+                let kc = model.components;
+                for (m, pos) in rel.position.iter().enumerate() {
+                    for r in 0..kc {
+                        let col = rel.coef.column(t + m * kc + r) * z[r];
+                        let mut target = coef.column_mut(*pos);
+                        target += col;
+                    }
+                }
+                let lik = Likelihood { terms: &self.s.terms, coef, whiten: &rel.whiten, y: y - yb };
+                Ok((self.posterior(&lik, &model.interval_scale), Reference::Baseline))
+            }
+            _ => {
+                let lik = Likelihood { terms: &self.s.terms, coef: self.coef.clone(), whiten: &self.whiten, y };
+                Ok((self.posterior(&lik, &self.s.interval_scale), Reference::Population))
+            }
+        }
+    }
+
+    /// Samples the posterior of `lik` and summarises it, intervals widened by `interval_scale`.
+    fn posterior(&self, lik: &Likelihood, interval_scale: &[f64; 6]) -> [LevelEstimate; 6] {
         let mut row = vec![0.0; self.s.terms.len()];
         let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(0xE57_1A7E);
 
@@ -379,7 +648,7 @@ impl Estimator {
             })
             .chain(std::iter::once([0.0; 6]))
             .map(|l| {
-                let ll = self.log_lik(&l, &y, &mut row);
+                let ll = lik.log_lik(&l, &mut row);
                 (l, ll)
             })
             .collect();
@@ -396,25 +665,25 @@ impl Estimator {
         }
         let mut samples: Vec<[f64; 6]> = Vec::with_capacity(CHAINS * KEEP);
         for start in starts {
-            self.chain(start, &y, &mut row, &mut rng, &mut samples);
+            chain(lik, start, &mut row, &mut rng, &mut samples);
         }
         tracing::debug!(samples = samples.len(), "posterior sample");
         let raw = posterior_summary(&samples);
         let mut out = raw;
         for (d, o) in out.iter_mut().enumerate() {
-            let c = self.s.interval_scale[d];
+            let c = interval_scale[d];
             let lo = o.level - c * (raw[d].level - raw[d].low + INTERVAL_FLOOR);
             let hi = o.level + c * (raw[d].high - raw[d].level + INTERVAL_FLOOR);
             o.low = lo.clamp(0.0, 1.0);
             o.high = hi.clamp(0.0, 1.0);
         }
-        Ok(out)
+        out
     }
 
-    /// Split-conformal calibration of the intervals on held-out `(truth, precursors)` cases: for each fault the
+    /// Split-conformal calibration of the intervals on held-out cases, for both references: for each fault the
     /// score `|truth - median| / (half-width + floor)` (half-width on the side of the truth), and the scale is its
     /// [`COVERAGE`] quantile. Returns the calibrated estimator.
-    pub fn calibrate(self, cases: &[([f64; 6], Precursors)]) -> Result<Self, EstimationError> {
+    pub fn calibrate(self, cases: &[Case]) -> Result<Self, EstimationError> {
         if cases.len() < 20 {
             return Err(EstimationError::OutOfRange {
                 field: "calibration cases".into(),
@@ -423,19 +692,39 @@ impl Estimator {
             });
         }
         let mut me = self;
-        me.s.interval_scale = [1.0; 6];
+        let (scale, width) = me.calibrate_one(cases, None)?;
+        me.s.interval_scale = scale;
+        me.s.median_width = width;
+        if me.s.relative.is_some() {
+            let (scale, width) = me.calibrate_one(cases, Some(()))?;
+            let r = me.s.relative.as_mut().expect("checked above");
+            r.interval_scale = scale;
+            r.median_width = width;
+        }
+        Ok(me)
+    }
+
+    /// The interval scales and the calibrated median widths of one reference (`relative` = against baselines).
+    fn calibrate_one(&mut self, cases: &[Case], relative: Option<()>) -> Result<([f64; 6], [f64; 6]), EstimationError> {
+        let set_scale = |me: &mut Self, s: [f64; 6]| match (relative, me.s.relative.as_mut()) {
+            (Some(()), Some(r)) => r.interval_scale = s,
+            _ => me.s.interval_scale = s,
+        };
+        let run = |me: &Self| -> Result<Vec<[LevelEstimate; 6]>, EstimationError> {
+            cases.par_iter().map(|c| Ok(me.estimate_with(&c.precursors, relative.map(|_| &c.baseline))?.0)).collect()
+        };
+        set_scale(self, [1.0; 6]);
         // Raw posterior intervals (scale 1, floor included) of every case.
-        let raws: Vec<[LevelEstimate; 6]> =
-            cases.par_iter().map(|(_, p)| me.estimate(p)).collect::<Result<_, EstimationError>>()?;
+        let raws = run(self)?;
         let mut scale = [1.0; 6];
         for (d, sc) in scale.iter_mut().enumerate() {
             let mut scores: Vec<f64> = cases
                 .iter()
                 .zip(&raws)
-                .map(|((truth, _), e)| {
-                    let e = e[d];
-                    let half = if truth[d] >= e.level { e.high - e.level } else { e.level - e.low };
-                    (truth[d] - e.level).abs() / half.max(1e-6)
+                .map(|(c, e)| {
+                    let (truth, e) = (c.levels[d], e[d]);
+                    let half = if truth >= e.level { e.high - e.level } else { e.level - e.low };
+                    (truth - e.level).abs() / half.max(1e-6)
                 })
                 .collect();
             scores.sort_by(|a, b| a.total_cmp(b));
@@ -444,15 +733,15 @@ impl Estimator {
             let idx = (((n + 1) as f64 * COVERAGE).ceil() as usize).clamp(1, n) - 1;
             *sc = scores[idx].max(1.0);
         }
-        me.s.interval_scale = scale;
-        let calibrated: Vec<[LevelEstimate; 6]> =
-            cases.par_iter().map(|(_, p)| me.estimate(p)).collect::<Result<_, EstimationError>>()?;
-        for d in 0..6 {
-            let mut w: Vec<f64> = calibrated.iter().map(|e| e[d].high - e[d].low).collect();
-            w.sort_by(|a, b| a.total_cmp(b));
-            me.s.median_width[d] = w[w.len() / 2];
+        set_scale(self, scale);
+        let calibrated = run(self)?;
+        let mut width = [1.0; 6];
+        for (d, w) in width.iter_mut().enumerate() {
+            let mut v: Vec<f64> = calibrated.iter().map(|e| e[d].high - e[d].low).collect();
+            v.sort_by(|a, b| a.total_cmp(b));
+            *w = v[v.len() / 2];
         }
-        Ok(me)
+        Ok((scale, width))
     }
 }
 
@@ -468,57 +757,55 @@ fn posterior_summary(samples: &[[f64; 6]]) -> [LevelEstimate; 6] {
     out
 }
 
-impl Estimator {
-    /// One adaptive Metropolis chain on the box [0,1]^6 (reflecting proposals keep the proposal symmetric):
-    /// per-dimension step sizes follow the chain's own spread during burn-in, then stay fixed.
-    fn chain(&self, start: [f64; 6], y: &DVector<f64>, row: &mut [f64], rng: &mut impl Rng, out: &mut Vec<[f64; 6]>) {
-        let mut x = start;
-        let mut ll = self.log_lik(&x, y, row);
-        let mut sd = [0.05; 6];
-        let mut scale = 1.0;
-        let mut accepted = 0usize;
-        let mut history: Vec<[f64; 6]> = Vec::with_capacity(BURN_IN);
-        for it in 0..BURN_IN + KEEP * THIN {
-            let mut prop = x;
-            for d in 0..6 {
-                let z: f64 = StandardNormal.sample(rng);
-                let mut v = x[d] + scale * sd[d] * z;
-                // Reflect into [0, 1].
-                for _ in 0..4 {
-                    if v < 0.0 {
-                        v = -v;
-                    } else if v > 1.0 {
-                        v = 2.0 - v;
-                    } else {
-                        break;
+/// One adaptive Metropolis chain on the box [0,1]^6 (reflecting proposals keep the proposal symmetric):
+/// per-dimension step sizes follow the chain's own spread during burn-in, then stay fixed.
+fn chain(lik: &Likelihood, start: [f64; 6], row: &mut [f64], rng: &mut impl Rng, out: &mut Vec<[f64; 6]>) {
+    let mut x = start;
+    let mut ll = lik.log_lik(&x, row);
+    let mut sd = [0.05; 6];
+    let mut scale = 1.0;
+    let mut accepted = 0usize;
+    let mut history: Vec<[f64; 6]> = Vec::with_capacity(BURN_IN);
+    for it in 0..BURN_IN + KEEP * THIN {
+        let mut prop = x;
+        for d in 0..6 {
+            let z: f64 = StandardNormal.sample(rng);
+            let mut v = x[d] + scale * sd[d] * z;
+            // Reflect into [0, 1].
+            for _ in 0..4 {
+                if v < 0.0 {
+                    v = -v;
+                } else if v > 1.0 {
+                    v = 2.0 - v;
+                } else {
+                    break;
+                }
+            }
+            prop[d] = v.clamp(0.0, 1.0);
+        }
+        let llp = lik.log_lik(&prop, row);
+        if (rng.gen::<f64>()).ln() < llp - ll {
+            x = prop;
+            ll = llp;
+            accepted += 1;
+        }
+        if it < BURN_IN {
+            history.push(x);
+            if (it + 1) % 100 == 0 {
+                let rate = accepted as f64 / 100.0;
+                accepted = 0;
+                scale *= (rate - 0.25).exp();
+                if it + 1 >= 300 {
+                    let h = &history[history.len() / 2..];
+                    for (d, s) in sd.iter_mut().enumerate() {
+                        let m = h.iter().map(|p| p[d]).sum::<f64>() / h.len() as f64;
+                        let v = h.iter().map(|p| (p[d] - m).powi(2)).sum::<f64>() / h.len() as f64;
+                        *s = (2.4 / 6f64.sqrt() * v.sqrt()).clamp(0.003, 0.5);
                     }
                 }
-                prop[d] = v.clamp(0.0, 1.0);
             }
-            let llp = self.log_lik(&prop, y, row);
-            if (rng.gen::<f64>()).ln() < llp - ll {
-                x = prop;
-                ll = llp;
-                accepted += 1;
-            }
-            if it < BURN_IN {
-                history.push(x);
-                if (it + 1) % 100 == 0 {
-                    let rate = accepted as f64 / 100.0;
-                    accepted = 0;
-                    scale *= (rate - 0.25).exp();
-                    if it + 1 >= 300 {
-                        let h = &history[history.len() / 2..];
-                        for (d, s) in sd.iter_mut().enumerate() {
-                            let m = h.iter().map(|p| p[d]).sum::<f64>() / h.len() as f64;
-                            let v = h.iter().map(|p| (p[d] - m).powi(2)).sum::<f64>() / h.len() as f64;
-                            *s = (2.4 / 6f64.sqrt() * v.sqrt()).clamp(0.003, 0.5);
-                        }
-                    }
-                }
-            } else if (it - BURN_IN) % THIN == 0 {
-                out.push(x);
-            }
+        } else if (it - BURN_IN) % THIN == 0 {
+            out.push(x);
         }
     }
 }

@@ -24,7 +24,7 @@ pub use error::EstimationError;
 pub use precursors::Precursors;
 
 use alerts::{Alert, AlertThresholds};
-use estimator::{Estimator, LevelEstimate};
+use estimator::{Estimator, LevelEstimate, Reference};
 
 /// The outcome of identifying one preflight: the six estimates and their alerts.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -35,15 +35,20 @@ pub struct Identification {
     pub alerts: [Alert; 6],
     /// The unit's alert (the most severe).
     pub alert: Alert,
+    /// What the estimates are relative to: the unit's own healthy baseline, or the population of healthy units.
+    pub reference: Reference,
 }
 
-/// From precursors to estimates and alerts: the chain every consumer (CLI, prognostics node) runs.
+/// From precursors to estimates and alerts: the chain every consumer (CLI, prognostics node) runs. With the
+/// unit's healthy `baseline` preflight the estimates are relative to it (see [`estimator`]), else to the
+/// population.
 pub fn identify(
     est: &Estimator,
     thresholds: &AlertThresholds,
     p: &Precursors,
+    baseline: Option<&Precursors>,
 ) -> Result<Identification, EstimationError> {
-    let estimate = est.estimate(p)?;
+    let (estimate, reference) = est.estimate_with(p, baseline)?;
     let alerts = estimate.map(|e| thresholds.classify(&e));
-    Ok(Identification { estimate, alerts, alert: thresholds.unit(&estimate) })
+    Ok(Identification { estimate, alerts, alert: thresholds.unit(&estimate), reference })
 }

@@ -1,7 +1,7 @@
 //! Behaviour of the precursors, maps, estimator and alerts on real detailed-model preflights.
 
 use crate::alerts::{Alert, AlertThresholds};
-use crate::estimator::{self, Estimator, Surrogate, TrainingSet};
+use crate::estimator::{self, Estimator, Reference, Surrogate, TrainingSet};
 use crate::maps;
 use crate::{identify, precursors, preflight};
 use eha_model::{Fault, FaultLevels, Params, Preflight, Tolerances};
@@ -82,13 +82,13 @@ fn estimator_flags_a_worn_unit_and_leaves_healthy_ones_alone() {
     for seed in 0..5 {
         let unit = nominal.with_variability(&tol, 100 + seed);
         let tr = preflight::run_unit(&unit, &FaultLevels::NONE, seed, &pf).unwrap();
-        let id = identify(&est, &th, &precursors::compute(&tr, &expected).unwrap()).unwrap();
+        let id = identify(&est, &th, &precursors::compute(&tr, &expected).unwrap(), None).unwrap();
         assert!(id.alert <= Alert::Advisory, "healthy unit {seed}: {:?}", id);
     }
     let unit = nominal.with_variability(&tol, 200);
     let truth = FaultLevels::NONE.with(Fault::TorqueMotor, 0.8).unwrap();
     let tr = preflight::run_unit(&unit, &truth, 3, &pf).unwrap();
-    let id = identify(&est, &th, &precursors::compute(&tr, &expected).unwrap()).unwrap();
+    let id = identify(&est, &th, &precursors::compute(&tr, &expected).unwrap(), None).unwrap();
     let e = id.estimate[Fault::TorqueMotor.index()];
     assert!((e.level - 0.8).abs() < 0.2 && e.low <= 0.8 && 0.8 <= e.high, "{e:?}");
     assert!(id.alerts[Fault::TorqueMotor.index()] >= Alert::Caution, "{:?}", id.alerts);
@@ -96,4 +96,46 @@ fn estimator_flags_a_worn_unit_and_leaves_healthy_ones_alone() {
     let mut other = precursors::compute(&tr, &expected).unwrap();
     other.names[0] = "something_else".into();
     assert!(est.estimate(&other).is_err());
+}
+
+#[test]
+fn a_units_own_baseline_narrows_its_estimates() {
+    let nominal = Params::nominal();
+    let tol = Tolerances::default();
+    let pf = Preflight::default();
+    let expected = preflight::run_monitor(&nominal, &pf).unwrap();
+    let cases = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 500, 13, 0.4, &|| {}).unwrap();
+    let calib = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 80, 14, 0.4, &|| {}).unwrap();
+    let s = Surrogate::fit(&TrainingSet::from_cases(&cases), 2, "test".into()).unwrap();
+    assert!(s.relative.as_ref().is_some_and(|r| r.components > 0), "500 cases fit a relative model");
+    let est = Estimator::new(s).unwrap().calibrate(&calib).unwrap();
+    let th = AlertThresholds::default();
+    let run = |unit: &Params, levels: FaultLevels, noise: u64| {
+        precursors::compute(&preflight::run_unit(unit, &levels, noise, &pf).unwrap(), &expected).unwrap()
+    };
+    let (mut pop_err, mut rel_err, mut pop_width, mut rel_width) = (0.0, 0.0, 0.0, 0.0);
+    for seed in 0..4 {
+        let unit = nominal.with_variability(&tol, 300 + seed);
+        let baseline = run(&unit, FaultLevels::NONE, 1000 + seed);
+        let truth = FaultLevels::NONE.with(Fault::SpoolFriction, 0.5).unwrap();
+        let p = run(&unit, truth, 2000 + seed);
+        let pop = identify(&est, &th, &p, None).unwrap();
+        let rel = identify(&est, &th, &p, Some(&baseline)).unwrap();
+        assert_eq!(pop.reference, Reference::Population);
+        assert_eq!(rel.reference, Reference::Baseline);
+        let i = Fault::SpoolFriction.index();
+        let (e, r) = (pop.estimate[i], rel.estimate[i]);
+        assert!(r.low <= 0.5 && 0.5 <= r.high, "unit {seed}: {r:?}");
+        pop_err += (e.level - 0.5).abs();
+        rel_err += (r.level - 0.5).abs();
+        pop_width += e.high - e.low;
+        rel_width += r.high - r.low;
+    }
+    assert!(rel_width < pop_width, "baseline-relative intervals {rel_width} vs population {pop_width}");
+    assert!(rel_err < pop_err, "baseline-relative error {rel_err} vs population {pop_err}");
+    // A baseline from another preflight definition is refused like any other precursors.
+    let unit = nominal.with_variability(&tol, 310);
+    let mut other = run(&unit, FaultLevels::NONE, 5);
+    other.names[1] = "something_else".into();
+    assert!(est.estimate_with(&run(&unit, FaultLevels::NONE, 6), Some(&other)).is_err());
 }

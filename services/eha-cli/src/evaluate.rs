@@ -8,7 +8,7 @@ use crate::artifacts::{self, ArtifactArgs};
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 use eha_estimation::alerts::{Alert, AlertThresholds};
-use eha_estimation::estimator::Estimator;
+use eha_estimation::estimator::{Estimator, Reference};
 use eha_estimation::maps::MapSet;
 use eha_estimation::{identify, precursors, preflight};
 use eha_model::{Fault, FaultLevels, Params, Preflight, Tolerances};
@@ -61,6 +61,9 @@ struct Outcome {
     truth: [f64; 6],
     est: eha_estimation::Identification,
     est_ms: f64,
+    /// The estimator relative to the unit's healthy baseline (its acceptance preflight), when it has a relative
+    /// model.
+    rel: Option<(eha_estimation::Identification, f64)>,
     /// Map method: (levels, intervals) for the pair's two faults in the order of `Kind::Pair`, time.
     map: Option<MapAnswer>,
 }
@@ -110,8 +113,18 @@ fn run_case(
     let traces = preflight::run_unit(&unit, &FaultLevels::from_array(truth)?, unit_seed, pf)?;
     let p = precursors::compute(&traces, expected)?;
     let t0 = Instant::now();
-    let id = identify(est, &AlertThresholds::default(), &p)?;
+    let id = identify(est, &AlertThresholds::default(), &p, None)?;
     let est_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let rel = if est.has_relative() {
+        // The unit's acceptance preflight: the same unit healthy, its own sensor noise.
+        let base = preflight::run_unit(&unit, &FaultLevels::NONE, unit_seed ^ BASELINE_NOISE, pf)?;
+        let b = precursors::compute(&base, expected)?;
+        let t0 = Instant::now();
+        let id = identify(est, &AlertThresholds::default(), &p, Some(&b))?;
+        Some((id, t0.elapsed().as_secs_f64() * 1e3))
+    } else {
+        None
+    };
     let map = match kind {
         Kind::Pair(a, b) => {
             let (m, swapped) = maps.pair(a, b).expect("all pairs built");
@@ -129,8 +142,11 @@ fn run_case(
         }
         _ => None,
     };
-    Ok(Outcome { kind, truth, est: id, est_ms, map })
+    Ok(Outcome { kind, truth, est: id, est_ms, rel, map })
 }
+
+/// Mixed into a case's seed for the noise of its unit's baseline preflight.
+const BASELINE_NOISE: u64 = 0xBA5E_11AE;
 
 /// Runs `eha evaluate`.
 pub fn run(args: EvaluateArgs) -> Result<()> {
@@ -188,66 +204,109 @@ pub fn run(args: EvaluateArgs) -> Result<()> {
 
 fn summarise(outcomes: &[Outcome], est: &Estimator, wall_s: f64) -> Value {
     let mut map_pairs: Vec<Acc> = (0..6).map(|_| Acc::default()).collect();
-    let mut est_pairs: Vec<Acc> = (0..6).map(|_| Acc::default()).collect();
-    let mut est_six: Vec<Acc> = (0..6).map(|_| Acc::default()).collect();
     let mut map_na = 0usize;
     let mut map_ms = Vec::new();
+    for o in outcomes {
+        if let Kind::Pair(a, b) = o.kind {
+            match &o.map {
+                Some(Ok((g, ms))) => {
+                    map_ms.push(*ms);
+                    for (f, (level, low, high)) in [a, b].into_iter().zip(g) {
+                        map_pairs[f.index()].add(o.truth[f.index()], *level, *low, *high, 0.1);
+                    }
+                }
+                _ => map_na += 1,
+            }
+        }
+    }
+    let population: Vec<(&Outcome, &eha_estimation::Identification, f64)> =
+        outcomes.iter().map(|o| (o, &o.est, o.est_ms)).collect();
+    let (estimator, alerts) = score_estimator(&population, est, Reference::Population);
+    let mut out = json!({
+        "cases": outcomes.len(),
+        "wall_seconds": wall_s,
+        "identifiable": identifiable(est, Reference::Population),
+        "map_method": {
+            "pairs": per_fault(&map_pairs, 0.1),
+            "pairs_identifiable_pooled": pooled(&map_pairs, 0.1, est, Reference::Population),
+            "pairs_not_applicable": map_na,
+            "time_ms": {"p50": percentile(&mut map_ms.clone(), 0.5), "p95": percentile(&mut map_ms, 0.95)},
+        },
+        "estimator": estimator,
+        "alerts": alerts,
+    });
+    let relative: Vec<(&Outcome, &eha_estimation::Identification, f64)> =
+        outcomes.iter().filter_map(|o| o.rel.as_ref().map(|(id, ms)| (o, id, *ms))).collect();
+    if relative.len() == outcomes.len() {
+        let (estimator, alerts) = score_estimator(&relative, est, Reference::Baseline);
+        out["baseline"] = json!({
+            "identifiable": identifiable(est, Reference::Baseline),
+            "estimator": estimator,
+            "alerts": alerts,
+        });
+    }
+    out
+}
+
+fn identifiable(est: &Estimator, reference: Reference) -> Map<String, Value> {
+    Fault::ALL.iter().map(|f| (f.as_str().to_owned(), json!(est.identifiable_with(*f, reference)))).collect()
+}
+
+fn per_fault(acc: &[Acc], tol: f64) -> Map<String, Value> {
+    Fault::ALL.iter().map(|f| (f.as_str().to_owned(), acc[f.index()].json(tol))).collect()
+}
+
+fn pooled(acc: &[Acc], tol: f64, est: &Estimator, reference: Reference) -> Value {
+    let mut p = Acc::default();
+    for f in Fault::ALL.into_iter().filter(|f| est.identifiable_with(*f, reference)) {
+        let a = &acc[f.index()];
+        p.n += a.n;
+        p.abs_err += a.abs_err;
+        p.within += a.within;
+        p.covered += a.covered;
+    }
+    p.json(tol)
+}
+
+/// The estimator's accuracy on pairs and six-fault cases, its time, and its alerts, for one reference.
+fn score_estimator(
+    outcomes: &[(&Outcome, &eha_estimation::Identification, f64)],
+    est: &Estimator,
+    reference: Reference,
+) -> (Value, Value) {
+    let mut est_pairs: Vec<Acc> = (0..6).map(|_| Acc::default()).collect();
+    let mut est_six: Vec<Acc> = (0..6).map(|_| Acc::default()).collect();
     let mut est_ms = Vec::new();
     let mut healthy = (0usize, 0usize, 0usize); // units, advisory, caution or warning
     let mut detect: Vec<(usize, usize)> = vec![(0, 0); 6]; // (faults >= 0.5, missed)
-    for o in outcomes {
-        est_ms.push(o.est_ms);
+    for (o, id, ms) in outcomes {
+        est_ms.push(*ms);
         match o.kind {
             Kind::Pair(a, b) => {
                 for f in [a, b] {
-                    let e = o.est.estimate[f.index()];
+                    let e = id.estimate[f.index()];
                     est_pairs[f.index()].add(o.truth[f.index()], e.level, e.low, e.high, 0.1);
-                }
-                match &o.map {
-                    Some(Ok((g, ms))) => {
-                        map_ms.push(*ms);
-                        for (f, (level, low, high)) in [a, b].into_iter().zip(g) {
-                            map_pairs[f.index()].add(o.truth[f.index()], *level, *low, *high, 0.1);
-                        }
-                    }
-                    _ => map_na += 1,
                 }
             }
             Kind::Six => {
                 for f in Fault::ALL {
-                    let e = o.est.estimate[f.index()];
+                    let e = id.estimate[f.index()];
                     est_six[f.index()].add(o.truth[f.index()], e.level, e.low, e.high, 0.15);
                 }
             }
             Kind::Healthy => {
                 healthy.0 += 1;
-                healthy.1 += usize::from(o.est.alert == Alert::Advisory);
-                healthy.2 += usize::from(o.est.alert >= Alert::Caution);
+                healthy.1 += usize::from(id.alert == Alert::Advisory);
+                healthy.2 += usize::from(id.alert >= Alert::Caution);
             }
         }
         for f in Fault::ALL {
             if o.truth[f.index()] >= 0.5 {
                 detect[f.index()].0 += 1;
-                detect[f.index()].1 += usize::from(o.est.alerts[f.index()] < Alert::Advisory);
+                detect[f.index()].1 += usize::from(id.alerts[f.index()] < Alert::Advisory);
             }
         }
     }
-    let per_fault = |acc: &[Acc], tol: f64| -> Map<String, Value> {
-        Fault::ALL.iter().map(|f| (f.as_str().to_owned(), acc[f.index()].json(tol))).collect()
-    };
-    let pooled = |acc: &[Acc], tol: f64| {
-        let mut p = Acc::default();
-        for f in Fault::ALL.into_iter().filter(|f| est.identifiable(*f)) {
-            let a = &acc[f.index()];
-            p.n += a.n;
-            p.abs_err += a.abs_err;
-            p.within += a.within;
-            p.covered += a.covered;
-        }
-        p.json(tol)
-    };
-    let identifiable: Map<String, Value> =
-        Fault::ALL.iter().map(|f| (f.as_str().to_owned(), json!(est.identifiable(*f)))).collect();
     let missed: Map<String, Value> = Fault::ALL
         .iter()
         .map(|f| {
@@ -255,30 +314,21 @@ fn summarise(outcomes: &[Outcome], est: &Estimator, wall_s: f64) -> Value {
             (f.as_str().to_owned(), json!({"n": n, "missed": m, "rate": m as f64 / n.max(1) as f64}))
         })
         .collect();
-    json!({
-        "cases": outcomes.len(),
-        "wall_seconds": wall_s,
-        "identifiable": identifiable,
-        "map_method": {
-            "pairs": per_fault(&map_pairs, 0.1),
-            "pairs_identifiable_pooled": pooled(&map_pairs, 0.1),
-            "pairs_not_applicable": map_na,
-            "time_ms": {"p50": percentile(&mut map_ms.clone(), 0.5), "p95": percentile(&mut map_ms, 0.95)},
-        },
-        "estimator": {
+    (
+        json!({
             "pairs": per_fault(&est_pairs, 0.1),
-            "pairs_identifiable_pooled": pooled(&est_pairs, 0.1),
+            "pairs_identifiable_pooled": pooled(&est_pairs, 0.1, est, reference),
             "six": per_fault(&est_six, 0.15),
-            "six_identifiable_pooled": pooled(&est_six, 0.15),
+            "six_identifiable_pooled": pooled(&est_six, 0.15, est, reference),
             "time_ms": {"p50": percentile(&mut est_ms.clone(), 0.5), "p95": percentile(&mut est_ms, 0.95)},
-        },
-        "alerts": {
+        }),
+        json!({
             "healthy_units": healthy.0,
             "healthy_advisory": healthy.1,
             "healthy_caution_or_warning": healthy.2,
             "missed_detection_at_0.5": missed,
-        },
-    })
+        }),
+    )
 }
 
 fn print_text(r: &Value) {
@@ -330,5 +380,43 @@ fn print_text(r: &Value) {
     for f in Fault::ALL {
         let m = &a["missed_detection_at_0.5"][f.as_str()];
         println!("  {:18} {:>4} of {:>4} ({})", f.as_str(), m["missed"], m["n"], f3(&m["rate"]));
+    }
+    if let Some(b) = r.get("baseline") {
+        println!("\nsix-fault estimator relative to each unit's healthy baseline (its acceptance preflight):");
+        println!("{:18} {:>5} | {:>29} | {:>29}", "fault", "ident", "pairs (n mae <=.1 cov)", "six faults (<=.15)");
+        for f in Fault::ALL {
+            let n = f.as_str();
+            let cell = |v: &Value, key: &str| {
+                format!("{:>5} {:>7} {:>7} {:>7}", v["n"], f3(&v["mae"]), f3(&v[key]), f3(&v["coverage"]))
+            };
+            println!(
+                "{:18} {:>5} | {} | {}",
+                n,
+                b["identifiable"][n],
+                cell(&b["estimator"]["pairs"][n], "within_0.1"),
+                cell(&b["estimator"]["six"][n], "within_0.15"),
+            );
+        }
+        println!(
+            "{:24} | {:>29} | {:>29}",
+            "identifiable, pooled",
+            pooled(&b["estimator"]["pairs_identifiable_pooled"], "within_0.1"),
+            pooled(&b["estimator"]["six_identifiable_pooled"], "within_0.15"),
+        );
+        println!(
+            "time per identification: p50 {} ms, p95 {} ms",
+            f3(&b["estimator"]["time_ms"]["p50"]),
+            f3(&b["estimator"]["time_ms"]["p95"])
+        );
+        let a = &b["alerts"];
+        println!(
+            "healthy units: {} -> advisory {}, caution or warning {}",
+            a["healthy_units"], a["healthy_advisory"], a["healthy_caution_or_warning"]
+        );
+        println!("missed detections (fault >= 0.5 without at least advisory):");
+        for f in Fault::ALL {
+            let m = &a["missed_detection_at_0.5"][f.as_str()];
+            println!("  {:18} {:>4} of {:>4} ({})", f.as_str(), m["missed"], m["n"], f3(&m["rate"]));
+        }
     }
 }

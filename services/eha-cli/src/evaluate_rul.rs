@@ -18,7 +18,7 @@ use crate::artifacts::{self, ArtifactArgs};
 use crate::evaluate::{percentile, Format};
 use anyhow::{Context, Result};
 use clap::Args;
-use eha_estimation::alerts::AlertThresholds;
+use eha_estimation::alerts::{Alert, AlertThresholds};
 use eha_estimation::estimator::Estimator;
 use eha_estimation::{identify, precursors, preflight};
 use eha_model::{Fault, FaultLevels, Params, Preflight, Tolerances};
@@ -30,6 +30,20 @@ use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 use serde_json::{json, Value};
 use std::time::Instant;
+
+/// Which baseline the estimates of a trajectory are relative to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BaselineChoice {
+    /// The unit's preflight when new (all levels 0), before the monitored life starts.
+    Acceptance,
+    /// The first monitored check whose estimates are all nominal.
+    FirstCheck,
+    /// None: every estimate against the population.
+    Population,
+}
+
+/// Mixed into a trajectory's seed for the noise of its acceptance preflight.
+const ACCEPTANCE_NOISE: u64 = 0xACCE_97ED;
 
 /// Arguments of `eha evaluate-rul`.
 #[derive(Debug, Args)]
@@ -68,6 +82,11 @@ pub struct EvaluateRulArgs {
     /// kind of systematic error the estimator makes.
     #[arg(long, value_name = "SD", default_value_t = 0.0, requires = "oracle_noise")]
     oracle_bias: f64,
+    /// What the estimates are relative to: `acceptance` (the unit's healthy preflight when new, as the
+    /// prognostics node takes when it first sees a new unit), `first-check` (the first monitored check found
+    /// nominal, the unit possibly already worn) or `population` (no baseline).
+    #[arg(long, value_enum, default_value = "acceptance")]
+    reference: BaselineChoice,
     /// Output format.
     #[arg(long, value_enum, default_value = "text")]
     format: Format,
@@ -204,6 +223,7 @@ struct Run {
 #[allow(clippy::too_many_arguments)]
 fn run_one(
     oracle: Option<(f64, f64)>,
+    reference: BaselineChoice,
     traj: Trajectory,
     nominal: &Params,
     pf: &Preflight,
@@ -220,6 +240,13 @@ fn run_one(
     let (mut predictions, mut rul_alarms, mut with_rul, mut covered, mut checks) = (Vec::new(), 0, 0, 0, 0);
     let mut rul_ms = Vec::new();
     let mut log = Vec::new();
+    let mut baseline = match reference {
+        BaselineChoice::Acceptance if oracle.is_none() => {
+            let traces = preflight::run_unit(&unit, &FaultLevels::NONE, traj.unit_seed ^ ACCEPTANCE_NOISE, pf)?;
+            Some(precursors::compute(&traces, expected)?)
+        }
+        _ => None,
+    };
     let mut k = 0u64;
     loop {
         let t = k as f64 * traj.step;
@@ -248,10 +275,23 @@ fn run_one(
             let levels = FaultLevels::from_array(traj.levels(t))?;
             let traces = preflight::run_unit(&unit, &levels, noise, pf)?;
             let p = precursors::compute(&traces, expected)?;
-            let id = identify(est, &AlertThresholds::default(), &p)?;
-            for (s, f) in series.iter_mut().zip(&resolvable) {
-                let e = id.estimate[f.index()];
-                s.obs.push(Observation { cycle: t, level: e.level, low: e.low, high: e.high });
+            let id = identify(est, &AlertThresholds::default(), &p, baseline.as_ref())?;
+            if reference == BaselineChoice::FirstCheck
+                && baseline.is_none()
+                && est.has_relative()
+                && id.alerts.iter().all(|a| *a == Alert::Nominal)
+            {
+                // As the prognostics node does: this check becomes the unit's baseline, and the trend restarts
+                // on estimates relative to it.
+                baseline = Some(p);
+                for s in &mut series {
+                    s.obs.clear();
+                }
+            } else {
+                for (s, f) in series.iter_mut().zip(&resolvable) {
+                    let e = id.estimate[f.index()];
+                    s.obs.push(Observation { cycle: t, level: e.level, low: e.low, high: e.high });
+                }
             }
         }
         checks += 1;
@@ -380,7 +420,7 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
     let runs: Vec<Run> = trajs
         .into_par_iter()
         .map(|t| {
-            let r = run_one(oracle, t, &nominal, &pf, &expected, &est, &ucfg, &settings);
+            let r = run_one(oracle, args.reference, t, &nominal, &pf, &expected, &est, &ucfg, &settings);
             pb.inc(1);
             r
         })
@@ -432,6 +472,13 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
         "alpha": args.alpha,
         "beta": args.beta,
         "seed": args.seed,
+        "reference": if oracle.is_some() { "oracle" } else {
+            match args.reference {
+                BaselineChoice::Acceptance => "acceptance",
+                BaselineChoice::FirstCheck => "first_check",
+                BaselineChoice::Population => "population",
+            }
+        },
         "all": score(&failing, args.alpha, args.beta),
         "by_law_of_the_first_fault": by_law,
         "by_number_of_growing_faults": multi,
@@ -456,12 +503,13 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
 fn print_text(r: &Value) {
     let f = |v: &Value| v.as_f64().map_or("-".to_owned(), |x| format!("{x:.3}"));
     println!(
-        "remaining useful life over {} run-to-failure trajectories ({} preflights, {:.0} s), α = {}, β = {}",
+        "remaining useful life over {} run-to-failure trajectories ({} preflights, {:.0} s), α = {}, β = {}, estimates relative to: {}",
         r["all"]["trajectories"],
         r["preflights"],
         r["wall_s"].as_f64().unwrap_or(0.0),
         r["alpha"],
-        r["beta"]
+        r["beta"],
+        r["reference"]
     );
     println!(
         "{:28} {:>6} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8}",

@@ -65,7 +65,7 @@ pub fn run(args: IdentifyArgs) -> Result<()> {
     let traces = preflight::run_unit(&unit, &truth, args.seed, &pf).context("simulating the preflight")?;
     let p = precursors::compute(&traces, &expected).context("computing the precursors")?;
     let t0 = std::time::Instant::now();
-    let id = identify(&est, &AlertThresholds::default(), &p).context("identifying")?;
+    let id = identify(&est, &AlertThresholds::default(), &p, None).context("identifying")?;
     let elapsed_ms = t0.elapsed().as_secs_f64() * 1e3;
 
     let mut truth_json = Map::new();

@@ -380,7 +380,7 @@ fn assess(
         Ok(p) => p,
         Err(e) => return incomplete(state, unit, check, cycle, format!("precursors: {e}")),
     };
-    let id = match identify(&deps.estimator, &deps.thresholds, &p) {
+    let id = match identify(&deps.estimator, &deps.thresholds, &p, None) {
         Ok(id) => id,
         Err(e) => return incomplete(state, unit, check, cycle, format!("identification: {e}")),
     };

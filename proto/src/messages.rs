@@ -329,4 +329,22 @@ pub struct HealthReport {
     pub rul_reason: Option<String>,
     /// The precursors the estimate was computed from.
     pub precursors: BTreeMap<String, f64>,
+    /// What the estimates are relative to: [`REFERENCE_BASELINE`] (the unit's own healthy baseline check) or
+    /// [`REFERENCE_POPULATION`] (the fleet of healthy units). Reports stored before this field existed read as
+    /// `population`.
+    #[serde(default = "population")]
+    pub reference: String,
+    /// The check whose precursors are the unit's baseline, when it has one; a report whose `baseline_check` is its
+    /// own `check` is the one that became the baseline.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub baseline_check: Option<u64>,
+}
+
+/// [`HealthReport::reference`]: estimates relative to the unit's own baseline check.
+pub const REFERENCE_BASELINE: &str = "baseline";
+/// [`HealthReport::reference`]: estimates relative to the population of healthy units.
+pub const REFERENCE_POPULATION: &str = "population";
+
+fn population() -> String {
+    REFERENCE_POPULATION.to_owned()
 }

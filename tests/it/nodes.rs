@@ -27,7 +27,8 @@ fn small_estimator() -> Arc<Estimator> {
     EST.get_or_init(|| {
         let (nominal, tol, pf) = (Params::nominal(), Tolerances::default(), Preflight::default());
         let expected = preflight::run_monitor(&nominal, &pf).unwrap();
-        let cases = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 400, 21, 0.4, &|| {}).unwrap();
+        // 600: enough for the baseline-relative model (two baseline components).
+        let cases = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 600, 21, 0.4, &|| {}).unwrap();
         let calib = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 60, 22, 0.4, &|| {}).unwrap();
         let s = Surrogate::fit(&TrainingSet::from_cases(&cases), 3, "it".into()).unwrap();
         Arc::new(Estimator::new(s).unwrap().calibrate(&calib).unwrap())
@@ -136,6 +137,15 @@ async fn inject_a_fault_run_a_preflight_read_the_estimate() {
     let state: FaultState =
         serde_json::from_str(&ztimeout!(query(&n.client, &keys::fault(p, "u1"), None)).unwrap()).unwrap();
     assert_eq!(state.levels["torque_motor"], 0.0);
+    // The healthy unit's first complete check (the node's own, at start, or this one) becomes its baseline.
+    let first: HealthReport =
+        serde_json::from_str(&ztimeout!(query(&n.client, &keys::preflight(p, "u1"), None)).unwrap()).unwrap();
+    assert!(first.complete && first.alert == "nominal", "{first:?}");
+    let history: Vec<HealthReport> =
+        serde_json::from_str(&ztimeout!(query(&n.client, &keys::health_history(p, "u1"), None)).unwrap()).unwrap();
+    let base = history.iter().find(|r| r.complete).unwrap();
+    assert_eq!((base.reference.as_str(), base.baseline_check), ("population", Some(base.check)));
+    assert_eq!(first.baseline_check, Some(base.check));
     let reply = ztimeout!(query(
         &n.client,
         &keys::fault(p, "u1"),
@@ -157,6 +167,8 @@ async fn inject_a_fault_run_a_preflight_read_the_estimate() {
     assert!(report.alert == "caution" || report.alert == "warning", "{}", report.alert);
     assert!((0.0..=1.0).contains(&report.health_index));
     assert!(report.rul.is_none() && report.rul_reason.is_some());
+    // Estimated relative to the baseline.
+    assert_eq!((report.reference.as_str(), report.baseline_check), ("baseline", Some(base.check)));
     // The same report was published on the health key, as JSON.
     let sample = ztimeout!(health.recv_async()).unwrap();
     assert_eq!(sample.encoding(), &zenoh::bytes::Encoding::APPLICATION_JSON);

@@ -166,7 +166,8 @@ fn history_survives_kill_9() {
     let fleet = fleet.to_str().unwrap();
     let cache = dir.join("cache");
     let cache = cache.to_str().unwrap();
-    let small = ["--cache-dir", cache, "--training", "200", "--calibration", "40", "--quiet"];
+    // 600 training preflights: enough for the estimator's baseline-relative model, whose resume is checked too.
+    let small = ["--cache-dir", cache, "--training", "600", "--calibration", "40", "--quiet"];
     let prognostics =
         || spawn(&[&["prognostics", "--config", fleet, "-e", &ep, "--no-multicast-scouting"][..], &small[..]].concat());
     let _nodes = Killed(vec![
@@ -239,6 +240,24 @@ fn history_survives_kill_9() {
         for ((_, check), report) in published {
             let s = stored.get(check).unwrap_or_else(|| panic!("{unit} check {check} was published but is not stored"));
             assert_eq!(*s, report, "{unit} check {check}: stored report differs from the published one");
+        }
+        // u2 (healthy): its first complete check became its baseline, and every later one, across the five
+        // restarts, is estimated relative to that same check. u1 (filter clogging already growing when first seen,
+        // `advisory`) is never baselined on a worn state: all its checks stay against the population.
+        let complete: Vec<&serde_json::Value> = history.iter().filter(|r| r["complete"] == true).collect();
+        if unit == "u2" {
+            let first = complete[0]["check"].as_u64().unwrap();
+            assert_eq!(complete[0]["baseline_check"].as_u64(), Some(first), "u2: first check not the baseline");
+            for r in &complete[1..] {
+                assert_eq!(r["reference"], "baseline", "u2 check {}: {}", r["check"], r["reference"]);
+                assert_eq!(r["baseline_check"].as_u64(), Some(first), "u2 check {}: baseline moved", r["check"]);
+            }
+        } else {
+            assert!(complete[0]["alert"] != "nominal", "u1 was expected worn at its first check: {}", complete[0]);
+            assert!(
+                complete.iter().all(|r| r["reference"] == "population" && r["baseline_check"].is_null()),
+                "u1 got a baseline on a worn state"
+            );
         }
         // Selector parameters: a check range and the most recent ones.
         let (lo, hi) = (checks[1], checks[checks.len() - 2]);

@@ -574,26 +574,29 @@ impl Estimator {
         w <= IDENTIFIABLE_WIDTH
     }
 
-    /// The scaled, transformed precursors of `p`, checked against the surrogate.
+    /// The scaled, transformed precursors of `p` in the surrogate's order, looked up by name (other precursors in
+    /// `p` are ignored; a missing one is an error naming it).
     fn scaled(&self, p: &Precursors, what: &'static str) -> Result<DVector<f64>, EstimationError> {
-        let (names, z) = transformed(p);
-        if names != self.s.precursors {
-            return Err(EstimationError::Incompatible {
+        let mut y = DVector::zeros(self.s.precursors.len());
+        for (j, name) in self.s.precursors.iter().enumerate() {
+            let v = p.get(name).ok_or_else(|| EstimationError::Incompatible {
                 what,
-                reason: "names differ from the surrogate's (different preflight definition?)".into(),
-            });
+                reason: format!("no precursor {name} (different preflight definition?)"),
+            })?;
+            let z = transform(name, v);
+            if !z.is_finite() {
+                return Err(EstimationError::OutOfRange {
+                    field: format!("{what}: {name}"),
+                    value: v,
+                    reason: "non-finite precursor".into(),
+                });
+            }
+            y[j] = z / self.s.scale[j];
         }
-        if z.iter().any(|v| !v.is_finite()) {
-            return Err(EstimationError::OutOfRange {
-                field: what.into(),
-                value: f64::NAN,
-                reason: "non-finite precursor".into(),
-            });
-        }
-        Ok(DVector::from_iterator(z.len(), z.iter().zip(&self.s.scale).map(|(v, s)| v / s)))
+        Ok(y)
     }
 
-    /// Estimates the six levels from measured precursors `p` (names must match the surrogate's), against the
+    /// Estimates the six levels from measured precursors `p` (they must include the surrogate's), against the
     /// population of healthy units.
     pub fn estimate(&self, p: &Precursors) -> Result<[LevelEstimate; 6], EstimationError> {
         Ok(self.estimate_with(p, None)?.0)

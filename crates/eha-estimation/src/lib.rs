@@ -52,3 +52,19 @@ pub fn identify(
     let alerts = estimate.map(|e| thresholds.classify(&e));
     Ok(Identification { estimate, alerts, alert: thresholds.unit(&estimate), reference })
 }
+
+/// Mixed into a seed for the sensor noise of a unit's acceptance preflight, so that it differs from the noise of a
+/// check drawn from the same seed.
+const ACCEPTANCE_NOISE: u64 = 0xACCE_97ED;
+
+/// The precursors of `unit`'s acceptance preflight (the unit healthy, sensor noise from `seed`): the baseline that
+/// later estimates of that unit can be relative to (see [`estimator`]).
+pub fn acceptance_precursors(
+    unit: &eha_model::Params,
+    seed: u64,
+    preflight: &eha_model::Preflight,
+    expected: &preflight::PreflightTraces,
+) -> Result<Precursors, EstimationError> {
+    let traces = preflight::run_unit(unit, &eha_model::FaultLevels::NONE, seed ^ ACCEPTANCE_NOISE, preflight)?;
+    precursors::compute(&traces, expected)
+}

@@ -117,8 +117,7 @@ fn run_case(
     let est_ms = t0.elapsed().as_secs_f64() * 1e3;
     let rel = if est.has_relative() {
         // The unit's acceptance preflight: the same unit healthy, its own sensor noise.
-        let base = preflight::run_unit(&unit, &FaultLevels::NONE, unit_seed ^ BASELINE_NOISE, pf)?;
-        let b = precursors::compute(&base, expected)?;
+        let b = eha_estimation::acceptance_precursors(&unit, unit_seed, pf, expected)?;
         let t0 = Instant::now();
         let id = identify(est, &AlertThresholds::default(), &p, Some(&b))?;
         Some((id, t0.elapsed().as_secs_f64() * 1e3))
@@ -144,9 +143,6 @@ fn run_case(
     };
     Ok(Outcome { kind, truth, est: id, est_ms, rel, map })
 }
-
-/// Mixed into a case's seed for the noise of its unit's baseline preflight.
-const BASELINE_NOISE: u64 = 0xBA5E_11AE;
 
 /// Runs `eha evaluate`.
 pub fn run(args: EvaluateArgs) -> Result<()> {

@@ -42,9 +42,6 @@ pub enum BaselineChoice {
     Population,
 }
 
-/// Mixed into a trajectory's seed for the noise of its acceptance preflight.
-const ACCEPTANCE_NOISE: u64 = 0xACCE_97ED;
-
 /// Arguments of `eha evaluate-rul`.
 #[derive(Debug, Args)]
 pub struct EvaluateRulArgs {
@@ -242,8 +239,7 @@ fn run_one(
     let mut log = Vec::new();
     let mut baseline = match reference {
         BaselineChoice::Acceptance if oracle.is_none() => {
-            let traces = preflight::run_unit(&unit, &FaultLevels::NONE, traj.unit_seed ^ ACCEPTANCE_NOISE, pf)?;
-            Some(precursors::compute(&traces, expected)?)
+            Some(eha_estimation::acceptance_precursors(&unit, traj.unit_seed, pf, expected)?)
         }
         _ => None,
     };

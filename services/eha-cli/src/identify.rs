@@ -29,6 +29,10 @@ pub struct IdentifyArgs {
     /// Also run the paper's map-intersection method on this pair (default: the pair of faults given, if two).
     #[arg(long, value_name = "A,B")]
     pair: Option<String>,
+    /// Also simulate the unit's acceptance preflight (the same unit healthy, its own noise) and estimate relative
+    /// to it, as the prognostics node does once it has the unit's baseline.
+    #[arg(long)]
+    baseline: bool,
     /// Output format.
     #[arg(long, value_enum, default_value = "text")]
     format: Format,
@@ -64,8 +68,20 @@ pub fn run(args: IdentifyArgs) -> Result<()> {
     let expected = preflight::run_monitor(&nominal, &pf).context("monitoring-model preflight")?;
     let traces = preflight::run_unit(&unit, &truth, args.seed, &pf).context("simulating the preflight")?;
     let p = precursors::compute(&traces, &expected).context("computing the precursors")?;
+    let baseline = if args.baseline {
+        anyhow::ensure!(
+            est.has_relative(),
+            "--baseline: this estimator has no baseline-relative model (train it on more preflights, --training)"
+        );
+        Some(
+            eha_estimation::acceptance_precursors(&unit, args.seed, &pf, &expected)
+                .context("simulating the acceptance preflight")?,
+        )
+    } else {
+        None
+    };
     let t0 = std::time::Instant::now();
-    let id = identify(&est, &AlertThresholds::default(), &p, None).context("identifying")?;
+    let id = identify(&est, &AlertThresholds::default(), &p, baseline.as_ref()).context("identifying")?;
     let elapsed_ms = t0.elapsed().as_secs_f64() * 1e3;
 
     let mut truth_json = Map::new();
@@ -76,7 +92,7 @@ pub fn run(args: IdentifyArgs) -> Result<()> {
         truth_json.insert(f.as_str().into(), json!(truth.get(f)));
         estimate_json.insert(
             f.as_str().into(),
-            json!({"level": e.level, "low": e.low, "high": e.high, "identifiable": est.identifiable(f)}),
+            json!({"level": e.level, "low": e.low, "high": e.high, "identifiable": est.identifiable_with(f, id.reference)}),
         );
         alerts_json.insert(f.as_str().into(), json!(id.alerts[f.index()].as_str()));
     }
@@ -87,6 +103,7 @@ pub fn run(args: IdentifyArgs) -> Result<()> {
         "estimate": estimate_json,
         "alerts": alerts_json,
         "alert": id.alert.as_str(),
+        "reference": id.reference.as_str(),
         "precursors": precursors_json,
         "e_tau_raw": p.e_raw.iter().map(|(f, e)| json!({"frequency_hz": f, "e_m2": e})).collect::<Vec<_>>(),
         "identification_ms": elapsed_ms,
@@ -111,11 +128,18 @@ pub fn run(args: IdentifyArgs) -> Result<()> {
     match args.format {
         Format::Json => println!("{}", serde_json::to_string_pretty(&doc)?),
         Format::Text => {
-            println!("unit seed {}  alert {}  ({:.1} ms)", args.seed, id.alert.as_str(), elapsed_ms);
+            println!(
+                "unit seed {}  alert {}  relative to the {}  ({:.1} ms)",
+                args.seed,
+                id.alert.as_str(),
+                id.reference.as_str(),
+                elapsed_ms
+            );
             println!("{:18} {:>6} {:>8} {:>16} {:>9}", "fault", "truth", "estimate", "95% interval", "alert");
             for f in Fault::ALL {
                 let e = id.estimate[f.index()];
-                let note = if est.identifiable(f) { "" } else { "  (not resolvable by these checks)" };
+                let note =
+                    if est.identifiable_with(f, id.reference) { "" } else { "  (not resolvable by these checks)" };
                 println!(
                     "{:18} {:6.2} {:8.2}     [{:.2}, {:.2}] {:>9}{note}",
                     f.as_str(),

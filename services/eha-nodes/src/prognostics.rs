@@ -4,6 +4,13 @@
 //! identifies the six faults, fits each resolvable fault's degradation trend over the unit's history, predicts the
 //! remaining useful life and publishes a health report on `<prefix>/<unit>/health`.
 //!
+//! **Baseline.** The first complete check of a unit whose six alerts are all `nominal` (against the population of
+//! healthy units) becomes the unit's *baseline*: every later check is estimated relative to it (see
+//! `eha_estimation::estimator`), which removes the unit's own build from the estimates. The report says which
+//! (`reference`, `baseline_check`); the trend only uses reports on the unit's current baseline. A unit whose cycle
+//! counter goes back below its baseline's cycle is a replaced unit: it gets a new baseline. The baseline is the
+//! stored report of that check, so it survives restarts like the rest of the history.
+//!
 //! Every report is committed to the [`Store`] before it is published (a published report is never lost, even to
 //! `kill -9`), and so is every check id before its request is sent (ids never repeat across restarts). On start the
 //! node resumes each unit's check counter and trend from the store. `<prefix>/<unit>/health/history` serves the
@@ -16,7 +23,7 @@ use crate::store::Store;
 use crate::telemetry::Side;
 use crate::{zerr, Counters};
 use eha_estimation::alerts::AlertThresholds;
-use eha_estimation::estimator::Estimator;
+use eha_estimation::estimator::{Estimator, Reference};
 use eha_estimation::{identify, precursors};
 use eha_model::{Fault, Preflight};
 use eha_proto::{keys, CheckRequest, FaultEstimate, FaultRul, HealthReport, HistoryQuery, Rul, TelemetryBatch};
@@ -61,6 +68,31 @@ struct State {
     /// [`TREND_WINDOW`]).
     /// Shared, so that an assessment takes the window without copying the reports.
     history: HashMap<String, BTreeMap<u64, Arc<HealthReport>>>,
+    /// Each unit's baseline check.
+    baselines: HashMap<String, Arc<Baseline>>,
+}
+
+/// A unit's baseline: the check whose precursors later checks are estimated relative to.
+#[derive(Debug)]
+struct Baseline {
+    check: u64,
+    cycle: u64,
+    precursors: precursors::Precursors,
+}
+
+impl Baseline {
+    /// The baseline a stored report holds (its precursors, by name).
+    fn of(report: &HealthReport) -> Self {
+        Baseline {
+            check: report.check,
+            cycle: report.cycle,
+            precursors: precursors::Precursors {
+                names: report.precursors.keys().cloned().collect(),
+                values: report.precursors.values().cloned().collect(),
+                e_raw: Vec::new(),
+            },
+        }
+    }
 }
 
 type Shared = Arc<Mutex<State>>;
@@ -106,6 +138,22 @@ pub async fn run(
             st.next_check.insert(u.unit.clone(), u.last_check);
             if let Some(r) = u.reports.iter().rev().find(|r| r.complete) {
                 st.last.insert(u.unit.clone(), (r.health_index, r.alert.clone()));
+            }
+            if let Some(b) = u.reports.iter().rev().find(|r| r.complete).and_then(|r| r.baseline_check) {
+                let q = HistoryQuery { from_check: Some(b), to_check: Some(b), ..HistoryQuery::default() };
+                match deps.store.history(&u.unit, &q) {
+                    Ok(found) => match found.into_iter().find(|r| r.complete && !r.precursors.is_empty()) {
+                        Some(r) => {
+                            st.baselines.insert(u.unit.clone(), Arc::new(Baseline::of(&r)));
+                        }
+                        None => {
+                            tracing::warn!(unit = %u.unit, check = b, "baseline check not in the store: a new one will be taken")
+                        }
+                    },
+                    Err(e) => {
+                        tracing::warn!(unit = %u.unit, check = b, error = %e, "baseline not read: a new one will be taken")
+                    }
+                }
             }
             let h = st.history.entry(u.unit).or_default();
             for r in u.reports.iter().filter(|r| r.complete) {
@@ -380,10 +428,38 @@ fn assess(
         Ok(p) => p,
         Err(e) => return incomplete(state, unit, check, cycle, format!("precursors: {e}")),
     };
-    let id = match identify(&deps.estimator, &deps.thresholds, &p, None) {
-        Ok(id) => id,
-        Err(e) => return incomplete(state, unit, check, cycle, format!("identification: {e}")),
+    // The unit's baseline, unless its cycle counter went back below it (a replaced unit).
+    let base = state.lock().unwrap().baselines.get(unit).cloned().filter(|b| cycle >= b.cycle);
+    let relative = match &base {
+        Some(b) => match identify(&deps.estimator, &deps.thresholds, &p, Some(&b.precursors)) {
+            Ok(id) => Some(id),
+            Err(e) => {
+                tracing::warn!(unit, baseline = b.check, error = %e, "baseline unusable: estimating against the population");
+                None
+            }
+        },
+        None => None,
     };
+    let (id, mut baseline_check) = match relative {
+        Some(id) => (id, base.as_ref().map(|b| b.check)),
+        None => match identify(&deps.estimator, &deps.thresholds, &p, None) {
+            Ok(id) => (id, None),
+            Err(e) => return incomplete(state, unit, check, cycle, format!("identification: {e}")),
+        },
+    };
+    if baseline_check.is_none()
+        && deps.estimator.has_relative()
+        && id.alerts.iter().all(|a| *a == eha_estimation::alerts::Alert::Nominal)
+    {
+        // This check becomes the unit's baseline (unless a concurrent one already did).
+        let mut st = state.lock().unwrap();
+        let keep = st.baselines.get(unit).is_some_and(|b| cycle >= b.cycle);
+        if !keep {
+            tracing::info!(unit, check, cycle, "baseline taken");
+            st.baselines.insert(unit.to_owned(), Arc::new(Baseline { check, cycle, precursors: p.clone() }));
+        }
+        baseline_check = st.baselines.get(unit).map(|b| b.check);
+    }
     let mut faults = BTreeMap::new();
     let mut alerts = BTreeMap::new();
     let mut worst: f64 = 0.0;
@@ -391,7 +467,7 @@ fn assess(
         let e = id.estimate[f.index()];
         faults.insert(f.as_str().to_owned(), FaultEstimate { level: e.level, low: e.low, high: e.high });
         alerts.insert(f.as_str().to_owned(), id.alerts[f.index()].as_str().to_owned());
-        if deps.estimator.identifiable(f) {
+        if deps.estimator.identifiable_with(f, id.reference) {
             worst = worst.max(e.level);
         }
     }
@@ -410,6 +486,8 @@ fn assess(
         rul: None,
         rul_reason: None,
         precursors: p.names.iter().cloned().zip(p.values.iter().cloned()).collect(),
+        reference: id.reference.as_str().to_owned(),
+        baseline_check,
     };
     let history: Vec<Arc<HealthReport>> =
         state.lock().unwrap().history.get(unit).map(|h| h.values().cloned().collect()).unwrap_or_default();
@@ -477,9 +555,20 @@ pub fn trend_series(reports: &[&HealthReport], estimator: &Estimator) -> Vec<Fau
     let complete: Vec<&HealthReport> = reports.iter().copied().filter(|r| r.complete).collect();
     let cycles: Vec<u64> = complete.iter().map(|r| r.cycle).collect();
     let life = &complete[current_life_start(&cycles)..];
+    // Only the estimates on the latest report's reference are comparable with it.
+    let (reference, baseline) = life.last().map(|r| (r.reference.as_str(), r.baseline_check)).unwrap_or_default();
+    let life: Vec<&HealthReport> = life
+        .iter()
+        .copied()
+        .filter(|r| {
+            r.reference == reference && (reference != eha_proto::REFERENCE_BASELINE || r.baseline_check == baseline)
+        })
+        .collect();
+    let reference =
+        if reference == eha_proto::REFERENCE_BASELINE { Reference::Baseline } else { Reference::Population };
     Fault::ALL
         .iter()
-        .filter(|f| estimator.identifiable(**f))
+        .filter(|f| estimator.identifiable_with(**f, reference))
         .map(|f| FaultSeries {
             name: f.as_str().to_owned(),
             obs: life
@@ -517,6 +606,8 @@ fn incomplete(state: &Shared, unit: &str, check: u64, cycle: u64, reason: String
         rul: None,
         rul_reason: Some("check incomplete".into()),
         precursors: BTreeMap::new(),
+        reference: eha_proto::REFERENCE_POPULATION.to_owned(),
+        baseline_check: None,
     }
 }
 

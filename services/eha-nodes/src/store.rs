@@ -620,6 +620,8 @@ mod tests {
             rul_reason: rul.is_none().then(|| "not enough history".into()),
             rul,
             precursors: [("p1".to_owned(), 0.125), ("p2".to_owned(), -3.5e-7)].into_iter().collect(),
+            reference: if check % 3 == 0 { "baseline" } else { "population" }.into(),
+            baseline_check: (check % 3 == 0).then_some(1),
         }
     }
 

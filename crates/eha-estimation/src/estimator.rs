@@ -51,6 +51,9 @@ pub fn transform(name: &str, v: f64) -> f64 {
     }
 }
 
+/// Highest polynomial degree of the surrogate.
+pub const MAX_DEGREE: u32 = 4;
+
 /// Exponents of the monomials of total degree <= `degree` in 6 variables.
 fn monomials(degree: u32) -> Vec<[u8; 6]> {
     let mut out = Vec::new();
@@ -258,9 +261,9 @@ pub fn transformed(p: &Precursors) -> (Vec<String>, Vec<f64>) {
 }
 
 fn design_row(terms: &[[u8; 6]], l: &[f64; 6], row: &mut [f64]) {
-    let mut pow = [[1.0f64; 4]; 6];
+    let mut pow = [[1.0f64; MAX_DEGREE as usize + 1]; 6];
     for d in 0..6 {
-        for e in 1..4 {
+        for e in 1..=MAX_DEGREE as usize {
             pow[d][e] = pow[d][e - 1] * l[d];
         }
     }
@@ -276,11 +279,11 @@ fn design_row(terms: &[[u8; 6]], l: &[f64; 6], row: &mut [f64]) {
 impl Surrogate {
     /// Fits the surrogate on `set` with `scale` (healthy sd of each transformed precursor).
     pub fn fit(set: &TrainingSet, degree: u32, key: String) -> Result<Self, EstimationError> {
-        if !(1..=3).contains(&degree) {
+        if !(1..=MAX_DEGREE).contains(&degree) {
             return Err(EstimationError::OutOfRange {
                 field: "degree".into(),
                 value: degree as f64,
-                reason: "1..=3".into(),
+                reason: format!("1..={MAX_DEGREE}"),
             });
         }
         let terms = monomials(degree);

@@ -28,6 +28,9 @@ pub struct ArtifactArgs {
     /// Training preflights of the six-fault estimator's surrogate.
     #[arg(long, default_value_t = 3000)]
     pub training: usize,
+    /// Polynomial degree of the estimator's surrogate (1 to 4).
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=4))]
+    pub surrogate_degree: u32,
     /// Held-out preflights that calibrate the estimator's intervals.
     #[arg(long, default_value_t = 400)]
     pub calibration: usize,
@@ -135,7 +138,13 @@ pub fn maps(a: &ArtifactArgs, force: bool) -> Result<MapSet> {
 pub fn estimator(a: &ArtifactArgs) -> Result<Estimator> {
     let k = key(
         "estimator",
-        &format!("train={} calib={} format={}", a.training, a.calibration, estimator::SURROGATE_FORMAT),
+        &format!(
+            "train={} calib={} degree={} format={}",
+            a.training,
+            a.calibration,
+            a.surrogate_degree,
+            estimator::SURROGATE_FORMAT
+        ),
     );
     let path = a.cache_dir.join(format!("estimator-{k}.json"));
     if let Some(s) = read_cached::<Surrogate>(&path).filter(|s| s.key == k && s.format == estimator::SURROGATE_FORMAT) {
@@ -152,7 +161,8 @@ pub fn estimator(a: &ArtifactArgs) -> Result<Estimator> {
     let calib = estimator::simulate_cases(&nominal, &tol, &pf, &expected, a.calibration, 2, 0.4, &|| pb.inc(1))
         .context("simulating the calibration set")?;
     pb.finish_and_clear();
-    let s = Surrogate::fit(&estimator::TrainingSet::from_cases(&cases), 3, k).context("fitting the surrogate")?;
+    let s = Surrogate::fit(&estimator::TrainingSet::from_cases(&cases), a.surrogate_degree, k)
+        .context("fitting the surrogate")?;
     let est = Estimator::new(s)?.calibrate(&calib).context("calibrating the intervals")?;
     write_cached(&a.cache_dir, &path, est.surrogate())?;
     Ok(est)

@@ -116,12 +116,22 @@ fn evaluate_rul_scores_trajectories_with_the_saxena_metrics() {
     assert!((0.5..=1.0).contains(&ph), "prognostic horizon / life {ph}");
     assert_eq!(v["healthy"]["checks_with_rul_caution_or_warning"], 0);
     assert!(v["healthy"]["checks"].as_u64().unwrap() >= 3 * 40);
-    // Through the real chain (detailed-model preflights and the estimator): the figures exist and are in range.
-    let real = ["evaluate-rul", "--trajectories", "2", "--healthy", "0", "--checks", "12", "--format", "json"];
-    let v: serde_json::Value = serde_json::from_str(&eha_ok(&with(&real, &opts))).unwrap();
-    assert_eq!(v["preflights"].as_u64().map(|n| n >= 2 * 11), Some(true), "{}", v["preflights"]);
-    let ra = v["all"]["lambda_0.5"]["relative_accuracy_median"].as_f64().unwrap_or(f64::NAN);
-    assert!(ra <= 1.0, "relative accuracy {ra}");
+    // Through the real chain (detailed-model preflights and the estimator): the figures exist and are in range, on
+    // each reference. 600 training preflights: enough for the baseline-relative model; 200 are not, and the
+    // baseline references are then refused instead of silently falling back to the population.
+    let opts600: Vec<String> = opts.iter().map(|o| if o == "200" { "600".into() } else { o.clone() }).collect();
+    for reference in ["acceptance", "first-check", "population"] {
+        let real = ["evaluate-rul", "--trajectories", "2", "--healthy", "0", "--checks", "12", "--format", "json"];
+        let args: Vec<&str> = with(&real, &opts600).into_iter().chain(["--reference", reference]).collect();
+        let v: serde_json::Value = serde_json::from_str(&eha_ok(&args)).unwrap();
+        assert_eq!(v["reference"], reference.replace('-', "_"));
+        assert_eq!(v["preflights"].as_u64().map(|n| n >= 2 * 11), Some(true), "{}", v["preflights"]);
+        let ra = v["all"]["lambda_0.5"]["relative_accuracy_median"].as_f64().unwrap_or(f64::NAN);
+        assert!(ra <= 1.0, "relative accuracy {ra}");
+    }
+    let real = ["evaluate-rul", "--trajectories", "2", "--checks", "12", "--reference", "acceptance"];
+    let err = eha_err(&with(&real, &opts));
+    assert!(err.contains("--reference") && err.contains("training"), "{err}");
     let err = eha_err(&["evaluate-rul", "--alpha", "1.5"]);
     assert!(err.contains("--alpha"), "{err}");
 }

@@ -68,3 +68,21 @@ pub fn acceptance_precursors(
     let traces = preflight::run_unit(unit, &eha_model::FaultLevels::NONE, seed ^ ACCEPTANCE_NOISE, preflight)?;
     precursors::compute(&traces, expected)
 }
+
+/// Highest upper bound of a resolvable fault's 95 % interval (against the population) for a check to become a
+/// unit's baseline, severity. Healthy units reach about 0.28 (unit-to-unit scatter); a unit already worn beyond
+/// about 0.2 is not taken as its own reference, which would hide that wear from every later estimate.
+pub const BASELINE_MAX_HIGH: f64 = 0.3;
+
+/// Whether an identification against the population (`id`) qualifies its check as the unit's baseline: the
+/// estimator has a baseline-relative model, all six alerts are `nominal`, and every fault the checks resolve is
+/// confidently small (interval upper bound at most [`BASELINE_MAX_HIGH`]).
+pub fn qualifies_as_baseline(est: &Estimator, id: &Identification) -> bool {
+    est.has_relative()
+        && id.reference == Reference::Population
+        && id.alerts.iter().all(|a| *a == Alert::Nominal)
+        && eha_model::Fault::ALL
+            .iter()
+            .filter(|f| est.identifiable(**f))
+            .all(|f| id.estimate[f.index()].high <= BASELINE_MAX_HIGH)
+}

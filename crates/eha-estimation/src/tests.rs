@@ -114,6 +114,7 @@ fn a_units_own_baseline_narrows_its_estimates() {
         precursors::compute(&preflight::run_unit(unit, &levels, noise, &pf).unwrap(), &expected).unwrap()
     };
     let (mut pop_err, mut rel_err, mut pop_width, mut rel_width) = (0.0, 0.0, 0.0, 0.0);
+    let mut qualified = 0;
     for seed in 0..4 {
         let unit = nominal.with_variability(&tol, 300 + seed);
         let baseline = run(&unit, FaultLevels::NONE, 1000 + seed);
@@ -121,6 +122,10 @@ fn a_units_own_baseline_narrows_its_estimates() {
         let p = run(&unit, truth, 2000 + seed);
         let pop = identify(&est, &th, &p, None).unwrap();
         let rel = identify(&est, &th, &p, Some(&baseline)).unwrap();
+        // A worn unit's check never becomes its own reference; a relative identification is no candidate either.
+        assert!(!crate::qualifies_as_baseline(&est, &pop), "unit {seed}: spool friction 0.5 taken as a baseline");
+        assert!(!crate::qualifies_as_baseline(&est, &rel));
+        qualified += usize::from(crate::qualifies_as_baseline(&est, &identify(&est, &th, &baseline, None).unwrap()));
         assert_eq!(pop.reference, Reference::Population);
         assert_eq!(rel.reference, Reference::Baseline);
         let i = Fault::SpoolFriction.index();
@@ -131,6 +136,7 @@ fn a_units_own_baseline_narrows_its_estimates() {
         pop_width += e.high - e.low;
         rel_width += r.high - r.low;
     }
+    assert!(qualified >= 2, "only {qualified} of 4 healthy units' checks qualify as baselines");
     assert!(rel_width < pop_width, "baseline-relative intervals {rel_width} vs population {pop_width}");
     assert!(rel_err < pop_err, "baseline-relative error {rel_err} vs population {pop_err}");
     // A baseline from another preflight definition is refused like any other precursors.

@@ -181,6 +181,11 @@ fn bad_inputs_are_rejected_naming_what() {
     let cfg = TrendConfig { rate_prior_sd: -1.0, ..TrendConfig::default() };
     let e = Trend::fit(&series(|t| 0.01 * t, 10, 1.0, 0.03, 6), &cfg).unwrap_err();
     assert!(e.to_string().contains("rate_prior_sd"), "{e}");
+    for memory in [0.0, -1.0, f64::NAN] {
+        let cfg = TrendConfig { memory, ..TrendConfig::default() };
+        let e = Trend::fit(&series(|t| 0.01 * t, 10, 1.0, 0.03, 6), &cfg).unwrap_err();
+        assert!(e.to_string().contains("memory"), "{e}");
+    }
     let u = UnitConfig { min_reports: 1, ..UnitConfig::default() };
     assert!(assess(&[], &u).unwrap_err().to_string().contains("min_reports"));
 }

@@ -18,7 +18,7 @@ use crate::artifacts::{self, ArtifactArgs};
 use crate::evaluate::{percentile, Format};
 use anyhow::{Context, Result};
 use clap::Args;
-use eha_estimation::alerts::{Alert, AlertThresholds};
+use eha_estimation::alerts::AlertThresholds;
 use eha_estimation::estimator::Estimator;
 use eha_estimation::{identify, precursors, preflight};
 use eha_model::{Fault, FaultLevels, Params, Preflight, Tolerances};
@@ -36,10 +36,21 @@ use std::time::Instant;
 pub enum BaselineChoice {
     /// The unit's preflight when new (all levels 0), before the monitored life starts.
     Acceptance,
-    /// The first monitored check whose estimates are all nominal.
+    /// The first monitored check that qualifies as a baseline (`eha_estimation::qualifies_as_baseline`).
     FirstCheck,
     /// None: every estimate against the population.
     Population,
+}
+
+impl BaselineChoice {
+    /// The name in the JSON output (`acceptance`, `first_check`, `population`).
+    fn name(self) -> &'static str {
+        match self {
+            BaselineChoice::Acceptance => "acceptance",
+            BaselineChoice::FirstCheck => "first_check",
+            BaselineChoice::Population => "population",
+        }
+    }
 }
 
 /// Arguments of `eha evaluate-rul`.
@@ -70,6 +81,9 @@ pub struct EvaluateRulArgs {
     /// Scale of the limit's uncertainty from the estimator's systematic error (0: a sharp limit).
     #[arg(long, default_value_t = 1.0)]
     systematic_scale: f64,
+    /// Half-life of an observation's weight in the trend, fraction of the history's span (default: the node's).
+    #[arg(long)]
+    memory: Option<f64>,
     /// Diagnostic: skip the preflight and the estimator, and feed the trend the true levels plus independent
     /// Gaussian noise of this standard deviation (severity), with matching 95 % intervals. Separates the RUL
     /// method's own accuracy from the estimator's.
@@ -80,8 +94,9 @@ pub struct EvaluateRulArgs {
     #[arg(long, value_name = "SD", default_value_t = 0.0, requires = "oracle_noise")]
     oracle_bias: f64,
     /// What the estimates are relative to: `acceptance` (the unit's healthy preflight when new, as the
-    /// prognostics node takes when it first sees a new unit), `first-check` (the first monitored check found
-    /// nominal, the unit possibly already worn) or `population` (no baseline).
+    /// prognostics node takes when it first sees a new unit), `first-check` (the first monitored check that
+    /// qualifies, as the node's rule `eha_estimation::qualifies_as_baseline`, the unit possibly already slightly
+    /// worn) or `population` (no baseline).
     #[arg(long, value_enum, default_value = "acceptance")]
     reference: BaselineChoice,
     /// Output format.
@@ -274,8 +289,7 @@ fn run_one(
             let id = identify(est, &AlertThresholds::default(), &p, baseline.as_ref())?;
             if reference == BaselineChoice::FirstCheck
                 && baseline.is_none()
-                && est.has_relative()
-                && id.alerts.iter().all(|a| *a == Alert::Nominal)
+                && eha_estimation::qualifies_as_baseline(est, &id)
             {
                 // As the prognostics node does: this check becomes the unit's baseline, and the trend restarts
                 // on estimates relative to it.
@@ -299,7 +313,8 @@ fn run_one(
         log.push(json!({
             "cycle": t,
             "truth": traj.levels(t),
-            "estimates": series.iter().map(|s| { let o = s.obs.last().unwrap(); (s.name.clone(), [o.level, o.low, o.high]) })
+            // Empty at the check that became the baseline (its estimates are not part of the trend).
+            "estimates": series.iter().filter_map(|s| { let o = s.obs.last()?; Some((s.name.clone(), [o.level, o.low, o.high])) })
                 .collect::<std::collections::BTreeMap<_, _>>(),
             "rul": life.life.as_ref().map(|l| json!([fin(l.median), fin(l.low), fin(l.high), l.driver])),
             "true_rul": fin(traj.eol - t),
@@ -381,6 +396,13 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
     anyhow::ensure!(args.alpha > 0.0 && args.alpha < 1.0, "--alpha must be in (0, 1), got {}", args.alpha);
     anyhow::ensure!(args.beta > 0.0 && args.beta <= 1.0, "--beta must be in (0, 1], got {}", args.beta);
     let est = artifacts::estimator(&args.artifacts)?;
+    anyhow::ensure!(
+        args.reference == BaselineChoice::Population || args.oracle_noise.is_some() || est.has_relative(),
+        "--reference {} needs the estimator's baseline-relative model, which {} training preflights are too few \
+         to fit (--training; or --reference population)",
+        args.reference.name().replace('_', "-"),
+        args.artifacts.training
+    );
     let nominal = Params::nominal();
     let pf = Preflight::default();
     let expected = preflight::run_monitor(&nominal, &pf).context("monitoring-model preflight")?;
@@ -390,7 +412,10 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
         ucfg.trend.models = args.models.clone();
     }
     ucfg.trend.systematic_scale = args.systematic_scale;
-    ucfg.validate().context("--models / --systematic-scale")?;
+    if let Some(m) = args.memory {
+        ucfg.trend.memory = m;
+    }
+    ucfg.validate().context("--models / --systematic-scale / --memory")?;
     let oracle = match args.oracle_noise {
         Some(sd) => {
             anyhow::ensure!(sd > 0.0 && sd < 0.5, "--oracle-noise must be in (0, 0.5), got {sd}");
@@ -468,13 +493,7 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
         "alpha": args.alpha,
         "beta": args.beta,
         "seed": args.seed,
-        "reference": if oracle.is_some() { "oracle" } else {
-            match args.reference {
-                BaselineChoice::Acceptance => "acceptance",
-                BaselineChoice::FirstCheck => "first_check",
-                BaselineChoice::Population => "population",
-            }
-        },
+        "reference": if oracle.is_some() { "oracle" } else { args.reference.name() },
         "all": score(&failing, args.alpha, args.beta),
         "by_law_of_the_first_fault": by_law,
         "by_number_of_growing_faults": multi,

@@ -4,8 +4,9 @@
 //! identifies the six faults, fits each resolvable fault's degradation trend over the unit's history, predicts the
 //! remaining useful life and publishes a health report on `<prefix>/<unit>/health`.
 //!
-//! **Baseline.** The first complete check of a unit whose six alerts are all `nominal` (against the population of
-//! healthy units) becomes the unit's *baseline*: every later check is estimated relative to it (see
+//! **Baseline.** The first complete check of a unit that looks healthy against the population of healthy units
+//! (six `nominal` alerts, every resolvable fault's interval under `eha_estimation::BASELINE_MAX_HIGH`, see
+//! `eha_estimation::qualifies_as_baseline`) becomes the unit's *baseline*: every later check is estimated relative to it (see
 //! `eha_estimation::estimator`), which removes the unit's own build from the estimates. The report says which
 //! (`reference`, `baseline_check`); the trend only uses reports on the unit's current baseline. A unit whose cycle
 //! counter goes back below its baseline's cycle is a replaced unit: it gets a new baseline. The baseline is the
@@ -447,10 +448,7 @@ fn assess(
             Err(e) => return incomplete(state, unit, check, cycle, format!("identification: {e}")),
         },
     };
-    if baseline_check.is_none()
-        && deps.estimator.has_relative()
-        && id.alerts.iter().all(|a| *a == eha_estimation::alerts::Alert::Nominal)
-    {
+    if baseline_check.is_none() && eha_estimation::qualifies_as_baseline(&deps.estimator, &id) {
         // This check becomes the unit's baseline (unless a concurrent one already did).
         let mut st = state.lock().unwrap();
         let keep = st.baselines.get(unit).is_some_and(|b| cycle >= b.cycle);

@@ -327,8 +327,17 @@ fn score_estimator(
     )
 }
 
+/// A number with three decimals, `-` when absent.
+fn f3(v: &Value) -> String {
+    v.as_f64().map(|x| format!("{x:.3}")).unwrap_or_else(|| "-".into())
+}
+
+/// One accuracy cell of the text tables: cases, mean absolute error, fraction within the tolerance `key`, coverage.
+fn cell(v: &Value, key: &str) -> String {
+    format!("{:>5} {:>7} {:>7} {:>7}", v["n"].to_string(), f3(&v["mae"]), f3(&v[key]), f3(&v["coverage"]))
+}
+
 fn print_text(r: &Value) {
-    let f3 = |v: &Value| v.as_f64().map(|x| format!("{x:.3}")).unwrap_or_else(|| "-".into());
     println!("{} cases in {:.1} s", r["cases"], r["wall_seconds"].as_f64().unwrap_or(0.0));
     println!(
         "\n{:18} {:>5} | {:>29} | {:>29} | {:>29}",
@@ -336,13 +345,10 @@ fn print_text(r: &Value) {
     );
     for f in Fault::ALL {
         let n = f.as_str();
-        let cell = |v: &Value, key: &str| {
-            format!("{:>5} {:>7} {:>7} {:>7}", v["n"], f3(&v["mae"]), f3(&v[key]), f3(&v["coverage"]))
-        };
         println!(
             "{:18} {:>5} | {} | {} | {}",
             n,
-            r["identifiable"][n],
+            r["identifiable"][n].to_string(),
             cell(&r["map_method"]["pairs"][n], "within_0.1"),
             cell(&r["estimator"]["pairs"][n], "within_0.1"),
             cell(&r["estimator"]["six"][n], "within_0.15"),
@@ -367,28 +373,16 @@ fn print_text(r: &Value) {
         f3(&r["map_method"]["time_ms"]["p50"]),
         f3(&r["map_method"]["time_ms"]["p95"])
     );
-    let a = &r["alerts"];
-    println!(
-        "healthy units: {} -> advisory {}, caution or warning {}",
-        a["healthy_units"], a["healthy_advisory"], a["healthy_caution_or_warning"]
-    );
-    println!("missed detections (fault >= 0.5 without at least advisory):");
-    for f in Fault::ALL {
-        let m = &a["missed_detection_at_0.5"][f.as_str()];
-        println!("  {:18} {:>4} of {:>4} ({})", f.as_str(), m["missed"], m["n"], f3(&m["rate"]));
-    }
+    print_alerts(&r["alerts"]);
     if let Some(b) = r.get("baseline") {
         println!("\nsix-fault estimator relative to each unit's healthy baseline (its acceptance preflight):");
         println!("{:18} {:>5} | {:>29} | {:>29}", "fault", "ident", "pairs (n mae <=.1 cov)", "six faults (<=.15)");
         for f in Fault::ALL {
             let n = f.as_str();
-            let cell = |v: &Value, key: &str| {
-                format!("{:>5} {:>7} {:>7} {:>7}", v["n"], f3(&v["mae"]), f3(&v[key]), f3(&v["coverage"]))
-            };
             println!(
                 "{:18} {:>5} | {} | {}",
                 n,
-                b["identifiable"][n],
+                b["identifiable"][n].to_string(),
                 cell(&b["estimator"]["pairs"][n], "within_0.1"),
                 cell(&b["estimator"]["six"][n], "within_0.15"),
             );
@@ -404,15 +398,25 @@ fn print_text(r: &Value) {
             f3(&b["estimator"]["time_ms"]["p50"]),
             f3(&b["estimator"]["time_ms"]["p95"])
         );
-        let a = &b["alerts"];
+        print_alerts(&b["alerts"]);
+    }
+}
+
+/// The alert figures of one estimator (`alerts` of the JSON report).
+fn print_alerts(a: &Value) {
+    println!(
+        "healthy units: {} -> advisory {}, caution or warning {}",
+        a["healthy_units"], a["healthy_advisory"], a["healthy_caution_or_warning"]
+    );
+    println!("missed detections (fault >= 0.5 without at least advisory):");
+    for f in Fault::ALL {
+        let m = &a["missed_detection_at_0.5"][f.as_str()];
         println!(
-            "healthy units: {} -> advisory {}, caution or warning {}",
-            a["healthy_units"], a["healthy_advisory"], a["healthy_caution_or_warning"]
+            "  {:18} {:>4} of {:>4} ({})",
+            f.as_str(),
+            m["missed"].to_string(),
+            m["n"].to_string(),
+            f3(&m["rate"])
         );
-        println!("missed detections (fault >= 0.5 without at least advisory):");
-        for f in Fault::ALL {
-            let m = &a["missed_detection_at_0.5"][f.as_str()];
-            println!("  {:18} {:>4} of {:>4} ({})", f.as_str(), m["missed"], m["n"], f3(&m["rate"]));
-        }
     }
 }

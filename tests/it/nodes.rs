@@ -63,7 +63,14 @@ fn fleet_cfg() -> FleetConfig {
         check_timeout_s: 10.0,
         data_dir: None,
         rul: Default::default(),
-        units: vec![UnitConfig { id: "u1".into(), seed: 5, faults: Default::default(), growth: Default::default() }],
+        baseline: Default::default(),
+        units: vec![UnitConfig {
+            id: "u1".into(),
+            seed: 5,
+            faults: Default::default(),
+            growth: Default::default(),
+            baseline: None,
+        }],
     }
 }
 
@@ -325,5 +332,21 @@ async fn real_time_pacing_streams_a_check_at_the_simulated_rate() {
         d.step.duration + d.ol_step.duration + d.ol_sines.iter().chain(&d.ramps).map(|s| s.duration).sum::<f64>()
     };
     assert!(wall >= 0.9 * simulated / 4.0, "paced: {wall:.2} s for {simulated:.2} simulated s");
+    let _ = n.stop.send(true);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_fleet_without_baselines_estimates_every_check_against_the_population() {
+    let _serial = crate::util::serial();
+    let mut cfg = fleet_cfg();
+    cfg.baseline = eha_nodes::config::BaselinePolicy::None;
+    let n = start(cfg).await;
+    let p = &n.cfg.prefix;
+    for _ in 0..2 {
+        let r: HealthReport =
+            serde_json::from_str(&ztimeout!(query(&n.client, &keys::preflight(p, "u1"), None)).unwrap()).unwrap();
+        assert!(r.complete, "{:?}", r.reason);
+        assert_eq!((r.reference.as_str(), r.baseline_check), ("population", None));
+    }
     let _ = n.stop.send(true);
 }

@@ -55,12 +55,14 @@ async fn main() {
         check_timeout_s: 120.0,
         data_dir: None,
         rul: Default::default(),
+        baseline: Default::default(),
         units: (0..units)
             .map(|i| UnitConfig {
                 id: format!("u{i}"),
                 seed: i as u64,
                 faults: Default::default(),
                 growth: Default::default(),
+                baseline: None,
             })
             .collect(),
     };

@@ -21,6 +21,21 @@ pub struct UnitConfig {
     /// Fault growth per flight cycle, in [0, 1].
     #[serde(default)]
     pub growth: BTreeMap<String, f64>,
+    /// This unit's baseline policy, overriding the fleet's `baseline`.
+    #[serde(default)]
+    pub baseline: Option<BaselinePolicy>,
+}
+
+/// When the prognostics node takes a unit's baseline, the check later estimates are relative to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BaselinePolicy {
+    /// The unit's first complete check that looks healthy (`eha_estimation::qualifies_as_baseline`): for units
+    /// first monitored new or just overhauled. A unit already slightly worn then would have that wear hidden.
+    #[default]
+    FirstHealthyCheck,
+    /// Never: every estimate against the population of healthy units (units of unknown history).
+    None,
 }
 
 /// The whole configuration of the three nodes (each reads the parts it needs).
@@ -48,6 +63,10 @@ pub struct FleetConfig {
     /// Remaining-useful-life settings of the prognostics node.
     #[serde(default)]
     pub rul: RulSettings,
+    /// The prognostics node's baseline policy for every unit (`first_healthy_check` or `none`); a unit's own
+    /// `baseline` overrides it. Units not listed here (discovered on the bus) follow this one.
+    #[serde(default)]
+    pub baseline: BaselinePolicy,
     /// The units.
     pub units: Vec<UnitConfig>,
 }
@@ -130,6 +149,11 @@ pub fn levels(field: &str, map: &BTreeMap<String, f64>) -> Result<FaultLevels, C
 }
 
 impl FleetConfig {
+    /// The baseline policy of unit `id`.
+    pub fn baseline_policy(&self, id: &str) -> BaselinePolicy {
+        self.units.iter().find(|u| u.id == id).and_then(|u| u.baseline).unwrap_or(self.baseline)
+    }
+
     /// Parses and validates a fleet file.
     pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
         let c: FleetConfig = toml::from_str(text).map_err(|e| ConfigError(e.to_string()))?;
@@ -193,6 +217,20 @@ mod tests {
     }
 
     #[test]
+    fn baseline_policy_per_unit_overrides_the_fleets() {
+        let text = FLEET_TOML.replace("baseline = \"first_healthy_check\"", "baseline = \"none\"").replacen(
+            "seed = 102",
+            "seed = 102\nbaseline = \"first_healthy_check\"",
+            1,
+        );
+        let c = FleetConfig::from_toml_str(&text).unwrap();
+        assert_eq!(c.baseline_policy("u1"), BaselinePolicy::None);
+        assert_eq!(c.baseline_policy("u2"), BaselinePolicy::FirstHealthyCheck);
+        assert_eq!(c.baseline_policy("not-listed"), BaselinePolicy::None);
+        assert_eq!(FleetConfig::default().baseline_policy("u1"), BaselinePolicy::FirstHealthyCheck);
+    }
+
+    #[test]
     fn bad_fleet_files_are_rejected_by_field() {
         let bad = FLEET_TOML.replace("cycle_period_s = 1.0", "cycle_period_s = -1.0");
         assert!(FleetConfig::from_toml_str(&bad).unwrap_err().to_string().contains("cycle_period_s"));
@@ -202,6 +240,10 @@ mod tests {
         assert!(FleetConfig::from_toml_str(&bad).unwrap_err().to_string().contains("rul.warning_cycles"));
         let bad = FLEET_TOML.replace("min_reports = 6", "min_reports = 1");
         assert!(FleetConfig::from_toml_str(&bad).unwrap_err().to_string().contains("min_reports"));
+        let bad = FLEET_TOML.replace("baseline = \"first_healthy_check\"", "baseline = \"sometimes\"");
+        assert!(FleetConfig::from_toml_str(&bad).unwrap_err().to_string().contains("baseline"));
+        let bad = FLEET_TOML.replacen("seed = 101", "seed = 101\nbaseline = \"always\"", 1);
+        assert!(FleetConfig::from_toml_str(&bad).unwrap_err().to_string().contains("baseline"));
         let bad = format!("{FLEET_TOML}\nsurprise = 1\n");
         assert!(FleetConfig::from_toml_str(&bad).unwrap_err().to_string().contains("surprise"));
     }

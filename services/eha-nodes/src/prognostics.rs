@@ -8,7 +8,8 @@
 //! (six `nominal` alerts, every resolvable fault's interval under `eha_estimation::BASELINE_MAX_HIGH`, see
 //! `eha_estimation::qualifies_as_baseline`) becomes the unit's *baseline*: every later check is estimated relative to it (see
 //! `eha_estimation::estimator`), which removes the unit's own build from the estimates. The report says which
-//! (`reference`, `baseline_check`); the trend only uses reports on the unit's current baseline. A unit whose cycle
+//! (`reference`, `baseline_check`); the trend only uses reports on the unit's current baseline. The fleet file's
+//! `baseline` policy (per unit or for all) can turn this off (`none`) for units of unknown history. A unit whose cycle
 //! counter goes back below its baseline's cycle is a replaced unit: it gets a new baseline. The baseline is the
 //! stored report of that check, so it survives restarts like the rest of the history.
 //!
@@ -19,7 +20,7 @@
 //!
 //! Units are discovered from their liveliness tokens (`<prefix>/alive/unit/*`), so the node needs no fleet list.
 
-use crate::config::{FleetConfig, RulSettings};
+use crate::config::{BaselinePolicy, FleetConfig, RulSettings};
 use crate::store::Store;
 use crate::telemetry::Side;
 use crate::{zerr, Counters};
@@ -71,6 +72,14 @@ struct State {
     history: HashMap<String, BTreeMap<u64, Arc<HealthReport>>>,
     /// Each unit's baseline check.
     baselines: HashMap<String, Arc<Baseline>>,
+    /// The fleet file, for each unit's baseline policy.
+    cfg: Option<Arc<FleetConfig>>,
+}
+
+impl State {
+    fn baseline_policy(&self, unit: &str) -> BaselinePolicy {
+        self.cfg.as_ref().map_or(BaselinePolicy::default(), |c| c.baseline_policy(unit))
+    }
 }
 
 /// A unit's baseline: the check whose precursors later checks are estimated relative to.
@@ -134,6 +143,7 @@ pub async fn run(
         let resumed =
             deps.store.resume().map_err(|e| anyhow::anyhow!("resuming from {}: {e}", deps.store.path().display()))?;
         let mut st = state.lock().unwrap();
+        st.cfg = Some(Arc::new(cfg.clone()));
         for u in resumed {
             tracing::info!(unit = %u.unit, last_check = u.last_check, reports = u.reports.len(), "resumed");
             st.next_check.insert(u.unit.clone(), u.last_check);
@@ -429,8 +439,13 @@ fn assess(
         Ok(p) => p,
         Err(e) => return incomplete(state, unit, check, cycle, format!("precursors: {e}")),
     };
-    // The unit's baseline, unless its cycle counter went back below it (a replaced unit).
-    let base = state.lock().unwrap().baselines.get(unit).cloned().filter(|b| cycle >= b.cycle);
+    // The unit's baseline, unless its cycle counter went back below it (a replaced unit) or its policy is none.
+    let (base, policy) = {
+        let st = state.lock().unwrap();
+        let policy = st.baseline_policy(unit);
+        let base = st.baselines.get(unit).cloned().filter(|b| cycle >= b.cycle && policy != BaselinePolicy::None);
+        (base, policy)
+    };
     let relative = match &base {
         Some(b) => match identify(&deps.estimator, &deps.thresholds, &p, Some(&b.precursors)) {
             Ok(id) => Some(id),
@@ -448,7 +463,10 @@ fn assess(
             Err(e) => return incomplete(state, unit, check, cycle, format!("identification: {e}")),
         },
     };
-    if baseline_check.is_none() && eha_estimation::qualifies_as_baseline(&deps.estimator, &id) {
+    if baseline_check.is_none()
+        && policy == BaselinePolicy::FirstHealthyCheck
+        && eha_estimation::qualifies_as_baseline(&deps.estimator, &id)
+    {
         // This check becomes the unit's baseline (unless a concurrent one already did).
         let mut st = state.lock().unwrap();
         let keep = st.baselines.get(unit).is_some_and(|b| cycle >= b.cycle);

@@ -86,3 +86,35 @@ pub fn qualifies_as_baseline(est: &Estimator, id: &Identification) -> bool {
             .filter(|f| est.identifiable(**f))
             .all(|f| id.estimate[f.index()].high <= BASELINE_MAX_HIGH)
 }
+
+/// Gap between a fault's population and baseline-relative 95 % intervals beyond which the two disagree, severity.
+pub const DISAGREEMENT_GAP: f64 = 0.05;
+
+/// The identification the prognostics chain reports: relative to the unit's `baseline` when there is one and it
+/// agrees with the population, else against the population.
+///
+/// A baseline that already carried wear lies outside the relative model's training (healthy baselines) and can
+/// explain a fault away; the population estimate cannot be fooled that way. So each baseline-relative
+/// identification is cross-checked: when, for a fault the checks resolve, the two 95 % intervals are more than
+/// [`DISAGREEMENT_GAP`] apart, the baseline is distrusted and the population identification is returned with
+/// `true` (the caller drops the baseline).
+pub fn identify_checked(
+    est: &Estimator,
+    thresholds: &AlertThresholds,
+    p: &Precursors,
+    baseline: Option<&Precursors>,
+) -> Result<(Identification, bool), EstimationError> {
+    let population = identify(est, thresholds, p, None)?;
+    let Some(b) = baseline.filter(|_| est.has_relative()) else { return Ok((population, false)) };
+    let relative = identify(est, thresholds, p, Some(b))?;
+    let disagree = eha_model::Fault::ALL.iter().filter(|f| est.identifiable(**f)).any(|f| {
+        let (a, r) = (population.estimate[f.index()], relative.estimate[f.index()]);
+        a.low > r.high + DISAGREEMENT_GAP || r.low > a.high + DISAGREEMENT_GAP
+    });
+    if disagree {
+        tracing::debug!("baseline-relative estimates disagree with the population's: baseline distrusted");
+        Ok((population, true))
+    } else {
+        Ok((relative, false))
+    }
+}

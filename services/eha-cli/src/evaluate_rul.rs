@@ -20,7 +20,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use eha_estimation::alerts::AlertThresholds;
 use eha_estimation::estimator::Estimator;
-use eha_estimation::{identify, precursors, preflight};
+use eha_estimation::{precursors, preflight};
 use eha_model::{Fault, FaultLevels, Params, Preflight, Tolerances};
 use eha_nodes::config::RulSettings;
 use eha_rul::metrics::{Prediction, Profile};
@@ -286,9 +286,18 @@ fn run_one(
             let levels = FaultLevels::from_array(traj.levels(t))?;
             let traces = preflight::run_unit(&unit, &levels, noise, pf)?;
             let p = precursors::compute(&traces, expected)?;
-            let id = identify(est, &AlertThresholds::default(), &p, baseline.as_ref())?;
+            // As the prognostics node: relative to the baseline, cross-checked against the population.
+            let (id, distrusted) =
+                eha_estimation::identify_checked(est, &AlertThresholds::default(), &p, baseline.as_ref())?;
+            if distrusted {
+                baseline = None;
+                for s in &mut series {
+                    s.obs.clear();
+                }
+            }
             if reference == BaselineChoice::FirstCheck
                 && baseline.is_none()
+                && !distrusted
                 && eha_estimation::qualifies_as_baseline(est, &id)
             {
                 // As the prognostics node does: this check becomes the unit's baseline, and the trend restarts

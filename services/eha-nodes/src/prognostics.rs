@@ -446,24 +446,33 @@ fn assess(
         let base = st.baselines.get(unit).cloned().filter(|b| cycle >= b.cycle && policy != BaselinePolicy::None);
         (base, policy)
     };
-    let relative = match &base {
-        Some(b) => match identify(&deps.estimator, &deps.thresholds, &p, Some(&b.precursors)) {
-            Ok(id) => Some(id),
-            Err(e) => {
-                tracing::warn!(unit, baseline = b.check, error = %e, "baseline unusable: estimating against the population");
-                None
-            }
-        },
-        None => None,
+    let checked = match eha_estimation::identify_checked(
+        &deps.estimator,
+        &deps.thresholds,
+        &p,
+        base.as_ref().map(|b| &b.precursors),
+    ) {
+        Ok(c) => Ok(c),
+        Err(e) if base.is_some() => {
+            tracing::warn!(unit, error = %e, "baseline unusable: estimating against the population");
+            identify(&deps.estimator, &deps.thresholds, &p, None).map(|id| (id, true))
+        }
+        Err(e) => Err(e),
     };
-    let (id, mut baseline_check) = match relative {
-        Some(id) => (id, base.as_ref().map(|b| b.check)),
-        None => match identify(&deps.estimator, &deps.thresholds, &p, None) {
-            Ok(id) => (id, None),
-            Err(e) => return incomplete(state, unit, check, cycle, format!("identification: {e}")),
-        },
+    let (id, distrusted) = match checked {
+        Ok(c) => c,
+        Err(e) => return incomplete(state, unit, check, cycle, format!("identification: {e}")),
+    };
+    let mut baseline_check = if distrusted {
+        // The unit keeps no baseline from now on (the next reports and a restart see `baseline_check` null).
+        tracing::warn!(unit, check, baseline = base.as_ref().map(|b| b.check), "baseline dropped");
+        state.lock().unwrap().baselines.remove(unit);
+        None
+    } else {
+        base.as_ref().filter(|_| id.reference == Reference::Baseline).map(|b| b.check)
     };
     if baseline_check.is_none()
+        && !distrusted
         && policy == BaselinePolicy::FirstHealthyCheck
         && eha_estimation::qualifies_as_baseline(&deps.estimator, &id)
     {

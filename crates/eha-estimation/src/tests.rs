@@ -137,6 +137,17 @@ fn a_units_own_baseline_narrows_its_estimates() {
         rel_width += r.high - r.low;
     }
     assert!(qualified >= 2, "only {qualified} of 4 healthy units' checks qualify as baselines");
+    // The cross-check keeps true healthy baselines (it only drops a baseline that disagrees with the population).
+    let mut kept = 0;
+    for seed in 0..4 {
+        let unit = nominal.with_variability(&tol, 300 + seed);
+        let healthy = run(&unit, FaultLevels::NONE, 1000 + seed);
+        let p = run(&unit, FaultLevels::NONE.with(Fault::TorqueMotor, 0.5).unwrap(), 3000 + seed);
+        let (id, distrusted) = crate::identify_checked(&est, &th, &p, Some(&healthy)).unwrap();
+        assert_eq!(distrusted, id.reference == Reference::Population);
+        kept += usize::from(!distrusted);
+    }
+    assert!(kept >= 3, "only {kept} of 4 healthy baselines kept by the cross-check");
     assert!(rel_width < pop_width, "baseline-relative intervals {rel_width} vs population {pop_width}");
     assert!(rel_err < pop_err, "baseline-relative error {rel_err} vs population {pop_err}");
     // A baseline from another preflight definition is refused like any other precursors.

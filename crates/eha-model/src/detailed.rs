@@ -199,7 +199,7 @@ impl DetailedModel {
             Command::Current(cur) => (cur, cur),
         };
         s.com = com;
-        s.cor = demand.clamp(-p.rated_current, p.rated_current);
+        s.cor = (demand + input.dither).clamp(-p.rated_current, p.rated_current);
         Ok(())
     }
 

@@ -25,7 +25,7 @@ pub use error::ModelError;
 pub use faults::{Fault, FaultLevels};
 pub use monitor::MonitorModel;
 pub use params::{FaultMapping, Params, Tolerances};
-pub use sequence::{Command, Excitation, Input, Preflight, TestSequence};
+pub use sequence::{Command, Dither, Excitation, Input, Preflight, TestSequence};
 pub use sim::{simulate, simulate_batch, RunSpec, Trace, Which};
 
 #[cfg(test)]

@@ -109,7 +109,7 @@ impl Actuator for MonitorModel {
             Command::Current(cur) => (cur, cur),
         };
         self.com = com;
-        self.cor = demand.clamp(-p.rated_current, p.rated_current);
+        self.cor = (demand + input.dither).clamp(-p.rated_current, p.rated_current);
         self.supply_ratio = input.supply_ratio;
 
         let xf_eq = self.xf_per_amp * self.cor - self.xf_per_xs * self.xs;

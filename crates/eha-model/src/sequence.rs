@@ -26,6 +26,8 @@ pub struct Input {
     pub load: f64,
     /// Supply pressure as a fraction of the unit's nominal PSR, dimensionless (1 = nominal).
     pub supply_ratio: f64,
+    /// Dither current added to the servo-amplifier's demand, A (0 without dither).
+    pub dither: f64,
 }
 
 /// The shape of a test's command.
@@ -77,6 +79,29 @@ pub struct Supply {
     pub ripple_frequency: f64,
 }
 
+/// A dither current added to the servo-amplifier's output during a test, as servo-amplifiers do to keep the spool
+/// from sticking on its friction at small, slow commands.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Dither {
+    /// Amplitude, A (0: no dither).
+    pub amplitude: f64,
+    /// Frequency, Hz.
+    pub frequency: f64,
+}
+
+impl Dither {
+    /// The dither current at time `t` s, A.
+    #[inline]
+    pub fn at(&self, t: f64) -> f64 {
+        if self.amplitude == 0.0 {
+            0.0
+        } else {
+            self.amplitude * (TAU * self.frequency * t).sin()
+        }
+    }
+}
+
 impl Default for Supply {
     fn default() -> Self {
         Supply { mean: 1.0, ripple: 0.0, ripple_frequency: 0.0 }
@@ -105,12 +130,23 @@ pub struct TestSequence {
     /// monitoring model, which has no null bias).
     #[serde(default)]
     pub trim: f64,
+    /// Dither current over the whole test (none by default).
+    #[serde(default)]
+    pub dither: Dither,
 }
 
 impl TestSequence {
     /// A sequence with zero load, nominal supply and the excitation starting at t = 0.
     pub fn new(excitation: Excitation, duration: f64) -> Self {
-        TestSequence { excitation, start: 0.0, duration, load: 0.0, supply: Supply::default(), trim: 0.0 }
+        TestSequence {
+            excitation,
+            start: 0.0,
+            duration,
+            load: 0.0,
+            supply: Supply::default(),
+            trim: 0.0,
+            dither: Dither::default(),
+        }
     }
 
     /// The paper's closed-loop step: 5 mm, no load, 0.5 s.
@@ -144,6 +180,13 @@ impl TestSequence {
         }
         if !self.trim.is_finite() {
             return bad("trim", self.trim, "must be finite");
+        }
+        let d = self.dither;
+        if !(d.amplitude >= 0.0 && d.amplitude.is_finite()) {
+            return bad("dither.amplitude", d.amplitude, "must be >= 0");
+        }
+        if d.amplitude > 0.0 && !(d.frequency > 0.0 && d.frequency.is_finite()) {
+            return bad("dither.frequency", d.frequency, "must be > 0 with a dither");
         }
         let s = self.supply;
         if !(s.mean > 0.0 && s.ripple >= 0.0 && s.ripple < s.mean && s.ripple_frequency >= 0.0) {
@@ -195,7 +238,7 @@ impl TestSequence {
         let s = self.supply;
         let supply_ratio =
             if s.ripple == 0.0 { s.mean } else { s.mean + s.ripple * (TAU * s.ripple_frequency * t).sin() };
-        Input { command, load: self.load, supply_ratio }
+        Input { command, load: self.load, supply_ratio, dither: self.dither.at(t) }
     }
 }
 
@@ -274,7 +317,7 @@ impl InputCursor {
         self.exc = rot(self.exc, self.exc_step);
         self.sup = rot(self.sup, self.sup_step);
         self.n += 1;
-        Input { command, load: self.seq.load, supply_ratio }
+        Input { command, load: self.seq.load, supply_ratio, dither: self.seq.dither.at(t) }
     }
 }
 
@@ -381,6 +424,24 @@ mod tests {
         assert!(matches!(s.validate(), Err(ModelError::OutOfRange { field, .. }) if field == "duration"));
         let s = TestSequence::new(Excitation::OlSine { amplitude: 5e-3, frequency: -1.0 }, 1.0);
         assert!(matches!(s.validate(), Err(ModelError::OutOfRange { field, .. }) if field == "frequency"));
+        let mut s = TestSequence::default_step();
+        s.dither = Dither { amplitude: -1e-3, frequency: 250.0 };
+        assert!(matches!(s.validate(), Err(ModelError::OutOfRange { field, .. }) if field == "dither.amplitude"));
+        s.dither = Dither { amplitude: 1e-3, frequency: 0.0 };
+        assert!(matches!(s.validate(), Err(ModelError::OutOfRange { field, .. }) if field == "dither.frequency"));
+        s.dither = Dither { amplitude: 0.0, frequency: 0.0 };
+        assert!(s.validate().is_ok(), "no dither, no frequency needed");
+    }
+
+    #[test]
+    fn dither_is_added_to_the_inputs_on_and_off_the_cursor() {
+        let mut s = TestSequence::new(Excitation::Ramp { slope: 3e-4, amplitude: 2e-4 }, 1.0);
+        s.dither = Dither { amplitude: 8e-3, frequency: 250.0 };
+        assert!((s.input_at(0.001).dither - 8e-3).abs() < 1e-12, "a quarter period in: the peak");
+        let mut c = s.cursor(0.0, 1e-4);
+        for n in 0..5_000u64 {
+            assert!((c.next_input().dither - s.input_at(n as f64 * 1e-4).dither).abs() < 1e-12, "n = {n}");
+        }
     }
 
     #[test]

@@ -445,7 +445,7 @@ fn non_finite_state_is_reported_as_an_error_not_data() {
     // blow-up is provoked with an input that bypasses validation.
     let p = Params::nominal();
     let mut m = DetailedModel::new(&p, &FaultLevels::NONE, 1).unwrap();
-    let bad = Input { command: Command::Position(0.0), load: f64::NAN, supply_ratio: 1.0 };
+    let bad = Input { command: Command::Position(0.0), load: f64::NAN, supply_ratio: 1.0, dither: 0.0 };
     let mut result = Ok(());
     for _ in 0..100 {
         result = m.step(&bad);
@@ -510,4 +510,23 @@ fn every_file_in_configs_loads() {
         seen += 1;
     }
     assert!(seen >= 4, "found {seen} config files in {}", dir.display());
+}
+
+#[test]
+fn dither_frees_a_spool_stuck_below_its_threshold() {
+    let mut p = quiet();
+    p.backlash = 0.0;
+    let threshold = p.fss / (p.asv * p.gpf) * (p.kf + p.ksf) / p.gm;
+    let stuck = run(&p, &[], ol_step(0.8 * threshold, 0.1));
+    assert_eq!(max_abs(&stuck.xs_true), 0.0, "no dither: stuck below the threshold");
+    let mut seq = ol_step(0.8 * threshold, 0.1);
+    seq.dither = Dither { amplitude: 8e-3, frequency: 250.0 };
+    let freed = run(&p, &[], seq);
+    // The dither is in the servo-amplifier's output, on top of the commanded current.
+    let excess = freed.cor.iter().zip(&stuck.cor).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!((excess - 8e-3).abs() < 1e-4, "dither amplitude in the current: {excess}");
+    // Over whole dither periods the spool sits on the side of the command, as without friction.
+    let n = freed.len();
+    let mean = freed.xs_true[n / 2..].iter().sum::<f64>() / (n - n / 2) as f64;
+    assert!(mean > 0.0, "mean spool position {mean} m with the dither");
 }

@@ -30,7 +30,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Current [`Surrogate::format`].
-pub const SURROGATE_FORMAT: u32 = 3;
+pub const SURROGATE_FORMAT: u32 = 5;
 
 /// Smooth, bounded scale on which precursor `name` is modelled.
 ///
@@ -41,10 +41,14 @@ pub fn transform(name: &str, v: f64) -> f64 {
         ((1.0 - v).max(0.0) + 1e-4).ln()
     } else if name.ends_with("_distance") {
         (v + 1e-3).ln()
-    } else if name.starts_with("a_") || name.starts_with("e_") || name.starts_with("ramp_xs_") {
+    } else if name.starts_with("a_")
+        || name.starts_with("e_")
+        || name.starts_with("ramp_xs_")
+        || name.starts_with("hyst_xs_")
+    {
         // Positive ratios of products of gains: additive on a log scale, which a polynomial follows.
         v.clamp(0.02, 50.0).ln()
-    } else if name.starts_with("ramp_") {
+    } else if name.starts_with("ramp_") || name.starts_with("hyst_") {
         v.clamp(-10.0, 30.0)
     } else {
         v
@@ -104,6 +108,9 @@ pub struct Surrogate {
     /// Median calibrated interval width of each fault on the calibration cases, severity: a fault whose median
     /// width exceeds [`IDENTIFIABLE_WIDTH`] is one the preflight signals cannot resolve.
     pub median_width: [f64; 6],
+    /// 95th percentile over the calibration units' healthy preflights of each fault's interval upper bound against
+    /// the population, severity: how high a new unit's interval reaches (1 until calibrated).
+    pub healthy_high: [f64; 6],
     /// The baseline-relative model, when the training set was large enough to fit it.
     pub relative: Option<RelativeModel>,
 }
@@ -260,11 +267,26 @@ pub fn transformed(p: &Precursors) -> (Vec<String>, Vec<f64>) {
     p.names.iter().zip(&p.values).filter(|(n, _)| uses(n)).map(|(n, v)| (n.clone(), transform(n, *v))).unzip()
 }
 
+/// The coordinate in which the surrogate's polynomials take fault `d`'s level, dimensionless in [0, 1].
+///
+/// The rounding of the land corners acts as an underlap: as soon as it exceeds the spool openings of the slow
+/// ramps (about 2 um, level 0.1) their metering gain doubles, and the precursors that see it change by a factor of
+/// two over the first tenth of the range, then barely move. A polynomial in the level smears that step over the
+/// whole range; in `sqrt(level)` the step spans a third of it, and what is linear in the level stays a square.
+pub fn design_coordinate(d: usize, level: f64) -> f64 {
+    if d == Fault::CornerRadius.index() {
+        level.max(0.0).sqrt()
+    } else {
+        level
+    }
+}
+
 fn design_row(terms: &[[u8; 6]], l: &[f64; 6], row: &mut [f64]) {
     let mut pow = [[1.0f64; MAX_DEGREE as usize + 1]; 6];
     for d in 0..6 {
+        let x = design_coordinate(d, l[d]);
         for e in 1..=MAX_DEGREE as usize {
-            pow[d][e] = pow[d][e - 1] * l[d];
+            pow[d][e] = pow[d][e - 1] * x;
         }
     }
     for (t, ex) in terms.iter().enumerate() {
@@ -333,6 +355,7 @@ impl Surrogate {
             training_cases: n,
             interval_scale: [1.0; 6],
             median_width: [1.0; 6],
+            healthy_high: [1.0; 6],
             relative,
         })
     }
@@ -563,6 +586,11 @@ impl Estimator {
         self.relative.is_some()
     }
 
+    /// [`Surrogate::healthy_high`] of `fault`, severity.
+    pub fn healthy_high(&self, fault: Fault) -> f64 {
+        self.s.healthy_high[fault.index()]
+    }
+
     /// Whether the preflight signals resolve `fault` against the population (see [`Surrogate::median_width`]).
     pub fn identifiable(&self, fault: Fault) -> bool {
         self.identifiable_with(fault, Reference::Population)
@@ -701,6 +729,17 @@ impl Estimator {
         let (scale, width) = me.calibrate_one(cases, None)?;
         me.s.interval_scale = scale;
         me.s.median_width = width;
+        // Each calibration unit's healthy baseline preflight, estimated against the population with the calibrated
+        // intervals: how high a new unit's upper bounds reach.
+        let healthy: Vec<[LevelEstimate; 6]> = cases
+            .par_iter()
+            .map(|c| Ok(me.estimate_with(&c.baseline, None)?.0))
+            .collect::<Result<_, EstimationError>>()?;
+        for (d, h) in me.s.healthy_high.iter_mut().enumerate() {
+            let mut v: Vec<f64> = healthy.iter().map(|e| e[d].high).collect();
+            v.sort_by(|a, b| a.total_cmp(b));
+            *h = v[((v.len() as f64 * 0.95).ceil() as usize).clamp(1, v.len()) - 1];
+        }
         if me.s.relative.is_some() {
             let (scale, width) = me.calibrate_one(cases, Some(()))?;
             let r = me.s.relative.as_mut().expect("checked above");

@@ -162,12 +162,20 @@ pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<P
     // Ramps: mean tracking lag and mean spool opening over the second half of each ramp, less their means over the
     // second half of the hold before it (null bias / GAP, LVDT offset), actual over expected. The opening is what
     // holds the ramp's speed: the valve's velocity gain near null and the pressure the jack's friction needs.
+    //
+    // Where the hold leaves the jack's friction depends on where the null bias pushed it before it stuck, so a
+    // single slow ramp sees all the friction force, or none of it (when the hold already pressed the seals the
+    // ramp's way). A pair of ramps of opposite slopes does not care: each check starts from the same rest, so the
+    // holds are the same and half the difference of the two openings, (o+ - o-)/2 = F/(AJ*Kp) + flow term, is the
+    // friction's pressure whatever the hold left (the hysteresis of paper Fig. 12). A pair gives `hyst_xs_*` and
+    // `hyst_lag_*`; a ramp without its opposite gives `ramp_xs_*` and `ramp_lag_*`.
     if actual.ramps.len() != expected.ramps.len() {
         return Err(EstimationError::MismatchedRecords {
             check: "ramps".into(),
             reason: format!("{} vs {} ramps", actual.ramps.len(), expected.ramps.len()),
         });
     }
+    let mut measured = Vec::new();
     for ((sa, a), (sm, m)) in actual.ramps.iter().zip(&expected.ramps) {
         if sa != sm {
             return Err(EstimationError::MismatchedRecords {
@@ -176,20 +184,40 @@ pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<P
             });
         }
         same_shape("ramp", a, m)?;
-        let shift = |t: &Trace, x: &dyn Fn(usize) -> f64| {
-            let n = t.len();
-            let start = t.com.iter().position(|c| *c != 0.0).unwrap_or(n);
-            let end = t.com.iter().position(|c| *c >= t.com[n - 1]).unwrap_or(n).max(start + 2);
-            let mean = |r: std::ops::Range<usize>| r.clone().map(x).sum::<f64>() / r.len().max(1) as f64;
-            mean((start + end) / 2..end) - mean(start / 2..start)
-        };
-        let lag = |t: &Trace| shift(t, &|i| t.com[i] - t.xj[i]);
-        let opening = |t: &Trace| shift(t, &|i| t.xs[i]);
-        let tag = format!("{}mmps", sa * 1e3);
-        push(format!("ramp_lag_{tag}"), (lag(a) / lag(m)).clamp(-RATIO_CAP, RATIO_CAP));
-        push(format!("ramp_xs_{tag}"), (opening(a) / opening(m)).clamp(-RATIO_CAP, RATIO_CAP));
+        let lag = |t: &Trace| ramp_shift(t, &|i| t.com[i] - t.xj[i]);
+        let opening = |t: &Trace| ramp_shift(t, &|i| t.xs[i]);
+        measured.push((*sa, [lag(a), opening(a)], [lag(m), opening(m)]));
+    }
+    for (s, a, m) in &measured {
+        let tag = format!("{}mmps", s.abs() * 1e3);
+        let ratio = |a: f64, m: f64| (a / m).clamp(-RATIO_CAP, RATIO_CAP);
+        match measured.iter().position(|(o, _, _)| *o == -s) {
+            // The pair is reported once, at its rising ramp.
+            Some(_) if *s < 0.0 => {}
+            Some(j) => {
+                let (_, a2, m2) = &measured[j];
+                push(format!("hyst_lag_{tag}"), ratio(a[0] - a2[0], m[0] - m2[0]));
+                push(format!("hyst_xs_{tag}"), ratio(a[1] - a2[1], m[1] - m2[1]));
+            }
+            None => {
+                let tag = if *s < 0.0 { format!("minus_{tag}") } else { tag };
+                push(format!("ramp_lag_{tag}"), ratio(a[0], m[0]));
+                push(format!("ramp_xs_{tag}"), ratio(a[1], m[1]));
+            }
+        }
     }
     Ok(Precursors { names, values, e_raw })
+}
+
+/// Mean of `x` over the second half of a ramp less its mean over the second half of the hold before it. The ramp
+/// ends where the command first reaches its final value (either sign).
+fn ramp_shift(t: &Trace, x: &dyn Fn(usize) -> f64) -> f64 {
+    let n = t.len();
+    let start = t.com.iter().position(|c| *c != 0.0).unwrap_or(n);
+    let last = t.com[n - 1].abs();
+    let end = t.com.iter().position(|c| c.abs() >= last).unwrap_or(n).max(start + 2).min(n);
+    let mean = |r: std::ops::Range<usize>| r.clone().map(x).sum::<f64>() / r.len().max(1) as f64;
+    mean((start + end) / 2..end) - mean(start / 2..start)
 }
 
 fn pearson(a: &[f64], b: &[f64]) -> f64 {

@@ -49,6 +49,33 @@ fn each_fault_moves_its_signature_precursor() {
 }
 
 #[test]
+fn the_ramp_pairs_see_jack_friction_on_every_unit_and_corner_rounding_the_other_way() {
+    let nominal = Params::nominal();
+    let tol = Tolerances::default();
+    // Units whose null bias leaves the seals pressed either way at the end of the hold (a single ramp saw all of the
+    // friction on some of them and none of it on others). Healthy units scatter the slow pairs by sd ~0.04
+    // (`eha maps sensitivity`): a rise of a quarter is six of those.
+    for seed in 1001..1005 {
+        let unit = nominal.with_variability(&tol, seed);
+        let healthy = precursors_of(&unit, FaultLevels::NONE);
+        let worn = precursors_of(&unit, FaultLevels::NONE.with(Fault::JackFriction, 0.5).unwrap());
+        let rounded = precursors_of(&unit, FaultLevels::NONE.with(Fault::CornerRadius, 0.5).unwrap());
+        let h = |p: &crate::Precursors, name: &str| p.get(name).unwrap();
+        let gain = |p: &crate::Precursors, name: &str| h(p, name) / h(&healthy, name);
+        for name in ["hyst_xs_0.3mmps", "hyst_xs_0.8mmps"] {
+            // Friction needs a wider opening to hold the slow ramps; rounded lands pass flow before their edge
+            // opens, so the same flow needs about half the opening.
+            assert!(gain(&worn, name) > 1.25, "unit {seed}: {name} {} -> {}", h(&healthy, name), h(&worn, name));
+            assert!(gain(&rounded, name) < 0.6, "unit {seed}: {name} {} -> {}", h(&healthy, name), h(&rounded, name));
+        }
+        // At 5 mm/s the friction's pressure is a small share of the opening: the fast pair tells the two apart.
+        let slow_over_fast = |p: &crate::Precursors| gain(p, "hyst_xs_0.3mmps") / gain(p, "hyst_xs_5mmps");
+        assert!(slow_over_fast(&worn) > 1.15, "unit {seed}: {}", slow_over_fast(&worn));
+        assert!(slow_over_fast(&rounded) < 0.9, "unit {seed}: {}", slow_over_fast(&rounded));
+    }
+}
+
+#[test]
 fn maps_of_the_papers_pair_are_usable_and_identify_it() {
     let nominal = Params::nominal();
     let set =

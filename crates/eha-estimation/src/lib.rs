@@ -70,13 +70,22 @@ pub fn acceptance_precursors(
 }
 
 /// Highest upper bound of a resolvable fault's 95 % interval (against the population) for a check to become a
-/// unit's baseline, severity. Healthy units reach about 0.28 (unit-to-unit scatter); a unit already worn beyond
-/// about 0.2 is not taken as its own reference, which would hide that wear from every later estimate.
+/// unit's baseline, severity, for the faults whose intervals on new units stay under it: healthy units reach about
+/// 0.28 on those (unit-to-unit scatter); a unit already worn beyond about 0.2 is not taken as its own reference,
+/// which would hide that wear from every later estimate.
 pub const BASELINE_MAX_HIGH: f64 = 0.3;
+
+/// The upper bound a resolvable fault's interval must stay under for a check to become a baseline, severity:
+/// [`BASELINE_MAX_HIGH`], or how high new units' intervals reach ([`Estimator::healthy_high`], 95th percentile) for a
+/// fault whose intervals near zero are wider (the corner rounding's: its first tenth changes the slow ramps by a
+/// factor of two, which the estimator cannot tell from a little jack friction).
+pub fn baseline_limit(est: &Estimator, fault: eha_model::Fault) -> f64 {
+    BASELINE_MAX_HIGH.max(est.healthy_high(fault))
+}
 
 /// Whether an identification against the population (`id`) qualifies its check as the unit's baseline: the
 /// estimator has a baseline-relative model, all six alerts are `nominal`, and every fault the checks resolve is
-/// confidently small (interval upper bound at most [`BASELINE_MAX_HIGH`]).
+/// confidently small (interval upper bound at most its [`baseline_limit`]).
 pub fn qualifies_as_baseline(est: &Estimator, id: &Identification) -> bool {
     est.has_relative()
         && id.reference == Reference::Population
@@ -84,7 +93,7 @@ pub fn qualifies_as_baseline(est: &Estimator, id: &Identification) -> bool {
         && eha_model::Fault::ALL
             .iter()
             .filter(|f| est.identifiable(**f))
-            .all(|f| id.estimate[f.index()].high <= BASELINE_MAX_HIGH)
+            .all(|f| id.estimate[f.index()].high <= baseline_limit(est, *f))
 }
 
 /// Gap between a fault's population and baseline-relative 95 % intervals beyond which the two disagree, severity.
@@ -97,7 +106,8 @@ pub const DISAGREEMENT_GAP: f64 = 0.05;
 /// explain a fault away; the population estimate cannot be fooled that way. So each baseline-relative
 /// identification is cross-checked: when, for a fault the checks resolve, the two 95 % intervals are more than
 /// [`DISAGREEMENT_GAP`] apart, the baseline is distrusted and the population identification is returned with
-/// `true` (the caller drops the baseline).
+/// `true` (the caller drops the baseline). A baseline the relative model cannot use at all (a precursor missing from
+/// it, a non-finite value) is distrusted the same way; only a failure of the population identification is an error.
 pub fn identify_checked(
     est: &Estimator,
     thresholds: &AlertThresholds,
@@ -106,7 +116,13 @@ pub fn identify_checked(
 ) -> Result<(Identification, bool), EstimationError> {
     let population = identify(est, thresholds, p, None)?;
     let Some(b) = baseline.filter(|_| est.has_relative()) else { return Ok((population, false)) };
-    let relative = identify(est, thresholds, p, Some(b))?;
+    let relative = match identify(est, thresholds, p, Some(b)) {
+        Ok(r) => r,
+        Err(e) => {
+            tracing::warn!(error = %e, "baseline unusable: estimating against the population");
+            return Ok((population, true));
+        }
+    };
     let disagree = eha_model::Fault::ALL.iter().filter(|f| est.identifiable(**f)).any(|f| {
         let (a, r) = (population.estimate[f.index()], relative.estimate[f.index()]);
         a.low > r.high + DISAGREEMENT_GAP || r.low > a.high + DISAGREEMENT_GAP

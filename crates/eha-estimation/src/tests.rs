@@ -181,5 +181,10 @@ fn a_units_own_baseline_narrows_its_estimates() {
     let unit = nominal.with_variability(&tol, 310);
     let mut other = run(&unit, FaultLevels::NONE, 5);
     other.names[1] = "something_else".into();
-    assert!(est.estimate_with(&run(&unit, FaultLevels::NONE, 6), Some(&other)).is_err());
+    let p = run(&unit, FaultLevels::NONE, 6);
+    assert!(est.estimate_with(&p, Some(&other)).is_err());
+    // The prognostics chain does not fail on it: the baseline is distrusted, the population estimate reported.
+    let (id, distrusted) = crate::identify_checked(&est, &th, &p, Some(&other)).unwrap();
+    assert!(distrusted);
+    assert_eq!(id.reference, Reference::Population);
 }

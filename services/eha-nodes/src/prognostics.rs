@@ -26,7 +26,7 @@ use crate::telemetry::Side;
 use crate::{zerr, Counters};
 use eha_estimation::alerts::AlertThresholds;
 use eha_estimation::estimator::{Estimator, Reference};
-use eha_estimation::{identify, precursors};
+use eha_estimation::precursors;
 use eha_model::{Fault, Preflight};
 use eha_proto::{keys, CheckRequest, FaultEstimate, FaultRul, HealthReport, HistoryQuery, Rul, TelemetryBatch};
 use eha_rul::unit::{assess as assess_life, current_life_start};
@@ -446,19 +446,8 @@ fn assess(
         let base = st.baselines.get(unit).cloned().filter(|b| cycle >= b.cycle && policy != BaselinePolicy::None);
         (base, policy)
     };
-    let checked = match eha_estimation::identify_checked(
-        &deps.estimator,
-        &deps.thresholds,
-        &p,
-        base.as_ref().map(|b| &b.precursors),
-    ) {
-        Ok(c) => Ok(c),
-        Err(e) if base.is_some() => {
-            tracing::warn!(unit, error = %e, "baseline unusable: estimating against the population");
-            identify(&deps.estimator, &deps.thresholds, &p, None).map(|id| (id, true))
-        }
-        Err(e) => Err(e),
-    };
+    let checked =
+        eha_estimation::identify_checked(&deps.estimator, &deps.thresholds, &p, base.as_ref().map(|b| &b.precursors));
     let (id, distrusted) = match checked {
         Ok(c) => c,
         Err(e) => return incomplete(state, unit, check, cycle, format!("identification: {e}")),

@@ -88,8 +88,31 @@ fn maps_inspect_and_evaluate_report_in_json() {
     assert_eq!(v["pairs"].as_array().unwrap().len(), 15);
     assert!(v["pairs"][0]["method_works"].is_boolean());
 
-    let out = eha_ok(&with(&["evaluate", "--cases", "6", "--healthy", "4", "--format", "json"], &opts));
+    let dir = tempfile::tempdir().unwrap();
+    let cases = dir.path().join("cases.jsonl");
+    let cases_arg = cases.to_str().unwrap();
+    let args = ["evaluate", "--cases", "6", "--healthy", "4", "--format", "json", "--cases-out", cases_arg];
+    let out = eha_ok(&with(&args, &opts));
     let r: serde_json::Value = serde_json::from_str(&out).unwrap();
+    // One line per case, with the truth and the identification of each.
+    let lines: Vec<serde_json::Value> =
+        std::fs::read_to_string(&cases).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines.len(), 10);
+    assert_eq!(lines.iter().filter(|l| l["kind"] == "healthy").count(), 4);
+    for l in &lines {
+        for f in FAULTS {
+            assert!(l["truth"][f].is_f64(), "truth.{f}: {l}");
+            let e = &l["population"]["estimate"][f];
+            assert!(e["low"].as_f64() <= e["level"].as_f64() && e["level"].as_f64() <= e["high"].as_f64(), "{l}");
+            assert!(e["alert"].is_string(), "{l}");
+        }
+    }
+    assert!(lines[0]["kind"].as_str().unwrap().starts_with("pair:"), "{}", lines[0]);
+    let e = eha_err(&with(
+        &["evaluate", "--cases", "2", "--healthy", "0", "--cases-out", "/nonexistent/dir/c.jsonl"],
+        &opts,
+    ));
+    assert!(e.contains("--cases-out"), "{e}");
     assert_eq!(r["cases"], 10);
     assert_eq!(r["alerts"]["healthy_units"], 4);
     for f in FAULTS {

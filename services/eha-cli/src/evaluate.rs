@@ -41,6 +41,10 @@ pub struct EvaluateArgs {
     /// Output format.
     #[arg(long, value_enum, default_value = "text")]
     format: Format,
+    /// Also write every case to this file, one JSON object per line: `kind`, `unit_seed`, `truth` and the
+    /// identification against the population and against the unit's baseline (names, levels, intervals, alerts).
+    #[arg(long, value_name = "FILE")]
+    cases_out: Option<std::path::PathBuf>,
     #[command(flatten)]
     artifacts: ArtifactArgs,
 }
@@ -58,6 +62,7 @@ type MapAnswer = Result<([(f64, f64, f64); 2], f64), String>;
 
 struct Outcome {
     kind: Kind,
+    unit_seed: u64,
     truth: [f64; 6],
     est: eha_estimation::Identification,
     est_ms: f64,
@@ -141,12 +146,17 @@ fn run_case(
         }
         _ => None,
     };
-    Ok(Outcome { kind, truth, est: id, est_ms, rel, map })
+    Ok(Outcome { kind, unit_seed, truth, est: id, est_ms, rel, map })
 }
 
 /// Runs `eha evaluate`.
 pub fn run(args: EvaluateArgs) -> Result<()> {
     anyhow::ensure!(args.cases >= 2, "--cases must be at least 2, got {}", args.cases);
+    // Opened first, so that a bad path fails before the campaign, not after it.
+    let cases_file = match &args.cases_out {
+        Some(path) => Some(std::fs::File::create(path).with_context(|| format!("--cases-out {}", path.display()))?),
+        None => None,
+    };
     let est = artifacts::estimator(&args.artifacts)?;
     let maps = artifacts::maps(&args.artifacts, false)?;
     let nominal = Params::nominal();
@@ -190,11 +200,53 @@ pub fn run(args: EvaluateArgs) -> Result<()> {
         .collect::<Result<_>>()?;
     pb.finish_and_clear();
     let wall = t0.elapsed().as_secs_f64();
+    if let (Some(path), Some(file)) = (&args.cases_out, cases_file) {
+        write_cases(file, &outcomes).with_context(|| format!("--cases-out {}", path.display()))?;
+    }
     let report = summarise(&outcomes, &est, wall);
     match args.format {
         Format::Json => println!("{}", serde_json::to_string_pretty(&report)?),
         Format::Text => print_text(&report),
     }
+    Ok(())
+}
+
+/// One JSON line per case, for per-case analysis of the campaign.
+fn write_cases(file: std::fs::File, outcomes: &[Outcome]) -> Result<()> {
+    use std::io::Write;
+    let mut w = std::io::BufWriter::new(file);
+    let named = |v: &[f64; 6]| -> Map<String, Value> {
+        Fault::ALL.iter().map(|f| (f.as_str().into(), json!(v[f.index()]))).collect()
+    };
+    let id_json = |id: &eha_estimation::Identification| {
+        let e: Map<String, Value> = Fault::ALL
+            .iter()
+            .map(|f| {
+                let x = id.estimate[f.index()];
+                (
+                    f.as_str().into(),
+                    json!({"level": x.level, "low": x.low, "high": x.high, "alert": id.alerts[f.index()]}),
+                )
+            })
+            .collect();
+        json!({"estimate": e, "alert": id.alert})
+    };
+    for o in outcomes {
+        let kind = match o.kind {
+            Kind::Pair(a, b) => format!("pair:{}+{}", a.as_str(), b.as_str()),
+            Kind::Six => "six".into(),
+            Kind::Healthy => "healthy".into(),
+        };
+        let line = json!({
+            "kind": kind,
+            "unit_seed": o.unit_seed,
+            "truth": named(&o.truth),
+            "population": id_json(&o.est),
+            "baseline": o.rel.as_ref().map(|(id, _)| id_json(id)),
+        });
+        writeln!(w, "{line}")?;
+    }
+    w.flush()?;
     Ok(())
 }
 

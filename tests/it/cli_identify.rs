@@ -21,6 +21,9 @@ fn small(name: &str) -> Vec<String> {
         "200",
         "--calibration",
         "40",
+        // The default (degree 4) needs thousands of training preflights; degree 3 keeps the tests' estimator small.
+        "--surrogate-degree",
+        "3",
         "--quiet",
     ]
     .iter()

@@ -47,7 +47,8 @@ fn nodes_as_processes_inject_then_preflight() {
     let fleet = fleet.to_str().unwrap();
     let cache = dir.join("cache");
     let cache = cache.to_str().unwrap();
-    let small = ["--cache-dir", cache, "--training", "200", "--calibration", "40", "--quiet"];
+    let small =
+        ["--cache-dir", cache, "--training", "200", "--calibration", "40", "--surrogate-degree", "3", "--quiet"];
     let _nodes = Killed(vec![
         spawn(&["plant", "--config", fleet, "-l", &ep, "--no-multicast-scouting"]),
         spawn(&["monitor", "--config", fleet, "-e", &ep, "--no-multicast-scouting"]),
@@ -119,6 +120,8 @@ fn demo_serves_outside_clients() {
         "200",
         "--calibration",
         "40",
+        "--surrogate-degree",
+        "3",
         "--quiet",
     ])]);
     let client = ["-e", ep.as_str(), "--no-multicast-scouting"];
@@ -167,7 +170,8 @@ fn history_survives_kill_9() {
     let cache = dir.join("cache");
     let cache = cache.to_str().unwrap();
     // 600 training preflights: enough for the estimator's baseline-relative model, whose resume is checked too.
-    let small = ["--cache-dir", cache, "--training", "600", "--calibration", "40", "--quiet"];
+    let small =
+        ["--cache-dir", cache, "--training", "600", "--calibration", "40", "--surrogate-degree", "3", "--quiet"];
     let prognostics =
         || spawn(&[&["prognostics", "--config", fleet, "-e", &ep, "--no-multicast-scouting"][..], &small[..]].concat());
     let _nodes = Killed(vec![

@@ -1,7 +1,8 @@
 //! Beyond the paper: a six-fault estimator that is not told which faults are present.
 //!
 //! 1. **Surrogate.** Each precursor, transformed to a smooth scale (logs of ratios, `ln(1 - rho)`), is fitted by a
-//!    full cubic polynomial in the six levels (84 terms, ridge least squares) on detailed-model preflights of units
+//!    full polynomial in the six levels (degree 1 to 4, chosen by the caller: degree 3 has 84 terms, degree 4 210;
+//!    ridge least squares; the `eha` commands default to degree 4) on detailed-model preflights of units
 //!    with random faults (each level 0 with probability 0.4, else uniform), healthy-unit variability and sensor
 //!    noise. The residual covariance (healthy scatter plus surrogate error, all precursors jointly) is the noise
 //!    model of the likelihood.
@@ -117,7 +118,7 @@ pub struct Surrogate {
 
 /// The model of the change of the precursors from the unit's healthy baseline (module docs, point 3).
 ///
-/// All in the surrogate's scaled units. Terms of the design: the surrogate's cubic monomials of the levels, then
+/// All in the surrogate's scaled units. Terms of the design: the surrogate's monomials of the levels, then
 /// for each of `interaction_terms` (monomials of the levels) its product with each baseline component
 /// `z_1..z_K` (term-major).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

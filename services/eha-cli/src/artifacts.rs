@@ -25,11 +25,13 @@ pub struct ArtifactArgs {
     /// Grid levels per axis of the failure maps (11 = steps of 0.1).
     #[arg(long, default_value_t = 11)]
     pub resolution: usize,
-    /// Training preflights of the six-fault estimator's surrogate.
-    #[arg(long, default_value_t = 3000)]
+    /// Training units of the six-fault estimator's surrogate (each simulated faulty and healthy).
+    #[arg(long, default_value_t = 6000)]
     pub training: usize,
-    /// Polynomial degree of the estimator's surrogate (1 to 4).
-    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=4))]
+    /// Polynomial degree of the estimator's surrogate (1 to 4). Its baseline-relative model needs four training units
+    /// per coefficient (degree 4: about 1000 for one baseline component, 1500 for all six); with fewer, the estimator
+    /// has only the population reference.
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=4))]
     pub surrogate_degree: u32,
     /// Held-out preflights that calibrate the estimator's intervals.
     #[arg(long, default_value_t = 400)]

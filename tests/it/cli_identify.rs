@@ -118,6 +118,7 @@ fn maps_inspect_and_evaluate_report_in_json() {
     assert!(e.contains("--cases-out"), "{e}");
     assert_eq!(r["cases"], 10);
     assert_eq!(r["alerts"]["healthy_units"], 4);
+    assert!(r["alerts"]["healthy_qualifying_as_baseline"].as_u64().unwrap() <= 4, "{}", r["alerts"]);
     for f in FAULTS {
         assert!(r["estimator"]["six"][f]["mae"].is_f64(), "estimator.six.{f}");
         assert!(r["identifiable"][f].is_boolean());

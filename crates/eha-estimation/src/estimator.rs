@@ -31,7 +31,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Current [`Surrogate::format`].
-pub const SURROGATE_FORMAT: u32 = 5;
+pub const SURROGATE_FORMAT: u32 = 6;
 
 /// Smooth, bounded scale on which precursor `name` is modelled.
 ///
@@ -109,8 +109,10 @@ pub struct Surrogate {
     /// Median calibrated interval width of each fault on the calibration cases, severity: a fault whose median
     /// width exceeds [`IDENTIFIABLE_WIDTH`] is one the preflight signals cannot resolve.
     pub median_width: [f64; 6],
-    /// 95th percentile over the calibration units' healthy preflights of each fault's interval upper bound against
-    /// the population, severity: how high a new unit's interval reaches (1 until calibrated).
+    /// Highest upper bound of each fault's interval against the population over the calibration units' healthy
+    /// preflights, severity: how high a new unit's interval reaches (1 until calibrated). The highest, not a
+    /// percentile: a unit's build, not its noise, sets how high it reaches, so a healthy unit over a percentile
+    /// would be over it at every check.
     pub healthy_high: [f64; 6],
     /// The baseline-relative model, when the training set was large enough to fit it.
     pub relative: Option<RelativeModel>,
@@ -737,9 +739,7 @@ impl Estimator {
             .map(|c| Ok(me.estimate_with(&c.baseline, None)?.0))
             .collect::<Result<_, EstimationError>>()?;
         for (d, h) in me.s.healthy_high.iter_mut().enumerate() {
-            let mut v: Vec<f64> = healthy.iter().map(|e| e[d].high).collect();
-            v.sort_by(|a, b| a.total_cmp(b));
-            *h = v[((v.len() as f64 * 0.95).ceil() as usize).clamp(1, v.len()) - 1];
+            *h = healthy.iter().map(|e| e[d].high).fold(0.0, f64::max);
         }
         if me.s.relative.is_some() {
             let (scale, width) = me.calibrate_one(cases, Some(()))?;

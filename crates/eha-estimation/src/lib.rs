@@ -76,7 +76,7 @@ pub fn acceptance_precursors(
 pub const BASELINE_MAX_HIGH: f64 = 0.3;
 
 /// The upper bound a resolvable fault's interval must stay under for a check to become a baseline, severity:
-/// [`BASELINE_MAX_HIGH`], or how high new units' intervals reach ([`Estimator::healthy_high`], 95th percentile) for a
+/// [`BASELINE_MAX_HIGH`], or how high healthy units' intervals reach ([`Estimator::healthy_high`], the highest) for a
 /// fault whose intervals near zero are wider (the corner rounding's: its first tenth changes the slow ramps by a
 /// factor of two, which the estimator cannot tell from a little jack friction).
 pub fn baseline_limit(est: &Estimator, fault: eha_model::Fault) -> f64 {

@@ -326,6 +326,8 @@ fn score_estimator(
     let mut est_six: Vec<Acc> = (0..6).map(|_| Acc::default()).collect();
     let mut est_ms = Vec::new();
     let mut healthy = (0usize, 0usize, 0usize); // units, advisory, caution or warning
+                                                // Healthy units whose check qualifies as their baseline (the node's rule, on the population estimate).
+    let mut qualifying = 0usize;
     let mut detect: Vec<(usize, usize)> = vec![(0, 0); 6]; // (faults >= 0.5, missed)
     for (o, id, ms) in outcomes {
         est_ms.push(*ms);
@@ -346,6 +348,7 @@ fn score_estimator(
                 healthy.0 += 1;
                 healthy.1 += usize::from(id.alert == Alert::Advisory);
                 healthy.2 += usize::from(id.alert >= Alert::Caution);
+                qualifying += usize::from(eha_estimation::qualifies_as_baseline(est, id));
             }
         }
         for f in Fault::ALL {
@@ -374,6 +377,7 @@ fn score_estimator(
             "healthy_units": healthy.0,
             "healthy_advisory": healthy.1,
             "healthy_caution_or_warning": healthy.2,
+            "healthy_qualifying_as_baseline": (reference == Reference::Population).then_some(qualifying),
             "missed_detection_at_0.5": missed,
         }),
     )
@@ -460,6 +464,9 @@ fn print_alerts(a: &Value) {
         "healthy units: {} -> advisory {}, caution or warning {}",
         a["healthy_units"], a["healthy_advisory"], a["healthy_caution_or_warning"]
     );
+    if let Some(q) = a["healthy_qualifying_as_baseline"].as_u64() {
+        println!("healthy units whose check qualifies as their baseline: {q}");
+    }
     println!("missed detections (fault >= 0.5 without at least advisory):");
     for f in Fault::ALL {
         let m = &a["missed_detection_at_0.5"][f.as_str()];

@@ -29,7 +29,9 @@ fn small_estimator() -> Arc<Estimator> {
         let expected = preflight::run_monitor(&nominal, &pf).unwrap();
         // 600: enough for the baseline-relative model (two baseline components).
         let cases = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 600, 21, 0.4, &|| {}).unwrap();
-        let calib = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 60, 22, 0.4, &|| {}).unwrap();
+        // 120 calibration units: the baseline rule's limits come from how high their healthy intervals reach, and
+        // with 60 the healthy unit u1 (seed 5) sat at their edge: one of its first ten checks was refused.
+        let calib = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 120, 22, 0.4, &|| {}).unwrap();
         let s = Surrogate::fit(&TrainingSet::from_cases(&cases), 3, "it".into()).unwrap();
         Arc::new(Estimator::new(s).unwrap().calibrate(&calib).unwrap())
     })

@@ -256,22 +256,26 @@ pub struct InputCursor {
     /// (cos, sin) of the supply ripple phase and of its increment.
     sup: (f64, f64),
     sup_step: (f64, f64),
+    /// (cos, sin) of the dither phase and of its increment.
+    dit: (f64, f64),
+    dit_step: (f64, f64),
 }
 
 impl InputCursor {
     /// Calls between exact resynchronisations of the phasors.
     pub const RESYNC: u64 = 1024;
 
-    fn omegas(seq: &TestSequence) -> (f64, f64) {
+    /// Angular frequencies of the excitation, the supply ripple and the dither, rad/s.
+    fn omegas(seq: &TestSequence) -> (f64, f64, f64) {
         let exc = match seq.excitation {
             Excitation::Sine { frequency, .. } | Excitation::OlSine { frequency, .. } => TAU * frequency,
             _ => 0.0,
         };
-        (exc, TAU * seq.supply.ripple_frequency)
+        (exc, TAU * seq.supply.ripple_frequency, TAU * seq.dither.frequency)
     }
 
     fn new(seq: &TestSequence, t0: f64, spacing: f64) -> Self {
-        let (we, ws) = Self::omegas(seq);
+        let (we, ws, wd) = Self::omegas(seq);
         let mut c = InputCursor {
             seq: *seq,
             t0,
@@ -281,18 +285,21 @@ impl InputCursor {
             exc_step: ((we * spacing).cos(), (we * spacing).sin()),
             sup: (1.0, 0.0),
             sup_step: ((ws * spacing).cos(), (ws * spacing).sin()),
+            dit: (1.0, 0.0),
+            dit_step: ((wd * spacing).cos(), (wd * spacing).sin()),
         };
         c.resync();
         c
     }
 
     fn resync(&mut self) {
-        let (we, ws) = Self::omegas(&self.seq);
+        let (we, ws, wd) = Self::omegas(&self.seq);
         let t = self.t0 + self.n as f64 * self.spacing;
         let pe = we * (t - self.seq.start);
-        let ps = ws * t;
+        let (ps, pd) = (ws * t, wd * t);
         self.exc = (pe.cos(), pe.sin());
         self.sup = (ps.cos(), ps.sin());
+        self.dit = (pd.cos(), pd.sin());
     }
 
     /// The input at the current time, then advances by one spacing.
@@ -313,11 +320,13 @@ impl InputCursor {
         };
         let s = self.seq.supply;
         let supply_ratio = if s.ripple == 0.0 { s.mean } else { s.mean + s.ripple * self.sup.1 };
+        let dither = self.seq.dither.amplitude * self.dit.1;
         let rot = |(c, s): (f64, f64), (dc, ds): (f64, f64)| (c * dc - s * ds, s * dc + c * ds);
         self.exc = rot(self.exc, self.exc_step);
         self.sup = rot(self.sup, self.sup_step);
+        self.dit = rot(self.dit, self.dit_step);
         self.n += 1;
-        Input { command, load: self.seq.load, supply_ratio, dither: self.seq.dither.at(t) }
+        Input { command, load: self.seq.load, supply_ratio, dither }
     }
 }
 

@@ -238,12 +238,17 @@ fn backlash_makes_the_spool_position_depend_on_the_direction_of_approach() {
     assert!(worn > 2e-6, "20 um of play: {worn:.2e} m of hysteresis");
 }
 
+/// The current at which the pilot stage's force overcomes the static spool friction, A: FSS = ASV*GPF*XF, with
+/// XF = GM*I/(KF+KSF) at rest.
+fn spool_breakaway_current(p: &Params) -> f64 {
+    p.fss / (p.asv * p.gpf) * (p.kf + p.ksf) / p.gm
+}
+
 #[test]
 fn spool_dry_friction_creates_a_current_threshold() {
     let mut p = quiet();
     p.backlash = 0.0;
-    // The static spool friction FSS must be overcome by ASV*GPF*XF, with XF = GM*I/(KF+KSF) at rest.
-    let threshold = p.fss / (p.asv * p.gpf) * (p.kf + p.ksf) / p.gm;
+    let threshold = spool_breakaway_current(&p);
     let tr = run(&p, &[], ol_step(0.8 * threshold, 0.05));
     assert_eq!(max_abs(&tr.xs_true), 0.0, "below the threshold the spool stays stuck");
     let tr = run(&p, &[], ol_step(1.5 * threshold, 0.05));
@@ -516,7 +521,7 @@ fn every_file_in_configs_loads() {
 fn dither_frees_a_spool_stuck_below_its_threshold() {
     let mut p = quiet();
     p.backlash = 0.0;
-    let threshold = p.fss / (p.asv * p.gpf) * (p.kf + p.ksf) / p.gm;
+    let threshold = spool_breakaway_current(&p);
     let stuck = run(&p, &[], ol_step(0.8 * threshold, 0.1));
     assert_eq!(max_abs(&stuck.xs_true), 0.0, "no dither: stuck below the threshold");
     let mut seq = ol_step(0.8 * threshold, 0.1);

@@ -326,8 +326,7 @@ fn score_estimator(
     let mut est_six: Vec<Acc> = (0..6).map(|_| Acc::default()).collect();
     let mut est_ms = Vec::new();
     let mut healthy = (0usize, 0usize, 0usize); // units, advisory, caution or warning
-                                                // Healthy units whose check qualifies as their baseline (the node's rule, on the population estimate).
-    let mut qualifying = 0usize;
+    let mut qualifying = 0usize; // healthy units whose check qualifies as their baseline (the node's rule)
     let mut detect: Vec<(usize, usize)> = vec![(0, 0); 6]; // (faults >= 0.5, missed)
     for (o, id, ms) in outcomes {
         est_ms.push(*ms);

@@ -18,7 +18,7 @@ fn small(name: &str) -> Vec<String> {
         "--healthy-scatter",
         "20",
         "--training",
-        "200",
+        "240",
         "--calibration",
         "40",
         // The default (degree 4) needs thousands of training preflights; degree 3 keeps the tests' estimator small.
@@ -144,9 +144,9 @@ fn evaluate_rul_scores_trajectories_with_the_saxena_metrics() {
     assert_eq!(v["healthy"]["checks_with_rul_caution_or_warning"], 0);
     assert!(v["healthy"]["checks"].as_u64().unwrap() >= 3 * 40);
     // Through the real chain (detailed-model preflights and the estimator): the figures exist and are in range, on
-    // each reference. 600 training preflights: enough for the baseline-relative model; 200 are not, and the
+    // each reference. 600 training preflights: enough for the baseline-relative model; 240 are not, and the
     // baseline references are then refused instead of silently falling back to the population.
-    let opts600: Vec<String> = opts.iter().map(|o| if o == "200" { "600".into() } else { o.clone() }).collect();
+    let opts600: Vec<String> = opts.iter().map(|o| if o == "240" { "600".into() } else { o.clone() }).collect();
     for reference in ["acceptance", "first-check", "population"] {
         let real = ["evaluate-rul", "--trajectories", "2", "--healthy", "0", "--checks", "12", "--format", "json"];
         let args: Vec<&str> = with(&real, &opts600).into_iter().chain(["--reference", reference]).collect();

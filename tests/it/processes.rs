@@ -48,7 +48,7 @@ fn nodes_as_processes_inject_then_preflight() {
     let cache = dir.join("cache");
     let cache = cache.to_str().unwrap();
     let small =
-        ["--cache-dir", cache, "--training", "200", "--calibration", "40", "--surrogate-degree", "3", "--quiet"];
+        ["--cache-dir", cache, "--training", "240", "--calibration", "40", "--surrogate-degree", "3", "--quiet"];
     let _nodes = Killed(vec![
         spawn(&["plant", "--config", fleet, "-l", &ep, "--no-multicast-scouting"]),
         spawn(&["monitor", "--config", fleet, "-e", &ep, "--no-multicast-scouting"]),
@@ -117,7 +117,7 @@ fn demo_serves_outside_clients() {
         "--cache-dir",
         cache,
         "--training",
-        "200",
+        "240",
         "--calibration",
         "40",
         "--surrogate-degree",

@@ -2,7 +2,9 @@
 //!
 //! 1. **Surrogate.** Each precursor, transformed to a smooth scale (logs of ratios, `ln(1 - rho)`), is fitted by a
 //!    full polynomial in the six levels (degree 1 to 4, chosen by the caller: degree 3 has 84 terms, degree 4 210;
-//!    ridge least squares; the `eha` commands default to degree 4) on detailed-model preflights of units
+//!    ridge least squares; the `eha` commands default to degree 4), plus *hinges* in the corner rounding
+//!    (`w ln(1 + e^{(x − knot)/w})` at five knots, alone and times each other level: 30 terms), whose ramp
+//!    precursors follow it linearly and then stop, a kink no polynomial follows, on detailed-model preflights of units
 //!    with random faults (each level 0 with probability 0.4, else uniform), healthy-unit variability and sensor
 //!    noise. The residual covariance (healthy scatter plus surrogate error, all precursors jointly) is the noise
 //!    model of the likelihood.
@@ -31,7 +33,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Current [`Surrogate::format`].
-pub const SURROGATE_FORMAT: u32 = 6;
+pub const SURROGATE_FORMAT: u32 = 7;
 
 /// Smooth, bounded scale on which precursor `name` is modelled.
 ///
@@ -272,10 +274,13 @@ pub fn transformed(p: &Precursors) -> (Vec<String>, Vec<f64>) {
 
 /// The coordinate in which the surrogate's polynomials take fault `d`'s level, dimensionless in [0, 1].
 ///
-/// The rounding of the land corners acts as an underlap: as soon as it exceeds the spool openings of the slow
-/// ramps (about 2 um, level 0.1) their metering gain doubles, and the precursors that see it change by a factor of
-/// two over the first tenth of the range, then barely move. A polynomial in the level smears that step over the
-/// whole range; in `sqrt(level)` the step spans a third of it, and what is linear in the level stays a square.
+/// The rounding of the land corners acts as an underlap: the ramp pairs' openings fall with it until it outgrows
+/// the ramp's spool opening, then stop (`eha maps sensitivity --levels 11`: the 0.3 and 0.8 mm/s pairs at about
+/// 0.4, the 5 mm/s pair at about 0.7; the open-loop gains follow it linearly over the whole range). The kinks are
+/// the hinges' work ([`HINGE_KNOTS`]); the polynomials take the rounding in `sqrt(level)`, which resolves its first
+/// tenths, where the kinks of small units lie. Measured with the hinges on `eha evaluate-rul` (200 trajectories,
+/// seed 4): α-λ 0.62 / 0.665 in `sqrt(level)`, 0.585 / 0.685 in the level, with 1 and 5 healthy checks raising a
+/// RUL alarm.
 pub fn design_coordinate(d: usize, level: f64) -> f64 {
     if d == Fault::CornerRadius.index() {
         level.max(0.0).sqrt()
@@ -284,12 +289,57 @@ pub fn design_coordinate(d: usize, level: f64) -> f64 {
     }
 }
 
+/// Knots of the hinge basis, severity: where the slow ramp pairs' openings stop following the corner rounding (the
+/// underlap outgrows the spool opening of the ramp, about 0.4 for the 0.3 and 0.8 mm/s pairs, 0.7 for the 5 mm/s
+/// pair; the place moves with the unit and with the other faults).
+pub const HINGE_KNOTS: [f64; 5] = [0.2, 0.35, 0.5, 0.65, 0.8];
+
+/// Width of the hinges' rounding, severity.
+pub const HINGE_WIDTH: f64 = 0.05;
+
+/// Exponent code of hinge `j` in a term: `HINGE_CODE + j` stands for `h_j(level)`, not a power.
+const HINGE_CODE: u8 = MAX_DEGREE as u8 + 1;
+
+/// `h_j(x) = w ln(1 + e^{(x - knot_j)/w})`: 0 below the knot, `x - knot_j` above it, rounded over `w`.
+pub fn hinge(j: usize, level: f64) -> f64 {
+    let z = (level - HINGE_KNOTS[j]) / HINGE_WIDTH;
+    HINGE_WIDTH * if z > 30.0 { z } else { z.exp().ln_1p() }
+}
+
+/// The faults whose precursors turn at a kink a polynomial cannot follow, so their terms include hinges.
+pub fn hinged(d: usize) -> bool {
+    d == Fault::CornerRadius.index()
+}
+
+/// The surrogate's terms: the monomials of total degree <= `degree`, then for each hinged fault every hinge alone
+/// and times each other level (the kink moves with the other faults).
+fn surrogate_terms(degree: u32) -> Vec<[u8; 6]> {
+    let mut terms = monomials(degree);
+    for d in (0..6).filter(|d| hinged(*d)) {
+        for j in 0..HINGE_KNOTS.len() {
+            let mut t = [0u8; 6];
+            t[d] = HINGE_CODE + j as u8;
+            terms.push(t);
+            for o in (0..6).filter(|o| *o != d) {
+                let mut u = t;
+                u[o] = 1;
+                terms.push(u);
+            }
+        }
+    }
+    terms
+}
+
 fn design_row(terms: &[[u8; 6]], l: &[f64; 6], row: &mut [f64]) {
-    let mut pow = [[1.0f64; MAX_DEGREE as usize + 1]; 6];
+    const W: usize = MAX_DEGREE as usize + 1 + HINGE_KNOTS.len();
+    let mut pow = [[1.0f64; W]; 6];
     for d in 0..6 {
         let x = design_coordinate(d, l[d]);
         for e in 1..=MAX_DEGREE as usize {
             pow[d][e] = pow[d][e - 1] * x;
+        }
+        for j in 0..HINGE_KNOTS.len() {
+            pow[d][HINGE_CODE as usize + j] = hinge(j, l[d]);
         }
     }
     for (t, ex) in terms.iter().enumerate() {
@@ -311,7 +361,7 @@ impl Surrogate {
                 reason: format!("1..={MAX_DEGREE}"),
             });
         }
-        let terms = monomials(degree);
+        let terms = surrogate_terms(degree);
         let (n, t, k) = (set.levels.len(), terms.len(), set.names.len());
         if n < 2 * t {
             return Err(EstimationError::OutOfRange {

@@ -188,3 +188,42 @@ fn a_units_own_baseline_narrows_its_estimates() {
     assert!(distrusted);
     assert_eq!(id.reference, Reference::Population);
 }
+
+#[test]
+fn hinges_are_zero_below_their_knot_and_the_distance_above_it() {
+    for (j, knot) in estimator::HINGE_KNOTS.iter().enumerate() {
+        assert!(estimator::hinge(j, knot - 0.5) < 1e-5, "hinge {j} below its knot");
+        let above = estimator::hinge(j, knot + 0.5);
+        assert!((above - 0.5).abs() < 1e-5, "hinge {j} 0.5 above its knot: {above}");
+        // Rounded at the knot: w ln 2, not a corner.
+        assert!((estimator::hinge(j, *knot) - estimator::HINGE_WIDTH * 2f64.ln()).abs() < 1e-12);
+    }
+}
+
+/// A precursor that follows the corner rounding up to 0.4 and then stops, as the slow ramp pairs' openings do
+/// (`eha maps sensitivity`), on a synthetic training set: the surrogate's hinges follow the kink, which the
+/// polynomial alone smears into a wave. Measured: residual sd 0.0037 with the hinges (noise 0.002; the kink at 0.4
+/// lies between two knots), 0.0151 without them.
+#[test]
+fn the_surrogate_follows_a_precursor_that_stops_at_a_kink() {
+    use rand::{Rng, SeedableRng};
+    use rand_distr::{Distribution, Normal};
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(7);
+    let noise = Normal::new(0.0, 0.002).unwrap();
+    let c = Fault::CornerRadius.index();
+    let (mut levels, mut values, mut baselines) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..1500 {
+        let l = estimator::random_levels(&mut rng, 0.4);
+        let mut v = vec![l[c].min(0.4) + 0.2 * l[0] + noise.sample(&mut rng)];
+        // Other precursors: the other levels, so the residual covariance is well conditioned.
+        v.extend((0..6).filter(|d| *d != c).map(|d| l[d] + noise.sample(&mut rng)));
+        levels.push(l);
+        values.push(v);
+        baselines.push((0..6).map(|_| noise.sample(&mut rng) + rng.gen_range(-0.01..0.01)).collect());
+    }
+    let names = (0..6).map(|i| format!("p{i}")).collect();
+    let set = TrainingSet { levels, values, baselines, names };
+    let s = Surrogate::fit(&set, 3, "kink".into()).unwrap();
+    let kinked_sd = s.residual_cov[0].sqrt() * s.scale[0];
+    assert!(kinked_sd < 0.005, "residual sd of the kinked precursor {kinked_sd:.4} (noise 0.002)");
+}

@@ -143,6 +143,19 @@ fn evaluate_rul_scores_trajectories_with_the_saxena_metrics() {
     assert!((0.5..=1.0).contains(&ph), "prognostic horizon / life {ph}");
     assert_eq!(v["healthy"]["checks_with_rul_caution_or_warning"], 0);
     assert!(v["healthy"]["checks"].as_u64().unwrap() >= 3 * 40);
+    // Grouped by the first fault to fail: every failing trajectory in exactly one group.
+    let groups = v["by_first_failing_fault"].as_object().unwrap();
+    assert_eq!(groups.values().map(|g| g["trajectories"].as_u64().unwrap()).sum::<u64>(), 12);
+    // The oracle's estimates are the truth plus N(0, 0.005), clamped to [0, 1]: no bias and an rms of 0.005 at
+    // every level.
+    let errors = v["estimate_error_by_level"].as_object().unwrap();
+    assert!(!errors.is_empty());
+    for (fault, bins) in errors {
+        for b in bins.as_array().unwrap().iter().filter(|b| b["n"].as_u64().unwrap() >= 20) {
+            let (mean, rms) = (b["mean"].as_f64().unwrap(), b["rms"].as_f64().unwrap());
+            assert!(mean.abs() < 0.003 && (0.003..0.008).contains(&rms), "{fault} {b}: mean {mean}, rms {rms}");
+        }
+    }
     // Through the real chain (detailed-model preflights and the estimator): the figures exist and are in range, on
     // each reference. 600 training preflights: enough for the baseline-relative model; 240 are not, and the
     // baseline references are then refused instead of silently falling back to the population.

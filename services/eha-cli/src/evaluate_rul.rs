@@ -491,6 +491,19 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
             .collect();
         by_law.insert(law.into(), score(&group, args.alpha, args.beta));
     }
+    let mut by_fault = serde_json::Map::new();
+    for fault in Fault::ALL {
+        let group: Vec<&Run> = failing
+            .iter()
+            .copied()
+            .filter(|r| {
+                r.traj.growing.iter().min_by(|a, b| a.life.total_cmp(&b.life)).is_some_and(|g| g.fault == fault)
+            })
+            .collect();
+        if !group.is_empty() {
+            by_fault.insert(fault.as_str().into(), score(&group, args.alpha, args.beta));
+        }
+    }
     let mut multi = serde_json::Map::new();
     for n in 1..=3 {
         let group: Vec<&Run> = failing.iter().copied().filter(|r| r.traj.growing.len() == n).collect();
@@ -505,7 +518,9 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
         "reference": if oracle.is_some() { "oracle" } else { args.reference.name() },
         "all": score(&failing, args.alpha, args.beta),
         "by_law_of_the_first_fault": by_law,
+        "by_first_failing_fault": by_fault,
         "by_number_of_growing_faults": multi,
+        "estimate_error_by_level": error_by_level(&failing),
         "healthy": {
             "trajectories": healthy.len(),
             "checks": healthy_checks,
@@ -522,6 +537,45 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
         Format::Text => print_text(&report),
     }
     Ok(())
+}
+
+/// The estimator's error on the growing faults, by tenth of the true level: count, mean (the bias, which a trend
+/// reads as a change of rate when it varies with the level) and root mean square, severity.
+fn error_by_level(runs: &[&Run]) -> Value {
+    let mut bins: std::collections::BTreeMap<&'static str, [(usize, f64, f64); 10]> = Default::default();
+    for r in runs {
+        for g in &r.traj.growing {
+            let name = g.fault.as_str();
+            for check in &r.log {
+                let (Some(truth), Some(est)) =
+                    (check["truth"][g.fault.index()].as_f64(), check["estimates"][name][0].as_f64())
+                else {
+                    continue;
+                };
+                let b = &mut bins.entry(name).or_insert([(0, 0.0, 0.0); 10])[((truth * 10.0) as usize).min(9)];
+                b.0 += 1;
+                b.1 += est - truth;
+                b.2 += (est - truth).powi(2);
+            }
+        }
+    }
+    let out: serde_json::Map<String, Value> = bins
+        .into_iter()
+        .map(|(name, b)| {
+            let rows: Vec<Value> = b
+                .iter()
+                .enumerate()
+                .map(|(i, (n, s, s2))| {
+                    let n_f = (*n).max(1) as f64;
+                    json!({"level": [i as f64 / 10.0, (i + 1) as f64 / 10.0], "n": n,
+                        "mean": if *n > 0 { json!(s / n_f) } else { Value::Null },
+                        "rms": if *n > 0 { json!((s2 / n_f).sqrt()) } else { Value::Null }})
+                })
+                .collect();
+            (name.to_owned(), Value::Array(rows))
+        })
+        .collect();
+    Value::Object(out)
 }
 
 fn print_text(r: &Value) {
@@ -558,6 +612,9 @@ fn print_text(r: &Value) {
     for (k, v) in r["by_law_of_the_first_fault"].as_object().into_iter().flatten() {
         row(&format!("first fault {k}"), v);
     }
+    for (k, v) in r["by_first_failing_fault"].as_object().into_iter().flatten() {
+        row(&format!("first to fail {k}"), v);
+    }
     for (k, v) in r["by_number_of_growing_faults"].as_object().into_iter().flatten() {
         row(&k.replace('_', " "), v);
     }
@@ -576,4 +633,20 @@ fn print_text(r: &Value) {
         h["trajectories_with_any_rul_alarm"]
     );
     println!("RUL update: p50 {} ms, p95 {} ms", f(&r["rul_update_ms"]["p50"]), f(&r["rul_update_ms"]["p95"]));
+    println!("estimate error of the growing faults by true level (mean / rms, severity):");
+    for (k, rows) in r["estimate_error_by_level"].as_object().into_iter().flatten() {
+        let cells: Vec<String> = rows
+            .as_array()
+            .into_iter()
+            .flatten()
+            .map(|b| {
+                if b["n"] == 0 {
+                    "      -      ".to_owned()
+                } else {
+                    format!("{:+.3}/{:.3}", b["mean"].as_f64().unwrap_or(0.0), b["rms"].as_f64().unwrap_or(0.0))
+                }
+            })
+            .collect();
+        println!("  {k:18} {}", cells.join(" "));
+    }
 }

@@ -1,0 +1,71 @@
+//! Replays the estimates of an `eha evaluate-rul --trace FILE` through the trend and remaining-life chain with other
+//! settings, and scores it as `evaluate-rul` does (α = 0.2, β = 0.5): the trend settings can be compared on the same
+//! estimates without simulating the preflights again (seconds instead of minutes).
+//!
+//! `cargo run --release -p eha-rul --example rul_replay -- TRACE [FIELD=VALUE]...`
+//!
+//! FIELD is a `TrendConfig` field (`memory`, `systematic_scale`, `rate_prior_sd`, `level_prior_sd`, `sigma_floor`,
+//! `noise_shape`, `noise_scale`) or `min_reports`. With no FIELD it reproduces `evaluate-rul`'s figures from the
+//! trace, up to the checks where the chain dropped a distrusted baseline (the trace keeps each check's estimates,
+//! not the series the chain cleared).
+use eha_rul::metrics::{Prediction, Profile};
+use eha_rul::unit::assess;
+use eha_rul::{FaultSeries, Observation, UnitConfig};
+use std::io::BufRead;
+
+fn main() {
+    let usage = "usage: rul_replay TRACE [FIELD=VALUE]...";
+    let path = std::env::args().nth(1).expect(usage);
+    let mut cfg = UnitConfig::default();
+    for kv in std::env::args().skip(2) {
+        let (k, v) = kv.split_once('=').expect(usage);
+        let v: f64 = v.parse().unwrap_or_else(|_| panic!("{k}: `{v}` is not a number"));
+        match k {
+            "memory" => cfg.trend.memory = v,
+            "systematic_scale" => cfg.trend.systematic_scale = v,
+            "rate_prior_sd" => cfg.trend.rate_prior_sd = v,
+            "level_prior_sd" => cfg.trend.level_prior_sd = v,
+            "sigma_floor" => cfg.trend.sigma_floor = v,
+            "noise_shape" => cfg.trend.noise_shape = v,
+            "noise_scale" => cfg.trend.noise_scale = v,
+            "min_reports" => cfg.min_reports = v as usize,
+            _ => panic!("unknown field `{k}`"),
+        }
+    }
+    cfg.validate().expect("settings");
+    let file = std::fs::File::open(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    let lines: Vec<String> = std::io::BufReader::new(file).lines().map(|l| l.expect("reading the trace")).collect();
+    let (mut n, mut pass5, mut pass75, mut ph) = (0usize, 0usize, 0usize, Vec::new());
+    for line in &lines {
+        let r: serde_json::Value = serde_json::from_str(line).expect("a trace line");
+        let Some(eol) = r["eol"].as_f64() else { continue };
+        let mut series: std::collections::BTreeMap<String, Vec<Observation>> = Default::default();
+        let mut predictions = Vec::new();
+        for c in r["checks"].as_array().expect("checks") {
+            let t = c["cycle"].as_f64().expect("cycle");
+            for (k, v) in c["estimates"].as_object().expect("estimates") {
+                let v: Vec<f64> = v.as_array().expect("estimate").iter().map(|x| x.as_f64().expect("number")).collect();
+                series.entry(k.clone()).or_default().push(Observation { cycle: t, level: v[0], low: v[1], high: v[2] });
+            }
+            let s: Vec<FaultSeries> =
+                series.iter().map(|(name, obs)| FaultSeries { name: name.clone(), obs: obs.clone() }).collect();
+            let life = assess(&s, &cfg).expect("assess");
+            let started = s.first().is_some_and(|f| f.obs.len() >= cfg.min_reports);
+            if started && (life.life.is_some() || !predictions.is_empty()) {
+                predictions.push(Prediction { t, draws: if life.life.is_some() { life.draws } else { Vec::new() } });
+            }
+        }
+        let p = Profile { t_eol: eol, predictions };
+        n += 1;
+        pass5 += usize::from(p.alpha_lambda(0.5, 0.2, 0.5).is_some_and(|a| a.pass_median));
+        pass75 += usize::from(p.alpha_lambda(0.75, 0.2, 0.5).is_some_and(|a| a.pass_median));
+        ph.push(p.horizon(0.2).first / eol);
+    }
+    ph.sort_by(f64::total_cmp);
+    println!(
+        "{n} trajectories: alpha-lambda 0.5 {:.3}, 0.75 {:.3}, horizon/life median {:.3}",
+        pass5 as f64 / n.max(1) as f64,
+        pass75 as f64 / n.max(1) as f64,
+        ph.get(ph.len() / 2).copied().unwrap_or(f64::NAN)
+    );
+}

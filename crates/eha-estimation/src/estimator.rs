@@ -338,8 +338,12 @@ fn design_row(terms: &[[u8; 6]], l: &[f64; 6], row: &mut [f64]) {
         for e in 1..=MAX_DEGREE as usize {
             pow[d][e] = pow[d][e - 1] * x;
         }
-        for j in 0..HINGE_KNOTS.len() {
-            pow[d][HINGE_CODE as usize + j] = hinge(j, l[d]);
+        // Only the hinged faults' terms use hinges: the others' would cost an exp and a log each for nothing (the
+        // design row is computed at every step of the estimator's chains).
+        if hinged(d) {
+            for j in 0..HINGE_KNOTS.len() {
+                pow[d][HINGE_CODE as usize + j] = hinge(j, l[d]);
+            }
         }
     }
     for (t, ex) in terms.iter().enumerate() {

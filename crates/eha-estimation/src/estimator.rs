@@ -92,7 +92,8 @@ pub struct Surrogate {
     pub precursors: Vec<String>,
     /// Polynomial degree.
     pub degree: u32,
-    /// Monomial exponents, one per term.
+    /// Exponents of each term's levels: a power up to [`MAX_DEGREE`], or above it a hinge (`MAX_DEGREE + 1 + j` is
+    /// hinge `j` of [`HINGE_KNOTS`], on a [`hinged`] fault only).
     pub terms: Vec<[u8; 6]>,
     /// Scale of each transformed precursor (its healthy standard deviation): residuals are in these units.
     pub scale: Vec<f64>,
@@ -593,6 +594,17 @@ impl Estimator {
             || s.coef.iter().any(|c| c.len() != t)
         {
             return Err(EstimationError::Incompatible { what: "surrogate", reason: "inconsistent dimensions".into() });
+        }
+        // A term's code is a power up to MAX_DEGREE, or a hinge, and hinges only on the hinged faults.
+        if let Some(bad) = s.terms.iter().find(|ex| {
+            ex.iter()
+                .enumerate()
+                .any(|(d, &e)| e as usize >= HINGE_CODE as usize + HINGE_KNOTS.len() || (e >= HINGE_CODE && !hinged(d)))
+        }) {
+            return Err(EstimationError::Incompatible {
+                what: "surrogate",
+                reason: format!("term {bad:?} is neither a power up to {MAX_DEGREE} nor a hinge of a hinged fault"),
+            });
         }
         let whiten = whitening(k, &s.residual_cov)?;
         let coef = DMatrix::from_fn(k, t, |j, c| s.coef[j][c]);

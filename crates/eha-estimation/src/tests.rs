@@ -200,12 +200,9 @@ fn hinges_are_zero_below_their_knot_and_the_distance_above_it() {
     }
 }
 
-/// A precursor that follows the corner rounding up to 0.4 and then stops, as the slow ramp pairs' openings do
-/// (`eha maps sensitivity`), on a synthetic training set: the surrogate's hinges follow the kink, which the
-/// polynomial alone smears into a wave. Measured: residual sd 0.0037 with the hinges (noise 0.002; the kink at 0.4
-/// lies between two knots), 0.0151 without them.
-#[test]
-fn the_surrogate_follows_a_precursor_that_stops_at_a_kink() {
+/// A surrogate of degree 3 on a synthetic training set in which one precursor follows the corner rounding up to 0.4
+/// and then stops, as the slow ramp pairs' openings do (`eha maps sensitivity`).
+fn kinked_surrogate() -> Surrogate {
     use rand::{Rng, SeedableRng};
     use rand_distr::{Distribution, Normal};
     let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(7);
@@ -223,7 +220,29 @@ fn the_surrogate_follows_a_precursor_that_stops_at_a_kink() {
     }
     let names = (0..6).map(|i| format!("p{i}")).collect();
     let set = TrainingSet { levels, values, baselines, names };
-    let s = Surrogate::fit(&set, 3, "kink".into()).unwrap();
+    Surrogate::fit(&set, 3, "kink".into()).unwrap()
+}
+
+/// The surrogate's hinges follow the kink of [`kinked_surrogate`]'s precursor, which the polynomial alone smears into
+/// a wave. Measured: residual sd 0.0037 with the hinges (noise 0.002; the kink at 0.4 lies between two knots), 0.0151
+/// without them.
+#[test]
+fn the_surrogate_follows_a_precursor_that_stops_at_a_kink() {
+    let s = kinked_surrogate();
     let kinked_sd = s.residual_cov[0].sqrt() * s.scale[0];
     assert!(kinked_sd < 0.005, "residual sd of the kinked precursor {kinked_sd:.4} (noise 0.002)");
+}
+
+#[test]
+fn a_surrogate_with_a_term_that_is_neither_a_power_nor_a_hinge_is_refused() {
+    let good = kinked_surrogate();
+    assert!(Estimator::new(good.clone()).is_ok());
+    for (d, code) in
+        [(Fault::CornerRadius.index(), 42u8), (Fault::SpoolFriction.index(), estimator::MAX_DEGREE as u8 + 1)]
+    {
+        let mut bad = good.clone();
+        bad.terms[1][d] = code;
+        let err = Estimator::new(bad).err().expect("refused").to_string();
+        assert!(err.contains("term") && err.contains(&code.to_string()), "{err}");
+    }
 }

@@ -27,7 +27,7 @@ fn small_estimator() -> Arc<Estimator> {
     EST.get_or_init(|| {
         let (nominal, tol, pf) = (Params::nominal(), Tolerances::default(), Preflight::default());
         let expected = preflight::run_monitor(&nominal, &pf).unwrap();
-        // 600: enough for the baseline-relative model (two baseline components).
+        // 600: enough for the baseline-relative model (one baseline component at degree 3 with the corner hinges).
         let cases = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 600, 21, 0.4, &|| {}).unwrap();
         // 120 calibration units: the baseline rule's limits come from how high their healthy intervals reach, and
         // with 60 the healthy unit u1 (seed 5) sat at their edge: one of its first ten checks was refused.

@@ -174,6 +174,11 @@ impl Trajectory {
         }
         l
     }
+
+    /// The growing fault that reaches its limit first (it sets the end of life); None when nothing grows.
+    fn first_to_fail(&self) -> Option<&Growth> {
+        self.growing.iter().min_by(|a, b| a.life.total_cmp(&b.life))
+    }
 }
 
 fn draw(rng: &mut impl Rng, est: &Estimator, healthy: bool, checks: usize) -> Trajectory {
@@ -228,6 +233,8 @@ struct Run {
     covered: usize,
     /// RUL computation times, ms.
     rul_ms: Vec<f64>,
+    /// Each check's estimate of each growing fault: (fault, true level, estimated level).
+    errors: Vec<(Fault, f64, f64)>,
     /// Check by check: (cycle, true levels, estimates (level, low, high) of the resolvable faults, RUL (median, low, high)).
     log: Vec<Value>,
 }
@@ -251,6 +258,7 @@ fn run_one(
     let end = if traj.eol.is_finite() { traj.eol } else { traj.step * 50.0 };
     let (mut predictions, mut rul_alarms, mut with_rul, mut covered, mut checks) = (Vec::new(), 0, 0, 0, 0);
     let mut rul_ms = Vec::new();
+    let mut errors = Vec::new();
     let mut log = Vec::new();
     let mut baseline = match reference {
         BaselineChoice::Acceptance if oracle.is_none() => {
@@ -265,9 +273,9 @@ fn run_one(
             break;
         }
         let noise = traj.unit_seed.wrapping_mul(1_000_003).wrapping_add(k);
+        let truth = traj.levels(t);
         if let Some((sd, bias_sd)) = oracle {
             let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(noise);
-            let truth = traj.levels(t);
             for (s, f) in series.iter_mut().zip(&resolvable) {
                 // The bias is fixed per unit and fault: drawn from a generator seeded by them only.
                 let mut brng = rand_pcg::Pcg64Mcg::seed_from_u64(traj.unit_seed ^ ((f.index() as u64 + 1) * 0x9e37));
@@ -283,7 +291,7 @@ fn run_one(
                 });
             }
         } else {
-            let levels = FaultLevels::from_array(traj.levels(t))?;
+            let levels = FaultLevels::from_array(truth)?;
             let traces = preflight::run_unit(&unit, &levels, noise, pf)?;
             let p = precursors::compute(&traces, expected)?;
             // As the prognostics node: relative to the baseline, cross-checked against the population.
@@ -313,6 +321,12 @@ fn run_one(
                 }
             }
         }
+        for g in &traj.growing {
+            let this_check = series.iter().find(|s| s.name == g.fault.as_str()).and_then(|s| s.obs.last());
+            if let Some(o) = this_check.filter(|o| o.cycle == t) {
+                errors.push((g.fault, truth[g.fault.index()], o.level));
+            }
+        }
         checks += 1;
         let t0 = Instant::now();
         let life = assess(&series, ucfg)?;
@@ -321,7 +335,7 @@ fn run_one(
         let fin = |v: f64| if v.is_finite() { json!(v) } else { Value::Null };
         log.push(json!({
             "cycle": t,
-            "truth": traj.levels(t),
+            "truth": truth,
             // Empty at the check that became the baseline (its estimates are not part of the trend).
             "estimates": series.iter().filter_map(|s| { let o = s.obs.last()?; Some((s.name.clone(), [o.level, o.low, o.high])) })
                 .collect::<std::collections::BTreeMap<_, _>>(),
@@ -352,6 +366,7 @@ fn run_one(
         checks,
         covered,
         rul_ms,
+        errors,
         log,
     })
 }
@@ -481,25 +496,14 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
     let (failing, healthy): (Vec<&Run>, Vec<&Run>) = runs.iter().partition(|r| r.traj.eol.is_finite());
     let mut by_law = serde_json::Map::new();
     for law in ["linear", "exponential", "rate_change"] {
-        let group: Vec<&Run> = failing
-            .iter()
-            .copied()
-            .filter(|r| {
-                let first = r.traj.growing.iter().min_by(|a, b| a.life.total_cmp(&b.life));
-                first.is_some_and(|g| g.law.name() == law)
-            })
-            .collect();
+        let group: Vec<&Run> =
+            failing.iter().copied().filter(|r| r.traj.first_to_fail().is_some_and(|g| g.law.name() == law)).collect();
         by_law.insert(law.into(), score(&group, args.alpha, args.beta));
     }
     let mut by_fault = serde_json::Map::new();
     for fault in Fault::ALL {
-        let group: Vec<&Run> = failing
-            .iter()
-            .copied()
-            .filter(|r| {
-                r.traj.growing.iter().min_by(|a, b| a.life.total_cmp(&b.life)).is_some_and(|g| g.fault == fault)
-            })
-            .collect();
+        let group: Vec<&Run> =
+            failing.iter().copied().filter(|r| r.traj.first_to_fail().is_some_and(|g| g.fault == fault)).collect();
         if !group.is_empty() {
             by_fault.insert(fault.as_str().into(), score(&group, args.alpha, args.beta));
         }
@@ -543,21 +547,11 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
 /// reads as a change of rate when it varies with the level) and root mean square, severity.
 fn error_by_level(runs: &[&Run]) -> Value {
     let mut bins: std::collections::BTreeMap<&'static str, [(usize, f64, f64); 10]> = Default::default();
-    for r in runs {
-        for g in &r.traj.growing {
-            let name = g.fault.as_str();
-            for check in &r.log {
-                let (Some(truth), Some(est)) =
-                    (check["truth"][g.fault.index()].as_f64(), check["estimates"][name][0].as_f64())
-                else {
-                    continue;
-                };
-                let b = &mut bins.entry(name).or_insert([(0, 0.0, 0.0); 10])[((truth * 10.0) as usize).min(9)];
-                b.0 += 1;
-                b.1 += est - truth;
-                b.2 += (est - truth).powi(2);
-            }
-        }
+    for &(fault, truth, est) in runs.iter().flat_map(|r| &r.errors) {
+        let b = &mut bins.entry(fault.as_str()).or_insert([(0, 0.0, 0.0); 10])[((truth * 10.0) as usize).min(9)];
+        b.0 += 1;
+        b.1 += est - truth;
+        b.2 += (est - truth).powi(2);
     }
     let out: serde_json::Map<String, Value> = bins
         .into_iter()

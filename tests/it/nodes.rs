@@ -32,8 +32,9 @@ fn small_estimator() -> Arc<Estimator> {
         // 120 calibration units: the baseline rule's limits come from how high their healthy intervals reach, and
         // with 60 the healthy unit u1 (seed 5) sat at their edge: one of its first ten checks was refused.
         let calib = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 120, 22, 0.4, &|| {}).unwrap();
+        let healthy = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 60, 23, 1.0, &|| {}).unwrap();
         let s = Surrogate::fit(&TrainingSet::from_cases(&cases), 3, "it".into()).unwrap();
-        Arc::new(Estimator::new(s).unwrap().calibrate(&calib).unwrap())
+        Arc::new(Estimator::new(s).unwrap().calibrate(&calib, &healthy).unwrap())
     })
     .clone()
 }

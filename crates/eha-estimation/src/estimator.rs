@@ -33,7 +33,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Current [`Surrogate::format`].
-pub const SURROGATE_FORMAT: u32 = 7;
+pub const SURROGATE_FORMAT: u32 = 8;
 
 /// Smooth, bounded scale on which precursor `name` is modelled.
 ///
@@ -146,6 +146,9 @@ pub struct RelativeModel {
     pub interval_scale: [f64; 6],
     /// As [`Surrogate::median_width`], for estimates relative to a baseline.
     pub median_width: [f64; 6],
+    /// As [`Surrogate::healthy_high`], for estimates relative to a baseline: the highest upper bound over healthy
+    /// units' checks estimated against their own baselines (1 until calibrated with healthy checks).
+    pub healthy_high: [f64; 6],
 }
 
 /// Largest number of baseline components of the relative model.
@@ -507,6 +510,7 @@ impl RelativeModel {
             r2,
             interval_scale: [1.0; 6],
             median_width: [1.0; 6],
+            healthy_high: [1.0; 6],
         }))
     }
 }
@@ -660,6 +664,16 @@ impl Estimator {
         self.s.healthy_high[fault.index()]
     }
 
+    /// How high a healthy unit's interval of `fault` reaches when estimated against `reference`, severity:
+    /// [`Surrogate::healthy_high`] or [`RelativeModel::healthy_high`] (1 for a reference without a relative model).
+    pub fn healthy_reach(&self, fault: Fault, reference: Reference) -> f64 {
+        match (reference, &self.s.relative) {
+            (Reference::Population, _) => self.s.healthy_high[fault.index()],
+            (Reference::Baseline, Some(r)) => r.healthy_high[fault.index()],
+            (Reference::Baseline, None) => 1.0,
+        }
+    }
+
     /// Whether the preflight signals resolve `fault` against the population (see [`Surrogate::median_width`]).
     pub fn identifiable(&self, fault: Fault) -> bool {
         self.identifiable_with(fault, Reference::Population)
@@ -785,8 +799,11 @@ impl Estimator {
 
     /// Split-conformal calibration of the intervals on held-out cases, for both references: for each fault the
     /// score `|truth - median| / (half-width + floor)` (half-width on the side of the truth), and the scale is its
-    /// [`COVERAGE`] quantile. Returns the calibrated estimator.
-    pub fn calibrate(self, cases: &[Case]) -> Result<Self, EstimationError> {
+    /// [`COVERAGE`] quantile. Then how high healthy units' intervals reach ([`Estimator::healthy_reach`]): against
+    /// the population over the cases' baselines and the `healthy` cases' checks, against a baseline over the
+    /// `healthy` cases' checks relative to their own baselines (cases whose levels are all zero; without them the
+    /// relative reach stays 1). Returns the calibrated estimator.
+    pub fn calibrate(self, cases: &[Case], healthy: &[Case]) -> Result<Self, EstimationError> {
         if cases.len() < 20 {
             return Err(EstimationError::OutOfRange {
                 field: "calibration cases".into(),
@@ -794,24 +811,40 @@ impl Estimator {
                 reason: "at least 20".into(),
             });
         }
+        if let Some(i) = healthy.iter().position(|c| c.levels.iter().any(|l| *l != 0.0)) {
+            return Err(EstimationError::OutOfRange {
+                field: format!("healthy calibration case {i}"),
+                value: healthy[i].levels.iter().cloned().fold(0.0, f64::max),
+                reason: "a healthy case has every fault level at 0".into(),
+            });
+        }
         let mut me = self;
         let (scale, width) = me.calibrate_one(cases, None)?;
         me.s.interval_scale = scale;
         me.s.median_width = width;
-        // Each calibration unit's healthy baseline preflight, estimated against the population with the calibrated
-        // intervals: how high a new unit's upper bounds reach.
-        let healthy: Vec<[LevelEstimate; 6]> = cases
-            .par_iter()
-            .map(|c| Ok(me.estimate_with(&c.baseline, None)?.0))
-            .collect::<Result<_, EstimationError>>()?;
-        for (d, h) in me.s.healthy_high.iter_mut().enumerate() {
-            *h = healthy.iter().map(|e| e[d].high).fold(0.0, f64::max);
-        }
+        // Healthy preflights estimated against the population with the calibrated intervals: how high a new unit's
+        // upper bounds reach.
+        let reach = |me: &Self, checks: Vec<(&Precursors, Option<&Precursors>)>| -> Result<[f64; 6], EstimationError> {
+            let est: Vec<[LevelEstimate; 6]> = checks
+                .par_iter()
+                .map(|(p, b)| Ok(me.estimate_with(p, *b)?.0))
+                .collect::<Result<_, EstimationError>>()?;
+            Ok(std::array::from_fn(|d| est.iter().map(|e| e[d].high).fold(0.0, f64::max)))
+        };
+        let population = cases.iter().map(|c| &c.baseline).chain(healthy.iter().map(|c| &c.precursors));
+        me.s.healthy_high = reach(&me, population.map(|p| (p, None)).collect())?;
         if me.s.relative.is_some() {
+            // calibrate_one leaves the relative intervals calibrated.
             let (scale, width) = me.calibrate_one(cases, Some(()))?;
+            let high = if healthy.is_empty() {
+                [1.0; 6]
+            } else {
+                reach(&me, healthy.iter().map(|c| (&c.precursors, Some(&c.baseline))).collect())?
+            };
             let r = me.s.relative.as_mut().expect("checked above");
             r.interval_scale = scale;
             r.median_width = width;
+            r.healthy_high = high;
         }
         Ok(me)
     }

@@ -49,8 +49,10 @@ pub fn identify(
     baseline: Option<&Precursors>,
 ) -> Result<Identification, EstimationError> {
     let (estimate, reference) = est.estimate_with(p, baseline)?;
-    let alerts = estimate.map(|e| thresholds.classify(&e));
-    Ok(Identification { estimate, alerts, alert: thresholds.unit(&estimate), reference })
+    let alerts: [Alert; 6] = std::array::from_fn(|d| {
+        thresholds.classify(&estimate[d], est.healthy_reach(eha_model::Fault::ALL[d], reference))
+    });
+    Ok(Identification { estimate, alerts, alert: AlertThresholds::unit(&alerts), reference })
 }
 
 /// Mixed into a seed for the sensor noise of a unit's acceptance preflight, so that it differs from the noise of a

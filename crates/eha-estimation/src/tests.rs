@@ -103,7 +103,7 @@ fn estimator_flags_a_worn_unit_and_leaves_healthy_ones_alone() {
     let cases = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 500, 11, 0.4, &|| {}).unwrap();
     let calib = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 80, 12, 0.4, &|| {}).unwrap();
     let s = Surrogate::fit(&TrainingSet::from_cases(&cases), 2, "test".into()).unwrap();
-    let est = Estimator::new(s).unwrap().calibrate(&calib).unwrap();
+    let est = Estimator::new(s).unwrap().calibrate(&calib, &[]).unwrap();
     let th = AlertThresholds::default();
 
     for seed in 0..5 {
@@ -135,7 +135,28 @@ fn a_units_own_baseline_narrows_its_estimates() {
     let calib = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 80, 14, 0.4, &|| {}).unwrap();
     let s = Surrogate::fit(&TrainingSet::from_cases(&cases), 2, "test".into()).unwrap();
     assert!(s.relative.as_ref().is_some_and(|r| r.components > 0), "500 cases fit a relative model");
-    let est = Estimator::new(s).unwrap().calibrate(&calib).unwrap();
+    let healthy = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 40, 15, 1.0, &|| {}).unwrap();
+    let est = Estimator::new(s).unwrap().calibrate(&calib, &healthy).unwrap();
+    // How high healthy units' intervals reach, per reference: the highest of the healthy calibration checks, and
+    // for jack friction, which the checks resolve worst, higher than for the torque motor; a unit's own baseline
+    // resolves the torque motor better than the population does.
+    for f in Fault::ALL {
+        let top = healthy
+            .iter()
+            .map(|c| est.estimate_with(&c.precursors, Some(&c.baseline)).unwrap().0)
+            .fold(0.0f64, |m, e| m.max(e[f.index()].high));
+        assert_eq!(est.healthy_reach(f, Reference::Baseline), top, "{f:?}");
+    }
+    for reference in [Reference::Population, Reference::Baseline] {
+        assert!(
+            est.healthy_reach(Fault::JackFriction, reference) > est.healthy_reach(Fault::TorqueMotor, reference),
+            "{reference:?}"
+        );
+    }
+    assert!(
+        est.healthy_reach(Fault::TorqueMotor, Reference::Baseline)
+            < est.healthy_reach(Fault::TorqueMotor, Reference::Population)
+    );
     let th = AlertThresholds::default();
     let run = |unit: &Params, levels: FaultLevels, noise: u64| {
         precursors::compute(&preflight::run_unit(unit, &levels, noise, &pf).unwrap(), &expected).unwrap()
@@ -173,6 +194,9 @@ fn a_units_own_baseline_narrows_its_estimates() {
         let (id, distrusted) = crate::identify_checked(&est, &th, &p, Some(&healthy)).unwrap();
         assert_eq!(distrusted, id.reference == Reference::Population);
         kept += usize::from(!distrusted);
+        // A repeat check of the healthy unit against its baseline raises nothing, the upper-bound rule included.
+        let again = identify(&est, &th, &run(&unit, FaultLevels::NONE, 4000 + seed), Some(&healthy)).unwrap();
+        assert_eq!(again.alert, Alert::Nominal, "healthy unit {seed}: {again:?}");
     }
     assert!(kept >= 3, "only {kept} of 4 healthy baselines kept by the cross-check");
     assert!(rel_width < pop_width, "baseline-relative intervals {rel_width} vs population {pop_width}");

@@ -33,7 +33,8 @@ pub struct ArtifactArgs {
     /// has only the population reference.
     #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=4))]
     pub surrogate_degree: u32,
-    /// Held-out preflights that calibrate the estimator's intervals.
+    /// Held-out preflights that calibrate the estimator's intervals (and half as many healthy units, checked twice,
+    /// that measure how high healthy units' intervals reach, for the alerts).
     #[arg(long, default_value_t = 400)]
     pub calibration: usize,
     /// Healthy units that measure the precursors' scatter for the maps.
@@ -157,15 +158,20 @@ pub fn estimator(a: &ArtifactArgs) -> Result<Estimator> {
     let tol = Tolerances::default();
     let pf = Preflight::default();
     let expected = preflight::run_monitor(&nominal, &pf).context("monitoring-model preflight")?;
-    let pb = bar((a.training + a.calibration) as u64, "estimator", a.quiet);
+    let n_healthy = a.calibration / 2;
+    let pb = bar((a.training + a.calibration + n_healthy) as u64, "estimator", a.quiet);
     let cases = estimator::simulate_cases(&nominal, &tol, &pf, &expected, a.training, 1, 0.4, &|| pb.inc(1))
         .context("simulating the training set")?;
     let calib = estimator::simulate_cases(&nominal, &tol, &pf, &expected, a.calibration, 2, 0.4, &|| pb.inc(1))
         .context("simulating the calibration set")?;
+    // Healthy units checked twice (check and baseline): how high healthy intervals reach, for the alerts.
+    let healthy = estimator::simulate_cases(&nominal, &tol, &pf, &expected, n_healthy, 3, 1.0, &|| pb.inc(1))
+        .context("simulating the healthy calibration units")?;
     pb.finish_and_clear();
     let s = Surrogate::fit(&estimator::TrainingSet::from_cases(&cases), a.surrogate_degree, k)
         .context("fitting the surrogate")?;
-    let est = Estimator::new(s)?.calibrate(&calib).context("calibrating the intervals")?;
+    let est =
+        Estimator::new(s)?.calibrate(&calib, &healthy).context("calibrating the intervals and the healthy reach")?;
     write_cached(&a.cache_dir, &path, est.surrogate())?;
     Ok(est)
 }

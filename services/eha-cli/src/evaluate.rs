@@ -378,6 +378,10 @@ fn score_estimator(
             "healthy_caution_or_warning": healthy.2,
             "healthy_qualifying_as_baseline": (reference == Reference::Population).then_some(qualifying),
             "missed_detection_at_0.5": missed,
+            "healthy_reach": Fault::ALL
+                .iter()
+                .map(|f| (f.as_str().to_owned(), json!(est.healthy_reach(*f, reference))))
+                .collect::<Map<String, Value>>(),
         }),
     )
 }
@@ -466,15 +470,16 @@ fn print_alerts(a: &Value) {
     if let Some(q) = a["healthy_qualifying_as_baseline"].as_u64() {
         println!("healthy units whose check qualifies as their baseline: {q}");
     }
-    println!("missed detections (fault >= 0.5 without at least advisory):");
+    println!("missed detections (fault >= 0.5 without at least advisory), and how high healthy intervals reach:");
     for f in Fault::ALL {
         let m = &a["missed_detection_at_0.5"][f.as_str()];
         println!(
-            "  {:18} {:>4} of {:>4} ({})",
+            "  {:18} {:>4} of {:>4} ({})   reach {}",
             f.as_str(),
             m["missed"].to_string(),
             m["n"].to_string(),
-            f3(&m["rate"])
+            f3(&m["rate"]),
+            f3(&a["healthy_reach"][f.as_str()])
         );
     }
 }

@@ -41,10 +41,11 @@ async fn main() {
     let expected = preflight::run_monitor(&nominal, &pf).unwrap();
     let cases = estimator::simulate_cases(&nominal, &tol, &pf, &expected, training, 1, 0.4, &|| {}).unwrap();
     let calib = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 60, 2, 0.4, &|| {}).unwrap();
+    let healthy = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 30, 3, 1.0, &|| {}).unwrap();
     let est = Arc::new(
         Estimator::new(Surrogate::fit(&TrainingSet::from_cases(&cases), 3, "load".into()).unwrap())
             .unwrap()
-            .calibrate(&calib)
+            .calibrate(&calib, &healthy)
             .unwrap(),
     );
     let cfg = FleetConfig {

@@ -201,18 +201,20 @@ mod tests {
     use super::*;
 
     #[test]
-    fn every_file_in_configs_nodes_loads() {
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/nodes");
+    fn every_fleet_file_in_configs_nodes_and_deploy_loads() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
         let mut n = 0;
-        for e in std::fs::read_dir(dir).unwrap() {
-            let p = e.unwrap().path();
-            if p.extension().and_then(|e| e.to_str()) == Some("toml") {
-                FleetConfig::from_toml_str(&std::fs::read_to_string(&p).unwrap())
-                    .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-                n += 1;
+        for dir in ["configs/nodes", "deploy"] {
+            for e in std::fs::read_dir(root.join(dir)).unwrap() {
+                let p = e.unwrap().path();
+                if p.extension().and_then(|e| e.to_str()) == Some("toml") {
+                    FleetConfig::from_toml_str(&std::fs::read_to_string(&p).unwrap())
+                        .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+                    n += 1;
+                }
             }
         }
-        assert!(n >= 1);
+        assert!(n >= 2, "configs/nodes/fleet.toml and deploy/fleet.toml");
         assert!(FleetConfig::default().units.len() >= 4);
     }
 

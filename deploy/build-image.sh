@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Builds the eha-health Docker image from this checkout without pulling anything: the release binary is built on
+# this host (cargo), stripped of its debug information, and copied with the shared libraries `ldd` says it links
+# onto the empty base image (`FROM scratch`). The image runs on hosts with the same architecture (x86_64 here).
+#
+#   deploy/build-image.sh            # -> eha-health:latest (or $EHA_IMAGE)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+image="${EHA_IMAGE:-eha-health:latest}"
+command -v docker >/dev/null || { echo "build-image: docker is required" >&2; exit 1; }
+cargo build --release --locked -p eha-cli
+bin=target/release/eha
+ctx=deploy/.context
+rm -rf "$ctx"
+mkdir -p "$ctx/rootfs/usr/local/bin" "$ctx/rootfs/tmp" "$ctx/rootfs/data" "$ctx/rootfs/cache" "$ctx/rootfs/etc/eha"
+chmod 1777 "$ctx/rootfs/tmp"
+objcopy --strip-debug "$bin" "$ctx/rootfs/usr/local/bin/eha"
+# Every library the binary links, and the dynamic loader, at the paths the binary looks them up.
+libs=$(ldd "$bin" | awk '$2 == "=>" && $3 ~ /^\// { print $3 } $1 ~ /^\// { print $1 }')
+[ -n "$libs" ] || { echo "build-image: ldd found no libraries for $bin" >&2; exit 1; }
+for lib in $libs; do
+  mkdir -p "$ctx/rootfs$(dirname "$lib")"
+  cp -L "$lib" "$ctx/rootfs$lib"
+done
+cp configs/nodes/fleet.toml "$ctx/rootfs/etc/eha/fleet.toml"
+cp deploy/Dockerfile "$ctx/Dockerfile"
+docker build -t "$image" "$ctx"
+echo "built $image ($(du -sh "$ctx/rootfs" | cut -f1) uncompressed)"

@@ -1,0 +1,69 @@
+#!/usr/bin/env bash
+# End-to-end check of the docker-compose deployment, as an operator would run it: builds the image (unless
+# --no-build), starts the three nodes in their own containers, waits for every unit's health reports, injects a
+# spool friction of 0.6 into u1 from a tools container and waits for the prognostics node to report it, kills the
+# prognostics process with SIGKILL (Docker restarts it) and checks that u1's stored history lost nothing and grows
+# again, then removes the containers and volumes. Prints each step's elapsed time; exits non-zero on the first
+# failure. Uses a small estimator (EHA_ESTIMATOR_ARGS) so that its first start trains in about a minute.
+#
+#   deploy/smoke.sh [--no-build]
+set -euo pipefail
+cd "$(dirname "$0")"
+project="${EHA_SMOKE_PROJECT:-ehasmoke}"
+export EHA_ESTIMATOR_ARGS="${EHA_ESTIMATOR_ARGS:---training 600 --surrogate-degree 3}"
+export EHA_PORT="${EHA_PORT:-17447}"
+dc() { docker-compose -p "$project" -f docker-compose.yml "$@"; }
+bus=(-e tcp/plant:7447 --no-multicast-scouting)
+# An operator command in a tools container on the deployment's network (its logs on stderr are dropped).
+cli() { dc run --rm -T cli "$@" "${bus[@]}" 2>/dev/null; }
+t0=$(date +%s)
+step() { echo "[$(($(date +%s) - t0)) s] $*"; }
+fail() { echo "smoke: FAILED: $*" >&2; dc logs --tail 30 >&2 || true; exit 1; }
+json() { python3 -c "import json, sys; r = [json.loads(l) for l in sys.stdin if l.strip()]; $1"; }
+# u1's stored reports as "check:cycle" words, oldest first.
+history_checks() { cli history --unit u1 --format json | json 'print(" ".join("%d:%d" % (x["check"], x["cycle"]) for x in r[0]))'; }
+
+[ "${1:-}" = "--no-build" ] || ./build-image.sh
+trap 'dc down -v >/dev/null 2>&1 || true' EXIT
+dc down -v >/dev/null 2>&1 || true
+dc up -d
+step "nodes started"
+
+# 1. Reports from all four units (the prognostics node trains its estimator first).
+reports=$(timeout 600 docker-compose -p "$project" -f docker-compose.yml run --rm -T cli watch --json --count 8 \
+  "${bus[@]}" 2>/dev/null) || fail "no health reports within 10 min"
+units=$(echo "$reports" | json 'print(" ".join(sorted({x["unit"] for x in r})))')
+[ "$units" = "u1 u2 u3 u4" ] || fail "reports from units [$units], expected u1 u2 u3 u4"
+step "health reports from $units"
+
+# 2. A fault injected from the tools container reaches the plant, and the prognostics node reports it.
+cli inject --unit u1 --fault spool_friction=0.6 >/dev/null || fail "inject refused"
+seen=""
+for _ in $(seq 1 30); do
+  seen=$(cli watch --json --count 4 | json '
+u = [x for x in r if x["unit"] == "u1" and x["complete"]]
+print(" ".join("%.2f:%s" % (x["faults"]["spool_friction"]["level"], x["alerts"]["spool_friction"]) for x in u))')
+  if echo "$seen" | grep -Eq '(0\.[4-9][0-9]|1\.00):(caution|warning)'; then break; fi
+  seen=""
+done
+[ -n "$seen" ] || fail "u1's spool friction 0.6 never reported at caution or warning"
+step "u1 after injecting spool_friction=0.6: estimate:alert $seen"
+
+# 3. SIGKILL the prognostics process (not `docker kill`, which Docker takes for an operator's stop): the restart
+#    policy brings it back, the history it had acknowledged is still there, and it grows again.
+before=$(history_checks) || fail "history query"
+pid=$(docker inspect -f '{{.State.Pid}}' "$(dc ps -q prognostics)")
+kill -9 "$pid"
+step "prognostics (pid $pid) killed with $(wc -w <<<"$before") reports of u1 in its history"
+after=$before
+for _ in $(seq 1 60); do
+  sleep 2
+  after=$(history_checks 2>/dev/null) || continue
+  [ "$(wc -w <<<"$after")" -gt "$(wc -w <<<"$before")" ] && break
+done
+restarts=$(docker inspect -f '{{.RestartCount}}' "$(dc ps -q prognostics)")
+[ "$restarts" -ge 1 ] || fail "prognostics was not restarted"
+[[ "$after" == "$before"* ]] || fail "u1's history after the restart does not begin with the one before it"
+[ "$(wc -w <<<"$after")" -gt "$(wc -w <<<"$before")" ] || fail "u1's history did not grow after the restart"
+step "prognostics restarted ($restarts restart); u1's history kept its $(wc -w <<<"$before") reports, now $(wc -w <<<"$after")"
+echo "smoke: OK"

@@ -9,6 +9,7 @@
 //! | `<prefix>/<unit>/health` | [`crate::HealthReport`] (JSON) | prognostics node | health |
 //! | `<prefix>/<unit>/health/history` | queryable: selector parameters ([`crate::HistoryQuery`]) in, JSON array of [`crate::HealthReport`] out, oldest first | prognostics node | operator |
 //! | `<prefix>/<unit>/preflight` | queryable: no payload in, [`crate::HealthReport`] out (JSON) | prognostics node | operator |
+//! | `<prefix>/<unit>/maintenance` | queryable: [`crate::MaintenanceCommand`] in, the new [`crate::MaintenanceRecord`] out; no payload: the unit's records as a JSON array, oldest first | prognostics node | operator |
 //! | `<prefix>/alive/node/<name>` | liveliness token | each node | presence |
 //! | `<prefix>/alive/unit/<unit>` | liveliness token | plant node | presence |
 
@@ -104,6 +105,16 @@ pub fn preflight(prefix: &str, unit: &str) -> String {
 /// `<prefix>/*/preflight`.
 pub fn preflight_all(prefix: &str) -> String {
     format!("{prefix}/*/preflight")
+}
+
+/// `<prefix>/<unit>/maintenance`.
+pub fn maintenance(prefix: &str, unit: &str) -> String {
+    format!("{prefix}/{unit}/maintenance")
+}
+
+/// `<prefix>/*/maintenance`.
+pub fn maintenance_all(prefix: &str) -> String {
+    format!("{prefix}/*/maintenance")
 }
 
 /// `<prefix>/alive/node/<name>`.

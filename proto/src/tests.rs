@@ -61,6 +61,28 @@ fn decode_rejects_trailing_bytes_other_versions_and_garbage() {
 }
 
 #[test]
+fn maintenance_command_json_is_validated_by_field() {
+    let c: MaintenanceCommand = from_json(br#"{"action": "replace", "note": "WO 4711: servovalve s/n 0815"}"#).unwrap();
+    assert_eq!(c.validate().unwrap(), MaintenanceAction::Replace);
+    let c: MaintenanceCommand = from_json(br#"{"action": "repair"}"#).unwrap();
+    assert_eq!(c.validate().unwrap(), MaintenanceAction::Repair);
+    assert_eq!(c, MaintenanceCommand::new(MaintenanceAction::Repair, None));
+    let long = format!(r#"{{"action": "repair", "note": "{}"}}"#, "x".repeat(MAX_NOTE_BYTES + 1));
+    let c: MaintenanceCommand = from_json(long.as_bytes()).unwrap();
+    assert!(matches!(c.validate(), Err(ProtoError::Invalid { field, .. }) if field == "note"));
+    let c: MaintenanceCommand = from_json(br#"{"action": "overhaul"}"#).unwrap();
+    assert!(matches!(c.validate(), Err(ProtoError::Invalid { field, .. }) if field == "action"));
+    for bad in [&br#"{"note": "no action"}"#[..], br#"{"action": "repair", "x": 1}"#] {
+        let e = from_json::<MaintenanceCommand>(bad).unwrap_err().to_string();
+        assert!(e.contains("`action`") || e.contains("`x`"), "{e}");
+    }
+    // A report stored before lives existed reads as life 0.
+    let old = br#"{"unit": "u1", "check": 3, "cycle": 30, "time": "2026-12-15T10:00:00.000Z", "complete": true,
+        "faults": {}, "alerts": {}, "health_index": 1.0, "alert": "nominal", "rul": null, "precursors": {}}"#;
+    assert_eq!(from_json::<HealthReport>(old).unwrap().life, 0);
+}
+
+#[test]
 fn fault_command_json_is_validated_by_field() {
     let c: FaultCommand = from_json(br#"{"set": {"torque_motor": 0.4}, "growth": {"jack_friction": 0.01}}"#).unwrap();
     c.validate().unwrap();

@@ -10,7 +10,7 @@ use eha_estimation::preflight;
 use eha_model::{Params, Preflight, Tolerances};
 use eha_nodes::config::{FleetConfig, UnitConfig};
 use eha_nodes::{monitor, plant, prognostics, Counters};
-use eha_proto::{keys, FaultState, HealthReport};
+use eha_proto::{keys, FaultState, HealthReport, MaintenanceAction, MaintenanceRecord};
 use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
@@ -85,7 +85,36 @@ struct Nodes {
     monitor_counters: Arc<Counters>,
     stop: tokio::sync::watch::Sender<bool>,
     fleet: plant::Fleet,
-    _data: tempfile::TempDir,
+    /// The prognostics node's own stop and task, so that a test can restart it on the same history.
+    prog_stop: tokio::sync::watch::Sender<bool>,
+    prog_task: tokio::task::JoinHandle<anyhow::Result<()>>,
+    connect: Vec<String>,
+    data: tempfile::TempDir,
+}
+
+impl Nodes {
+    /// Stops the prognostics node, waits for its end, and starts a new one on the same history directory.
+    async fn restart_prognostics(&mut self) {
+        let _ = self.prog_stop.send(true);
+        let ended = ztimeout!(&mut self.prog_task);
+        ended.unwrap().unwrap();
+        let store = eha_nodes::store::Store::open(self.data.path()).unwrap();
+        let deps = prognostics::Deps {
+            estimator: small_estimator(),
+            thresholds: AlertThresholds::default(),
+            store,
+            rul: self.cfg.rul.clone(),
+        };
+        let session = eha_nodes::open(eha_nodes::zenoh_config(&[], &self.connect, false).unwrap()).await.unwrap();
+        let (stop, rx) = tokio::sync::watch::channel(false);
+        let until = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
+            let _ = rx.changed().await;
+        };
+        self.prog_stop = stop;
+        self.prog_task =
+            tokio::spawn(prognostics::run(session, self.cfg.clone(), deps, self.prog_counters.clone(), until(rx)));
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+    }
 }
 
 async fn start(cfg: FleetConfig) -> Nodes {
@@ -105,10 +134,24 @@ async fn start(cfg: FleetConfig) -> Nodes {
     tokio::spawn(plant::run(plant_s, cfg.clone(), fleet.clone(), pc.clone(), until(rx.clone())));
     tokio::spawn(monitor::run(mon_s, cfg.clone(), mc.clone(), until(rx.clone())));
     let (deps, data) = prognostics_deps(&cfg);
-    tokio::spawn(prognostics::run(prog_s, cfg.clone(), deps, gc.clone(), until(rx)));
+    let (prog_stop, prog_rx) = tokio::sync::watch::channel(false);
+    let prog_task = tokio::spawn(prognostics::run(prog_s, cfg.clone(), deps, gc.clone(), until(prog_rx)));
+    drop(rx);
     // Let the sessions connect and the declarations propagate.
     tokio::time::sleep(Duration::from_millis(1500)).await;
-    Nodes { client, cfg, plant_counters: pc, prog_counters: gc, monitor_counters: mc, stop, fleet, _data: data }
+    Nodes {
+        client,
+        cfg,
+        plant_counters: pc,
+        prog_counters: gc,
+        monitor_counters: mc,
+        stop,
+        fleet,
+        prog_stop,
+        prog_task,
+        connect,
+        data,
+    }
 }
 
 /// A query that waits for its server to be ready: while the node has not yet discovered the unit (or is not yet
@@ -351,5 +394,74 @@ async fn a_fleet_without_baselines_estimates_every_check_against_the_population(
         assert!(r.complete, "{:?}", r.reason);
         assert_eq!((r.reference.as_str(), r.baseline_check), ("population", None));
     }
+    let _ = n.stop.send(true);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_maintenance_starts_a_new_life_and_a_replacement_a_new_baseline() {
+    let _serial = crate::util::serial();
+    let mut n = start(fleet_cfg()).await;
+    let p = n.cfg.prefix.clone();
+    let key = keys::maintenance(&p, "u1");
+    let check = |n: &Nodes| {
+        let (client, key) = (n.client.clone(), keys::preflight(&p, "u1"));
+        async move {
+            let r: HealthReport = serde_json::from_str(&query(&client, &key, None).await.unwrap()).unwrap();
+            assert!(r.complete, "{:?}", r.reason);
+            r
+        }
+    };
+    let healthy = ztimeout!(check(&n));
+    let base = healthy.baseline_check.expect("the healthy unit's first check is its baseline");
+    assert_eq!(healthy.life, 0);
+    ztimeout!(query(&n.client, &keys::fault(&p, "u1"), Some(r#"{"set": {"torque_motor": 0.6}}"#))).unwrap();
+    let worn = ztimeout!(check(&n));
+    assert_eq!((worn.life, worn.baseline_check), (0, Some(base)));
+
+    // A bad command is refused naming the field, counted, and records nothing.
+    let rejected = n.prog_counters.rejected();
+    let err = ztimeout!(query(&n.client, &key, Some(r#"{"action": "overhaul"}"#))).unwrap_err();
+    assert!(err.contains("action"), "{err}");
+    assert_eq!(n.prog_counters.rejected(), rejected + 1);
+    let err = ztimeout!(query(&n.client, &keys::maintenance(&p, "nobody"), Some(r#"{"action": "repair"}"#)));
+    assert!(err.unwrap_err().contains("unknown unit"));
+    assert_eq!(ztimeout!(query(&n.client, &key, None)).unwrap(), "[]");
+
+    // A repair: the next check is in life 1, on the same baseline, and its trend starts afresh.
+    let reply = ztimeout!(query(&n.client, &key, Some(r#"{"action": "repair", "note": "WO 17: torque motor"}"#)));
+    let repair: MaintenanceRecord = serde_json::from_str(&reply.unwrap()).unwrap();
+    assert_eq!((repair.life, repair.action, repair.after_check), (1, MaintenanceAction::Repair, worn.check));
+    assert_eq!(repair.note.as_deref(), Some("WO 17: torque motor"));
+    ztimeout!(query(&n.client, &keys::fault(&p, "u1"), Some(r#"{"set": {"torque_motor": 0.0}}"#))).unwrap();
+    let repaired = ztimeout!(check(&n));
+    assert_eq!((repaired.life, repaired.baseline_check), (1, Some(base)));
+    assert!(repaired.faults["torque_motor"].high < 0.3, "{:?}", repaired.faults["torque_motor"]);
+    let reason = repaired.rul_reason.clone().unwrap_or_default();
+    assert!(reason.starts_with("1 complete checks in this life"), "{reason}");
+    let history: Vec<HealthReport> =
+        serde_json::from_str(&ztimeout!(query(&n.client, &keys::health_history(&p, "u1"), None)).unwrap()).unwrap();
+    let refs: Vec<&HealthReport> = history.iter().collect();
+    let series = prognostics::trend_series(&refs, &small_estimator());
+    assert!(series.iter().all(|s| s.obs.len() == 1), "only the repaired check is in the trend: {series:?}");
+
+    // A replacement: life 2, and a new baseline at its first healthy check.
+    let reply = ztimeout!(query(&n.client, &key, Some(r#"{"action": "replace"}"#)));
+    let replace: MaintenanceRecord = serde_json::from_str(&reply.unwrap()).unwrap();
+    assert_eq!((replace.life, replace.after_check), (2, repaired.check));
+    // Both survive a restart of the prognostics node: the records, the life, and the baseline being due.
+    n.restart_prognostics().await;
+    let records: Vec<MaintenanceRecord> =
+        serde_json::from_str(&ztimeout!(query(&n.client, &key, None)).unwrap()).unwrap();
+    assert_eq!(records, vec![repair, replace.clone()]);
+    let new = ztimeout!(check(&n));
+    assert_eq!(new.life, 2);
+    // The first complete check of life 2 (the restarted node's own, or this one) became the new baseline.
+    let history: Vec<HealthReport> =
+        serde_json::from_str(&ztimeout!(query(&n.client, &keys::health_history(&p, "u1"), None)).unwrap()).unwrap();
+    let first = history.iter().find(|r| r.complete && r.life == 2).unwrap();
+    assert!(first.check > replace.after_check);
+    assert_eq!((first.reference.as_str(), first.baseline_check), ("population", Some(first.check)));
+    assert_ne!(first.check, base);
+    assert_eq!(new.baseline_check, Some(first.check));
     let _ = n.stop.send(true);
 }

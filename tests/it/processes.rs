@@ -277,5 +277,16 @@ fn history_survives_kill_9() {
     assert!(repeated.lock().unwrap().is_empty(), "check ids published twice: {:?}", repeated.lock().unwrap());
     let bad = eha(&[&["history", "--unit", "u1", "--since", "yesterday"][..], &client[..]].concat());
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("since"));
+    // `eha maintenance` records a repair on the running node and lists it; a bad action is refused before sending.
+    let out =
+        eha(&[&["maintenance", "--unit", "u2", "--action", "repair", "--note", "WO 1"][..], &client[..]].concat());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let record: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!((record["life"].as_u64(), record["action"].as_str()), (Some(1), Some("repair")));
+    let out = eha(&[&["maintenance", "--unit", "u2"][..], &client[..]].concat());
+    let records: Vec<serde_json::Value> = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(records, vec![record]);
+    let bad = eha(&[&["maintenance", "--unit", "u2", "--action", "overhaul"][..], &client[..]].concat());
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("action"));
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -51,7 +51,8 @@ pub fn rul_text(r: &HealthReport) -> String {
 
 /// One line of the history table.
 pub fn line(r: &HealthReport) -> String {
-    format!("{}  {}", crate::nodes_cmd::health_line(r), rul_text(r))
+    let life = if r.life > 0 { format!("  (life {} after maintenance)", r.life) } else { String::new() };
+    format!("{}  {}{life}", crate::nodes_cmd::health_line(r), rul_text(r))
 }
 
 /// `eha history`.

@@ -52,6 +52,8 @@ enum Cmd {
     Inject(nodes_cmd::InjectArgs),
     /// Run a preflight check on a unit now and print its health report.
     Preflight(nodes_cmd::PreflightArgs),
+    /// Record a maintenance (repair or replacement) of a unit on the prognostics node, or list its records.
+    Maintenance(nodes_cmd::MaintenanceArgs),
 }
 
 fn main() -> ExitCode {
@@ -76,6 +78,7 @@ fn main() -> ExitCode {
         Cmd::Watch(args) => nodes_cmd::watch(args),
         Cmd::Inject(args) => nodes_cmd::inject(args),
         Cmd::Preflight(args) => nodes_cmd::preflight(args),
+        Cmd::Maintenance(args) => nodes_cmd::maintenance(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

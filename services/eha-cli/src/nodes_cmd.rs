@@ -246,6 +246,41 @@ pub fn inject(args: InjectArgs) -> Result<()> {
     })
 }
 
+/// `eha maintenance --unit U [--action repair|replace] [--note TEXT]`.
+#[derive(Debug, Args)]
+pub struct MaintenanceArgs {
+    /// Unit id.
+    #[arg(long)]
+    unit: String,
+    /// What was done: `repair` (faults cleared, same unit: a new life on the same baseline) or `replace` (the unit
+    /// or its servovalve replaced: a new life and a new baseline). Without it, the unit's records are printed.
+    #[arg(long, value_parser = ["repair", "replace"])]
+    action: Option<String>,
+    /// Free text for the record (work order, part numbers).
+    #[arg(long, requires = "action")]
+    note: Option<String>,
+    #[command(flatten)]
+    client: ClientArgs,
+}
+
+/// `eha maintenance`: records a maintenance on the prognostics node (the unit's trend starts afresh), or lists them.
+pub fn maintenance(args: MaintenanceArgs) -> Result<()> {
+    keys::validate_id("--unit", &args.unit)?;
+    let payload = match args.action {
+        Some(a) => {
+            let cmd = eha_proto::MaintenanceCommand { action: a, note: args.note };
+            cmd.validate().context("invalid maintenance command")?;
+            Some(eha_proto::to_json(&cmd))
+        }
+        None => None,
+    };
+    runtime()?.block_on(async {
+        let session = eha_nodes::open(args.client.zenoh.config()?).await?;
+        println!("{}", query_json(&session, &keys::maintenance(&args.client.prefix, &args.unit), payload).await?);
+        Ok(())
+    })
+}
+
 /// `eha preflight --unit U`.
 #[derive(Debug, Args)]
 pub struct PreflightArgs {

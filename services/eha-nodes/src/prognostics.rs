@@ -13,6 +13,13 @@
 //! counter goes back below its baseline's cycle is a replaced unit: it gets a new baseline. The baseline is the
 //! stored report of that check, so it survives restarts like the rest of the history.
 //!
+//! **Maintenance.** `<prefix>/<unit>/maintenance` records what the crew did ([`MaintenanceCommand`]: `repair` or
+//! `replace`): the unit's next checks start a new *life* (`life` in each report), and the trend and the remaining
+//! life use the reports of the current life only; a `replace` also drops the baseline, and the next healthy check
+//! becomes the new one. A check started before the maintenance still belongs to the old life (and never becomes
+//! the new baseline). The record is committed to the store before it is acknowledged; a query without payload
+//! replies with the unit's records.
+//!
 //! Every report is committed to the [`Store`] before it is published (a published report is never lost, even to
 //! `kill -9`), and so is every check id before its request is sent (ids never repeat across restarts). On start the
 //! node resumes each unit's check counter and trend from the store. `<prefix>/<unit>/health/history` serves the
@@ -28,7 +35,10 @@ use eha_estimation::alerts::AlertThresholds;
 use eha_estimation::estimator::{Estimator, Reference};
 use eha_estimation::precursors;
 use eha_model::{Fault, Preflight};
-use eha_proto::{keys, CheckRequest, FaultEstimate, FaultRul, HealthReport, HistoryQuery, Rul, TelemetryBatch};
+use eha_proto::{
+    keys, CheckRequest, FaultEstimate, FaultRul, HealthReport, HistoryQuery, MaintenanceAction, MaintenanceCommand,
+    MaintenanceRecord, Rul, TelemetryBatch,
+};
 use eha_rul::unit::{assess as assess_life, current_life_start};
 use eha_rul::{FaultSeries, Observation};
 use std::collections::{BTreeMap, BTreeSet, HashMap};
@@ -74,9 +84,20 @@ struct State {
     baselines: HashMap<String, Arc<Baseline>>,
     /// The fleet file, for each unit's baseline policy.
     cfg: Option<Arc<FleetConfig>>,
+    /// Each unit's current life and the last check started before the maintenance that began it.
+    lives: HashMap<String, (u32, u64)>,
 }
 
 impl State {
+    /// The life check `check` of `unit` belongs to, and whether it predates the unit's latest maintenance.
+    fn life_of(&self, unit: &str, check: u64) -> (u32, bool) {
+        match self.lives.get(unit) {
+            Some(&(life, after)) if check <= after => (life.saturating_sub(1), true),
+            Some(&(life, _)) => (life, false),
+            None => (0, false),
+        }
+    }
+
     fn baseline_policy(&self, unit: &str) -> BaselinePolicy {
         self.cfg.as_ref().map_or(BaselinePolicy::default(), |c| c.baseline_policy(unit))
     }
@@ -150,7 +171,16 @@ pub async fn run(
             if let Some(r) = u.reports.iter().rev().find(|r| r.complete) {
                 st.last.insert(u.unit.clone(), (r.health_index, r.alert.clone()));
             }
-            if let Some(b) = u.reports.iter().rev().find(|r| r.complete).and_then(|r| r.baseline_check) {
+            let last_complete = u.reports.iter().rev().find(|r| r.complete);
+            if let Some(m) = u.maintenance.last() {
+                st.lives.insert(u.unit.clone(), (m.life, m.after_check));
+            }
+            // A replacement recorded after the last complete report: that report's baseline is the old unit's.
+            let replaced_since = u
+                .maintenance
+                .iter()
+                .any(|m| m.action == MaintenanceAction::Replace && last_complete.is_none_or(|r| r.life < m.life));
+            if let Some(b) = last_complete.and_then(|r| r.baseline_check).filter(|_| !replaced_since) {
                 let q = HistoryQuery { from_check: Some(b), to_check: Some(b), ..HistoryQuery::default() };
                 match deps.store.history(&u.unit, &q) {
                     Ok(found) => match found.into_iter().find(|r| r.complete && !r.precursors.is_empty()) {
@@ -188,6 +218,7 @@ pub async fn run(
         .map_err(zerr)?;
     let preflight_q = session.declare_queryable(keys::preflight_all(&prefix)).await.map_err(zerr)?;
     let history_q = session.declare_queryable(keys::health_history_all(&prefix)).await.map_err(zerr)?;
+    let maintenance_q = session.declare_queryable(keys::maintenance_all(&prefix)).await.map_err(zerr)?;
     let mut cycle = tokio::time::interval(Duration::from_secs_f64(cfg.cycle_period_s));
     cycle.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut sweep = tokio::time::interval(Duration::from_millis(100));
@@ -244,6 +275,10 @@ pub async fn run(
                 let prefix = prefix.clone();
                 let counters = counters.clone();
                 tokio::spawn(async move { serve_history(&prefix, &store, &counters, query).await });
+            }
+            q = maintenance_q.recv_async() => {
+                let Ok(query) = q else { break };
+                serve_maintenance(&prefix, &state, &deps.store, &counters, query).await;
             }
             q = preflight_q.recv_async() => {
                 let Ok(query) = q else { break };
@@ -319,6 +354,88 @@ async fn serve_history(prefix: &str, store: &Store, counters: &Counters, query: 
             let _ = query.reply_err(eha_proto::to_json(&serde_json::json!({ "error": e.to_string() }))).await;
         }
     }
+}
+
+/// Serves `<prefix>/<unit>/maintenance`: with a [`MaintenanceCommand`] payload, records it (committed before the
+/// reply) and starts the unit's next life; without one, replies with the unit's records. A bad command is refused
+/// with the field named, and changes nothing.
+async fn serve_maintenance(
+    prefix: &str,
+    state: &Shared,
+    store: &Store,
+    counters: &Counters,
+    query: zenoh::query::Query,
+) {
+    let refuse = |e: String| {
+        counters.reject();
+        eha_proto::to_json(&serde_json::json!({ "error": e }))
+    };
+    let unit = match keys::unit_of(prefix, query.key_expr().as_str()) {
+        Ok(u) => u,
+        Err(e) => {
+            let _ = query.reply_err(refuse(e.to_string())).await;
+            return;
+        }
+    };
+    let known = {
+        let st = state.lock().unwrap();
+        st.units.contains(&unit) || st.next_check.contains_key(&unit)
+    };
+    if !known {
+        let _ = query.reply_err(refuse(format!("unknown unit `{unit}`"))).await;
+        return;
+    }
+    let key = keys::maintenance(prefix, &unit);
+    let Some(payload) = query.payload().map(|p| p.to_bytes().into_owned()) else {
+        let s = store.clone();
+        let u = unit.clone();
+        match tokio::task::spawn_blocking(move || s.maintenance(&u)).await.expect("maintenance task") {
+            Ok(records) => {
+                counters.ok();
+                let _ = query.reply(key, eha_proto::to_json(&records)).encoding(Encoding::APPLICATION_JSON).await;
+            }
+            Err(e) => {
+                tracing::error!(%unit, error = %e, "maintenance query failed");
+                let _ = query.reply_err(eha_proto::to_json(&serde_json::json!({ "error": e.to_string() }))).await;
+            }
+        }
+        return;
+    };
+    let command = eha_proto::from_json::<MaintenanceCommand>(&payload).and_then(|c| Ok((c.validate()?, c.note)));
+    let (action, note) = match command {
+        Ok(c) => c,
+        Err(e) => {
+            tracing::warn!(%unit, error = %e, "maintenance command refused");
+            let _ = query.reply_err(refuse(format!("maintenance command: {e}"))).await;
+            return;
+        }
+    };
+    let record = {
+        let st = state.lock().unwrap();
+        MaintenanceRecord {
+            unit: unit.clone(),
+            life: st.lives.get(&unit).map_or(0, |l| l.0) + 1,
+            action,
+            note,
+            after_check: st.next_check.get(&unit).copied().unwrap_or(0),
+            time: now_rfc3339(),
+        }
+    };
+    if let Err(e) = store.record_maintenance(&record).await {
+        tracing::error!(%unit, error = %e, "maintenance not recorded");
+        let _ = query.reply_err(eha_proto::to_json(&serde_json::json!({ "error": e.to_string() }))).await;
+        return;
+    }
+    {
+        let mut st = state.lock().unwrap();
+        st.lives.insert(unit.clone(), (record.life, record.after_check));
+        if action == MaintenanceAction::Replace {
+            st.baselines.remove(&unit);
+        }
+    }
+    tracing::info!(%unit, life = record.life, action = action.as_str(), after_check = record.after_check, "maintenance recorded");
+    counters.ok();
+    let _ = query.reply(key, eha_proto::to_json(&record)).encoding(Encoding::APPLICATION_JSON).await;
 }
 
 /// Starts a check: its id and pending entry now (so the caller's "busy" test sees it at once), then, on its own
@@ -440,11 +557,11 @@ fn assess(
         Err(e) => return incomplete(state, unit, check, cycle, format!("precursors: {e}")),
     };
     // The unit's baseline, unless its cycle counter went back below it (a replaced unit) or its policy is none.
-    let (base, policy) = {
+    let (base, policy, (life, stale)) = {
         let st = state.lock().unwrap();
         let policy = st.baseline_policy(unit);
         let base = st.baselines.get(unit).cloned().filter(|b| cycle >= b.cycle && policy != BaselinePolicy::None);
-        (base, policy)
+        (base, policy, st.life_of(unit, check))
     };
     let checked =
         eha_estimation::identify_checked(&deps.estimator, &deps.thresholds, &p, base.as_ref().map(|b| &b.precursors));
@@ -462,6 +579,7 @@ fn assess(
     };
     if baseline_check.is_none()
         && !distrusted
+        && !stale
         && policy == BaselinePolicy::FirstHealthyCheck
         && eha_estimation::qualifies_as_baseline(&deps.estimator, &id)
     {
@@ -502,6 +620,7 @@ fn assess(
         precursors: p.names.iter().cloned().zip(p.values.iter().cloned()).collect(),
         reference: id.reference.as_str().to_owned(),
         baseline_check,
+        life,
     };
     let history: Vec<Arc<HealthReport>> =
         state.lock().unwrap().history.get(unit).map(|h| h.values().cloned().collect()).unwrap_or_default();
@@ -563,12 +682,14 @@ fn remaining_life(report: &mut HealthReport, history: &[Arc<HealthReport>], deps
 }
 
 /// The series a unit's trend is fitted to: for each fault the checks resolve, its estimates over the complete
-/// reports of the unit's current life (`reports` in check order; a flight-cycle counter that went back marks a
-/// replaced or reset unit, whose trend starts afresh).
+/// reports of the unit's current life (`reports` in check order; the latest report's `life`, and after the last
+/// decrease of the flight-cycle counter, which marks a replaced or reset unit, whose trend starts afresh).
 pub fn trend_series(reports: &[&HealthReport], estimator: &Estimator) -> Vec<FaultSeries> {
     let complete: Vec<&HealthReport> = reports.iter().copied().filter(|r| r.complete).collect();
     let cycles: Vec<u64> = complete.iter().map(|r| r.cycle).collect();
     let life = &complete[current_life_start(&cycles)..];
+    let life_no = life.last().map_or(0, |r| r.life);
+    let life: Vec<&HealthReport> = life.iter().copied().filter(|r| r.life == life_no).collect();
     // Only the estimates on the latest report's reference are comparable with it.
     let (reference, baseline) = life.last().map(|r| (r.reference.as_str(), r.baseline_check)).unwrap_or_default();
     let life: Vec<&HealthReport> = life
@@ -605,7 +726,10 @@ fn raise(alert: &mut String, to: &str) {
 }
 
 fn incomplete(state: &Shared, unit: &str, check: u64, cycle: u64, reason: String) -> HealthReport {
-    let (health_index, alert) = state.lock().unwrap().last.get(unit).cloned().unwrap_or((1.0, "nominal".to_owned()));
+    let st = state.lock().unwrap();
+    let (health_index, alert) = st.last.get(unit).cloned().unwrap_or((1.0, "nominal".to_owned()));
+    let (life, _) = st.life_of(unit, check);
+    drop(st);
     HealthReport {
         unit: unit.to_owned(),
         check,
@@ -622,6 +746,7 @@ fn incomplete(state: &Shared, unit: &str, check: u64, cycle: u64, reason: String
         precursors: BTreeMap::new(),
         reference: eha_proto::REFERENCE_POPULATION.to_owned(),
         baseline_check: None,
+        life,
     }
 }
 

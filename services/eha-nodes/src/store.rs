@@ -13,16 +13,19 @@
 //! [`Store::resume`], [`Store::units`]) run on a separate read connection and see the last committed state; WAL lets
 //! them run while the writer commits.
 //!
-//! Schema, version 1 (`meta.schema_version`):
+//! Schema, version 2 (`meta.schema_version`; a version-1 file is upgraded in place on open by adding the
+//! `maintenance` table):
 //!
 //! - `meta(key TEXT PRIMARY KEY, value TEXT NOT NULL)`;
 //! - `reports(unit, check_id, cycle, time, complete, json)`, primary key `(unit, check_id)`, without rowid: the
 //!   report's indexed fields and its JSON ([`eha_proto::to_json`]);
-//! - `units(unit TEXT PRIMARY KEY, last_check INTEGER NOT NULL, trend TEXT)`.
+//! - `units(unit TEXT PRIMARY KEY, last_check INTEGER NOT NULL, trend TEXT)`;
+//! - `maintenance(unit, life, after_check, json)`, primary key `(unit, life)`, without rowid: each recorded
+//!   maintenance ([`eha_proto::MaintenanceRecord`], its JSON), which starts the unit's life `life`.
 //!
 //! Check ids and cycles are stored as SQLite integers (i64): larger values are refused.
 
-use eha_proto::{HealthReport, HistoryQuery};
+use eha_proto::{HealthReport, HistoryQuery, MaintenanceRecord};
 use rusqlite::{params, Connection, OptionalExtension};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -31,7 +34,7 @@ use std::time::Duration;
 use tokio::sync::oneshot;
 
 /// The schema version this code reads and writes (`meta.schema_version`).
-const SCHEMA_VERSION: u32 = 1;
+const SCHEMA_VERSION: u32 = 2;
 
 /// The file name of the store inside its directory.
 const FILE_NAME: &str = "health.sqlite";
@@ -54,6 +57,13 @@ CREATE TABLE IF NOT EXISTS units (
     last_check INTEGER NOT NULL,
     trend TEXT
 );
+CREATE TABLE IF NOT EXISTS maintenance (
+    unit TEXT NOT NULL,
+    life INTEGER NOT NULL,
+    after_check INTEGER NOT NULL,
+    json TEXT NOT NULL,
+    PRIMARY KEY (unit, life)
+) WITHOUT ROWID;
 ";
 
 /// Why a store operation failed.
@@ -154,6 +164,15 @@ pub struct UnitResume {
     pub reports: Vec<HealthReport>,
     /// The last trend text saved with [`Store::append`] (None if none was ever saved).
     pub trend: Option<String>,
+    /// Every recorded maintenance of the unit ([`Store::record_maintenance`]), oldest (lowest life) first.
+    pub maintenance: Vec<MaintenanceRecord>,
+}
+
+impl UnitResume {
+    /// A unit known only from a table other than `units` so far.
+    fn empty(unit: String) -> Self {
+        UnitResume { unit, last_check: 0, reports: Vec::new(), trend: None, maintenance: Vec::new() }
+    }
 }
 
 /// The durable health history (see the [module documentation](self)).
@@ -184,6 +203,7 @@ struct Inner {
 enum Op {
     CheckStarted { unit: String, check: i64 },
     Append { unit: String, check: i64, cycle: i64, time: String, complete: bool, json: String, trend: Option<String> },
+    Maintenance { unit: String, life: i64, after_check: i64, json: String },
 }
 
 struct Job {
@@ -240,7 +260,10 @@ impl Store {
                     reason: format!("negative last_check {last}"),
                 })?;
                 let trend: Option<String> = row.get(2)?;
-                units.insert(unit.clone(), UnitResume { unit, last_check, reports: Vec::new(), trend });
+                units.insert(
+                    unit.clone(),
+                    UnitResume { unit, last_check, reports: Vec::new(), trend, maintenance: Vec::new() },
+                );
             }
         }
         {
@@ -250,14 +273,20 @@ impl Store {
             while let Some(row) = rows.next()? {
                 let unit: String = row.get(0)?;
                 let report = decode_row(&unit, row, 1)?;
-                let entry = units.entry(unit.clone()).or_insert_with(|| UnitResume {
-                    unit,
-                    last_check: 0,
-                    reports: Vec::new(),
-                    trend: None,
-                });
+                let entry = units.entry(unit.clone()).or_insert_with(|| UnitResume::empty(unit));
                 entry.last_check = entry.last_check.max(report.check);
                 entry.reports.push(report);
+            }
+        }
+        {
+            let mut stmt = tx.prepare("SELECT unit, life, json FROM maintenance ORDER BY unit, life")?;
+            let mut rows = stmt.query([])?;
+            while let Some(row) = rows.next()? {
+                let unit: String = row.get(0)?;
+                let record = decode_maintenance(&unit, row)?;
+                let entry = units.entry(unit.clone()).or_insert_with(|| UnitResume::empty(unit));
+                entry.last_check = entry.last_check.max(record.after_check);
+                entry.maintenance.push(record);
             }
         }
         tx.commit()?;
@@ -300,6 +329,30 @@ impl Store {
             trend,
         })
         .await
+    }
+
+    /// Durably records a maintenance of `record.unit` (the start of its life `record.life`); `last_check` of the
+    /// unit becomes at least `record.after_check`. Returns once committed (the caller may then acknowledge it).
+    ///
+    /// Errors: [`StoreError::OutOfRange`] if `after_check` exceeds `i64::MAX`; SQL errors, among them a constraint
+    /// error if that life of the unit is already recorded; [`StoreError::Closed`] if the writer thread is gone.
+    pub async fn record_maintenance(&self, record: &MaintenanceRecord) -> Result<(), StoreError> {
+        let after_check = to_i64("after_check", record.after_check)?;
+        let json = String::from_utf8(eha_proto::to_json(record)).expect("JSON is UTF-8");
+        self.submit(Op::Maintenance { unit: record.unit.clone(), life: i64::from(record.life), after_check, json })
+            .await
+    }
+
+    /// The recorded maintenance of `unit`, oldest (lowest life) first. Blocking.
+    pub fn maintenance(&self, unit: &str) -> Result<Vec<MaintenanceRecord>, StoreError> {
+        let conn = self.read_connection();
+        let mut stmt = conn.prepare_cached("SELECT unit, life, json FROM maintenance WHERE unit = ? ORDER BY life")?;
+        let mut rows = stmt.query(params![unit])?;
+        let mut out = Vec::new();
+        while let Some(row) = rows.next()? {
+            out.push(decode_maintenance(unit, row)?);
+        }
+        Ok(out)
     }
 
     /// The reports of `unit` that match `q`, oldest (lowest check id) first.
@@ -377,6 +430,22 @@ impl Store {
     }
 }
 
+/// Decodes a maintenance row (`unit, life, json`), checking the JSON against the columns.
+fn decode_maintenance(unit: &str, row: &rusqlite::Row<'_>) -> Result<MaintenanceRecord, StoreError> {
+    let life: i64 = row.get(1)?;
+    let corrupt = |reason: String| StoreError::Corrupt { unit: unit.to_owned(), check: 0, reason };
+    let json = row.get_ref(2)?.as_bytes().map_err(|e| corrupt(format!("maintenance json column: {e}")))?;
+    let record: MaintenanceRecord =
+        eha_proto::from_json(json).map_err(|e| corrupt(format!("maintenance of life {life}: {e}")))?;
+    if record.unit != unit || i64::from(record.life) != life {
+        return Err(corrupt(format!(
+            "maintenance row of life {life}: the JSON is of {} life {}",
+            record.unit, record.life
+        )));
+    }
+    Ok(record)
+}
+
 /// Decodes a report row whose columns from `first` are `check_id, cycle, time, complete, json`, checking the JSON
 /// against the columns.
 fn decode_row(unit: &str, row: &rusqlite::Row<'_>, first: usize) -> Result<HealthReport, StoreError> {
@@ -451,6 +520,15 @@ fn init_schema(conn: &Connection, path: &Path) -> Result<(), StoreError> {
                 .map_err(open)?;
             }
             Some(v) if v.trim() == SCHEMA_VERSION.to_string() => {}
+            // Version 1 lacks only the maintenance table, which SCHEMA below creates.
+            Some(v) if v.trim() == "1" => {
+                conn.execute(
+                    "UPDATE meta SET value = ?1 WHERE key = 'schema_version'",
+                    params![SCHEMA_VERSION.to_string()],
+                )
+                .map_err(open)?;
+                tracing::info!(path = %path.display(), "store upgraded from schema version 1 to 2");
+            }
             Some(found) => {
                 return Err(StoreError::SchemaVersion { path: path.to_path_buf(), found, expected: SCHEMA_VERSION })
             }
@@ -517,6 +595,7 @@ fn op_summary(op: &Op) -> (&str, &str, i64) {
     match op {
         Op::CheckStarted { unit, check } => ("check started", unit, *check),
         Op::Append { unit, check, .. } => ("append", unit, *check),
+        Op::Maintenance { unit, after_check, .. } => ("maintenance", unit, *after_check),
     }
 }
 
@@ -582,6 +661,15 @@ fn apply(conn: &Connection, op: &Op) -> Result<(), rusqlite::Error> {
             )?
             .execute(params![unit, check, trend])?;
         }
+        Op::Maintenance { unit, life, after_check, json } => {
+            conn.prepare_cached("INSERT INTO maintenance (unit, life, after_check, json) VALUES (?1, ?2, ?3, ?4)")?
+                .execute(params![unit, life, after_check, json])?;
+            conn.prepare_cached(
+                "INSERT INTO units (unit, last_check, trend) VALUES (?1, ?2, NULL)
+                 ON CONFLICT (unit) DO UPDATE SET last_check = max(last_check, excluded.last_check)",
+            )?
+            .execute(params![unit, after_check])?;
+        }
     }
     Ok(())
 }
@@ -622,6 +710,7 @@ mod tests {
             precursors: [("p1".to_owned(), 0.125), ("p2".to_owned(), -3.5e-7)].into_iter().collect(),
             reference: if check % 3 == 0 { "baseline" } else { "population" }.into(),
             baseline_check: (check % 3 == 0).then_some(1),
+            life: 0,
         }
     }
 
@@ -674,8 +763,20 @@ mod tests {
         assert_eq!(
             resume,
             [
-                UnitResume { unit: "eha-a".into(), last_check: 9, reports: a, trend: Some("{\"a\":4}".into()) },
-                UnitResume { unit: "eha-b".into(), last_check: 18, reports: b, trend: Some("{\"b\":2}".into()) },
+                UnitResume {
+                    unit: "eha-a".into(),
+                    last_check: 9,
+                    reports: a,
+                    trend: Some("{\"a\":4}".into()),
+                    maintenance: vec![]
+                },
+                UnitResume {
+                    unit: "eha-b".into(),
+                    last_check: 18,
+                    reports: b,
+                    trend: Some("{\"b\":2}".into()),
+                    maintenance: vec![]
+                },
             ]
         );
     }
@@ -746,9 +847,16 @@ mod tests {
                         unit: "eha-1".into(),
                         last_check: 4,
                         reports: written.clone(),
-                        trend: Some("trend 4".into())
+                        trend: Some("trend 4".into()),
+                        maintenance: vec![],
                     },
-                    UnitResume { unit: "eha-2".into(), last_check: 7, reports: vec![], trend: None },
+                    UnitResume {
+                        unit: "eha-2".into(),
+                        last_check: 7,
+                        reports: vec![],
+                        trend: None,
+                        maintenance: vec![]
+                    },
                 ]
             );
             // Lower ids keep the max; a started check above the reports raises it.
@@ -792,6 +900,63 @@ mod tests {
         assert_eq!(total, 200);
     }
 
+    fn maintenance(unit: &str, life: u32, after_check: u64) -> MaintenanceRecord {
+        MaintenanceRecord {
+            unit: unit.into(),
+            life,
+            action: if life % 2 == 1 {
+                eha_proto::MaintenanceAction::Repair
+            } else {
+                eha_proto::MaintenanceAction::Replace
+            },
+            note: (life == 1).then(|| "WO 4711".to_owned()),
+            after_check,
+            time: format!("2026-12-15T10:00:0{life}.000Z"),
+        }
+    }
+
+    #[tokio::test]
+    async fn maintenance_records_survive_a_reopen_and_a_life_is_recorded_once() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let store = Store::open(dir.path()).expect("open");
+        store.append(&report("u1", 1, 1), None).await.expect("append");
+        store.record_maintenance(&maintenance("u1", 1, 3)).await.expect("first");
+        store.record_maintenance(&maintenance("u1", 2, 9)).await.expect("second");
+        store.record_maintenance(&maintenance("u2", 1, 0)).await.expect("other unit");
+        let again = store.record_maintenance(&maintenance("u1", 2, 12)).await;
+        assert!(matches!(again, Err(StoreError::Sql(_))), "{again:?}");
+        drop(store);
+        let store = Store::open(dir.path()).expect("reopen");
+        assert_eq!(store.maintenance("u1").expect("read"), vec![maintenance("u1", 1, 3), maintenance("u1", 2, 9)]);
+        let resumed = store.resume().expect("resume");
+        let u1 = resumed.iter().find(|u| u.unit == "u1").expect("u1");
+        assert_eq!(u1.maintenance, vec![maintenance("u1", 1, 3), maintenance("u1", 2, 9)]);
+        // The maintenance's check counts as started: ids after a restart stay above it.
+        assert_eq!(u1.last_check, 9);
+        let u2 = resumed.iter().find(|u| u.unit == "u2").expect("a unit with only a maintenance record");
+        assert_eq!((u2.reports.len(), u2.maintenance.len()), (0, 1));
+    }
+
+    #[tokio::test]
+    async fn a_version_1_file_is_upgraded_in_place_and_keeps_its_reports() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let store = Store::open(dir.path()).expect("open");
+        store.append(&report("u1", 1, 1), None).await.expect("append");
+        let path = store.path().to_path_buf();
+        drop(store);
+        // What version 1 wrote: no maintenance table.
+        let raw = Connection::open(&path).expect("raw");
+        raw.execute_batch("DROP TABLE maintenance; UPDATE meta SET value = '1' WHERE key = 'schema_version'")
+            .expect("downgrade");
+        drop(raw);
+        let store = Store::open(dir.path()).expect("a version-1 file opens");
+        assert_eq!(store.history("u1", &HistoryQuery::default()).expect("history").len(), 1);
+        store.record_maintenance(&maintenance("u1", 1, 1)).await.expect("the new table is there");
+        let raw = Connection::open(&path).expect("raw");
+        let v: String = raw.query_row("SELECT value FROM meta WHERE key = 'schema_version'", [], |r| r.get(0)).unwrap();
+        assert_eq!(v, "2");
+    }
+
     #[test]
     fn another_schema_version_or_an_uncreatable_directory_is_refused() {
         let dir = tempfile::tempdir().expect("tempdir");
@@ -800,7 +965,7 @@ mod tests {
         raw.execute("UPDATE meta SET value = '42' WHERE key = 'schema_version'", []).expect("update");
         drop(raw);
         let err = Store::open(dir.path()).expect_err("version 42 must be refused");
-        assert!(matches!(&err, StoreError::SchemaVersion { found, expected: 1, .. } if found == "42"), "{err:?}");
+        assert!(matches!(&err, StoreError::SchemaVersion { found, expected: 2, .. } if found == "42"), "{err:?}");
         assert!(err.to_string().contains("42"), "{err}");
 
         // A regular file where a directory is needed.

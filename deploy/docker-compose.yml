@@ -46,7 +46,7 @@ services:
       - eha-cache:/cache
     depends_on: [plant, monitor]
 
-  # Operator tools (`eha watch`, `inject`, `history`, `preflight`) on the same network: `docker-compose run --rm cli ...`.
+  # Operator tools (`eha watch`, `inject`, `history`, `preflight`, `maintenance`) on the same network: `docker-compose run --rm cli ...`.
   cli:
     <<: *eha
     profiles: ["tools"]

@@ -109,6 +109,24 @@ fn a_healthy_unit_has_no_finite_remaining_life() {
 }
 
 #[test]
+fn a_fault_whose_estimates_sit_at_the_top_of_the_scale_has_no_life_left() {
+    // A fault that reached its limit 20 checks ago: the estimates, capped at 1, sit just under it.
+    let at = |level: f64| Observation { cycle: 0.0, level, low: level - 0.03, high: 1.0 };
+    let mut obs: Vec<Observation> =
+        (0..30).map(|i| Observation { cycle: i as f64, ..at(0.985 + 0.0004 * i as f64) }).collect();
+    let trend = Trend::fit(&obs, &TrendConfig::default()).unwrap();
+    let life = trend.life();
+    assert_eq!((life.median, life.low, life.high), (0.0, 0.0, 0.0));
+    // Not yet within the margin of the limit: the flat history says the fault is not moving.
+    for o in &mut obs {
+        o.level -= 0.05;
+        o.low -= 0.05;
+    }
+    let trend = Trend::fit(&obs, &TrendConfig::default()).unwrap();
+    assert!(trend.life().median > 0.0, "{:?}", trend.life());
+}
+
+#[test]
 fn an_exponential_trend_beats_the_linear_one_and_is_extrapolated() {
     // Level 0.05 + 0.05 (e^{t/25} − 1), reaching 1 at t = 25 ln 20 = 74.9, observed for 50 cycles.
     let f = |t: f64| 0.05 + 0.05 * ((t / 25.0).exp() - 1.0);

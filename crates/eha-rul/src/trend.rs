@@ -28,6 +28,11 @@
 //! the estimates put at 1 may be a true 0.93 or 1.07. The fit cannot average that away, so each draw also takes its
 //! own limit, `limit + systematic_scale · σ_last · z` with `σ_last` the latest estimate's standard deviation and
 //! `z ~ N(0, 1)`: the crossing of the estimated level is read with the uncertainty of what the estimate means.
+//!
+//! The estimates cannot exceed [`LEVEL_CAP`] (1, the top of the severity scale), so they approach a limit of 1 from
+//! below and a fitted trend of a fault already there stays a hair under it (some draws then never cross). A fault
+//! whose latest estimate is within [`AT_LIMIT_MARGIN`] of `min(limit, LEVEL_CAP)` is at its limit: every draw's
+//! remaining life is 0.
 
 use crate::RulError;
 use nalgebra::{DMatrix, DVector};
@@ -35,6 +40,12 @@ use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Gamma, StandardNormal};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
+
+/// Highest level an estimate can take (the top of the severity scale).
+pub const LEVEL_CAP: f64 = 1.0;
+
+/// How close to `min(limit, LEVEL_CAP)` the latest estimate must be for the fault to count as at its limit, severity.
+pub const AT_LIMIT_MARGIN: f64 = 0.01;
 
 /// One estimate of a fault's level at a check.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -342,6 +353,8 @@ pub struct Trend {
     /// Standard deviation of the per-draw limit.
     limit_sd: f64,
     horizon: f64,
+    /// The latest estimate is at the limit ([`AT_LIMIT_MARGIN`]): no life left.
+    at_limit: bool,
 }
 
 /// Summary of a fault's remaining life.
@@ -457,6 +470,7 @@ impl Trend {
             n,
             limit: cfg.limit,
             limit_sd,
+            at_limit: obs[n - 1].level >= cfg.limit.min(LEVEL_CAP) - AT_LIMIT_MARGIN,
             horizon: cfg.horizon_cycles,
         };
         trend.draws = trend.sample(cfg.draws, cfg.seed ^ (n as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
@@ -498,6 +512,9 @@ impl Trend {
     /// Draw `j` of two trends fitted with the same settings are independent, so a draw-by-draw minimum samples the
     /// earliest of two faults.
     pub fn crossings(&self) -> Vec<f64> {
+        if self.at_limit {
+            return vec![0.0; self.draws.len()];
+        }
         self.draws
             .iter()
             .map(|d| {

@@ -659,11 +659,6 @@ impl Estimator {
         self.relative.is_some()
     }
 
-    /// [`Surrogate::healthy_high`] of `fault`, severity.
-    pub fn healthy_high(&self, fault: Fault) -> f64 {
-        self.s.healthy_high[fault.index()]
-    }
-
     /// How high a healthy unit's interval of `fault` reaches when estimated against `reference`, severity:
     /// [`Surrogate::healthy_high`] or [`RelativeModel::healthy_high`] (1 for a reference without a relative model).
     pub fn healthy_reach(&self, fault: Fault, reference: Reference) -> f64 {

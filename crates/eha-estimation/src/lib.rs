@@ -78,11 +78,12 @@ pub fn acceptance_precursors(
 pub const BASELINE_MAX_HIGH: f64 = 0.3;
 
 /// The upper bound a resolvable fault's interval must stay under for a check to become a baseline, severity:
-/// [`BASELINE_MAX_HIGH`], or how high healthy units' intervals reach ([`Estimator::healthy_high`], the highest) for a
-/// fault whose intervals near zero are wider (the corner rounding's: its first tenths move the slow ramp pairs the
-/// other way from jack friction, which the estimator cannot resolve, so a little of each can cancel).
+/// [`BASELINE_MAX_HIGH`], or how high healthy units' intervals reach against the population
+/// ([`Estimator::healthy_reach`], the highest) for a fault whose intervals near zero are wider (the corner
+/// rounding's: its first tenths move the slow ramp pairs the other way from jack friction, which the estimator
+/// cannot resolve, so a little of each can cancel).
 pub fn baseline_limit(est: &Estimator, fault: eha_model::Fault) -> f64 {
-    BASELINE_MAX_HIGH.max(est.healthy_high(fault))
+    BASELINE_MAX_HIGH.max(est.healthy_reach(fault, Reference::Population))
 }
 
 /// Whether an identification against the population (`id`) qualifies its check as the unit's baseline: the

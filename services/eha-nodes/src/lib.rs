@@ -37,6 +37,11 @@ pub fn zenoh_config(listen: &[String], connect: &[String], multicast_scouting: b
     Ok(c)
 }
 
+/// The payload of a queryable's error reply: `{"error": message}` (proto/PROTOCOL.md).
+pub(crate) fn error_json(message: impl std::fmt::Display) -> Vec<u8> {
+    eha_proto::to_json(&serde_json::json!({ "error": message.to_string() }))
+}
+
 /// Opens a zenoh session.
 pub async fn open(config: zenoh::Config) -> anyhow::Result<zenoh::Session> {
     zenoh::open(config).await.map_err(|e| anyhow::anyhow!("opening the zenoh session: {e}"))

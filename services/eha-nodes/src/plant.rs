@@ -218,7 +218,7 @@ pub fn handle_fault_query(
     key: &str,
     payload: Option<Vec<u8>>,
 ) -> (Result<Vec<u8>, Vec<u8>>, bool) {
-    let err = |msg: String| (Err(eha_proto::to_json(&serde_json::json!({ "error": msg }))), false);
+    let err = |msg: String| (Err(crate::error_json(msg)), false);
     let unit = match keys::unit_of(prefix, key) {
         Ok(u) => u,
         Err(e) => return err(e.to_string()),

@@ -28,9 +28,9 @@
 //! Units are discovered from their liveliness tokens (`<prefix>/alive/unit/*`), so the node needs no fleet list.
 
 use crate::config::{BaselinePolicy, FleetConfig, RulSettings};
-use crate::store::Store;
+use crate::store::{Store, StoreError};
 use crate::telemetry::Side;
-use crate::{zerr, Counters};
+use crate::{error_json, zerr, Counters};
 use eha_estimation::alerts::AlertThresholds;
 use eha_estimation::estimator::{Estimator, Reference};
 use eha_estimation::precursors;
@@ -168,10 +168,10 @@ pub async fn run(
         for u in resumed {
             tracing::info!(unit = %u.unit, last_check = u.last_check, reports = u.reports.len(), "resumed");
             st.next_check.insert(u.unit.clone(), u.last_check);
-            if let Some(r) = u.reports.iter().rev().find(|r| r.complete) {
+            let last_complete = u.reports.iter().rev().find(|r| r.complete);
+            if let Some(r) = last_complete {
                 st.last.insert(u.unit.clone(), (r.health_index, r.alert.clone()));
             }
-            let last_complete = u.reports.iter().rev().find(|r| r.complete);
             if let Some(m) = u.maintenance.last() {
                 st.lives.insert(u.unit.clone(), (m.life, m.after_check));
             }
@@ -282,19 +282,11 @@ pub async fn run(
             }
             q = preflight_q.recv_async() => {
                 let Ok(query) = q else { break };
-                let unit = match keys::unit_of(&prefix, query.key_expr().as_str()) {
-                    Ok(u) if state.lock().unwrap().units.contains(&u) => u,
-                    Ok(u) => {
-                        counters.reject();
-                        let _ = query.reply_err(format!("{{\"error\": \"unknown unit `{u}`\"}}")).await;
-                        continue;
-                    }
-                    Err(e) => {
-                        counters.reject();
-                        let _ = query.reply_err(eha_proto::to_json(&serde_json::json!({"error": e.to_string()}))).await;
-                        continue;
-                    }
-                };
+                let Some(unit) = query_unit(&prefix, &counters, &query).await else { continue };
+                if !state.lock().unwrap().units.contains(&unit) {
+                    refuse(&query, &counters, format!("unknown unit `{unit}`")).await;
+                    continue;
+                }
                 let (tx, rx) = oneshot::channel();
                 start_check(&session, &prefix, &state, &deps.store, &unit, Some(tx)).await;
                 tokio::spawn(async move {
@@ -303,7 +295,7 @@ pub async fn run(
                             let _ = query.reply(query.key_expr().clone(), eha_proto::to_json(&report))
                                 .encoding(Encoding::APPLICATION_JSON).await;
                         }
-                        _ => { let _ = query.reply_err("{\"error\": \"no report\"}").await; }
+                        _ => { let _ = query.reply_err(error_json("no report")).await; }
                     }
                 });
             }
@@ -322,36 +314,50 @@ fn describe(s: &Side) -> String {
 
 /// Serves `<prefix>/<unit>/health/history`: the stored reports as a JSON array, oldest first.
 async fn serve_history(prefix: &str, store: &Store, counters: &Counters, query: zenoh::query::Query) {
-    let reject = |e: String| {
-        counters.reject();
-        eha_proto::to_json(&serde_json::json!({ "error": e }))
-    };
-    let unit = match keys::unit_of(prefix, query.key_expr().as_str()) {
-        Ok(u) => u,
-        Err(e) => {
-            let _ = query.reply_err(reject(e.to_string())).await;
-            return;
-        }
-    };
+    let Some(unit) = query_unit(prefix, counters, &query).await else { return };
     let q = match HistoryQuery::from_parameters(query.parameters().as_str()) {
         Ok(q) => q,
-        Err(e) => {
-            let _ = query.reply_err(reject(e.to_string())).await;
-            return;
-        }
+        Err(e) => return refuse(&query, counters, e).await,
     };
     let store = store.clone();
     let u = unit.clone();
-    match tokio::task::spawn_blocking(move || store.history(&u, &q)).await.expect("history task") {
-        Ok(reports) => {
-            let _ = query
-                .reply(keys::health_history(prefix, &unit), eha_proto::to_json(&reports))
-                .encoding(Encoding::APPLICATION_JSON)
-                .await;
+    reply_stored(&query, keys::health_history(prefix, &unit), "history", move || store.history(&u, &q)).await;
+}
+
+/// Refuses `query` with `message` (a bad request: counted as a rejection).
+async fn refuse(query: &zenoh::query::Query, counters: &Counters, message: impl std::fmt::Display) {
+    counters.reject();
+    let _ = query.reply_err(error_json(message)).await;
+}
+
+/// The unit of a per-unit query's key, or `None` once the query is refused for a bad one.
+async fn query_unit(prefix: &str, counters: &Counters, query: &zenoh::query::Query) -> Option<String> {
+    match keys::unit_of(prefix, query.key_expr().as_str()) {
+        Ok(u) => Some(u),
+        Err(e) => {
+            refuse(query, counters, e).await;
+            None
+        }
+    }
+}
+
+/// Replies to `query` on `key` with the JSON of a store read, run on a blocking thread; a failed read is an error
+/// reply (the store's fault, not the request's: not counted as a rejection). Whether the read succeeded.
+async fn reply_stored<T: serde::Serialize + Send + 'static>(
+    query: &zenoh::query::Query,
+    key: String,
+    what: &'static str,
+    read: impl FnOnce() -> Result<T, StoreError> + Send + 'static,
+) -> bool {
+    match tokio::task::spawn_blocking(read).await.expect("store read task") {
+        Ok(value) => {
+            let _ = query.reply(key, eha_proto::to_json(&value)).encoding(Encoding::APPLICATION_JSON).await;
+            true
         }
         Err(e) => {
-            tracing::error!(%unit, error = %e, "history query failed");
-            let _ = query.reply_err(eha_proto::to_json(&serde_json::json!({ "error": e.to_string() }))).await;
+            tracing::error!(%key, error = %e, "{what} query failed");
+            let _ = query.reply_err(error_json(e)).await;
+            false
         }
     }
 }
@@ -366,38 +372,19 @@ async fn serve_maintenance(
     counters: &Counters,
     query: zenoh::query::Query,
 ) {
-    let refuse = |e: String| {
-        counters.reject();
-        eha_proto::to_json(&serde_json::json!({ "error": e }))
-    };
-    let unit = match keys::unit_of(prefix, query.key_expr().as_str()) {
-        Ok(u) => u,
-        Err(e) => {
-            let _ = query.reply_err(refuse(e.to_string())).await;
-            return;
-        }
-    };
+    let Some(unit) = query_unit(prefix, counters, &query).await else { return };
     let known = {
         let st = state.lock().unwrap();
         st.units.contains(&unit) || st.next_check.contains_key(&unit)
     };
     if !known {
-        let _ = query.reply_err(refuse(format!("unknown unit `{unit}`"))).await;
-        return;
+        return refuse(&query, counters, format!("unknown unit `{unit}`")).await;
     }
     let key = keys::maintenance(prefix, &unit);
     let Some(payload) = query.payload().map(|p| p.to_bytes().into_owned()) else {
-        let s = store.clone();
-        let u = unit.clone();
-        match tokio::task::spawn_blocking(move || s.maintenance(&u)).await.expect("maintenance task") {
-            Ok(records) => {
-                counters.ok();
-                let _ = query.reply(key, eha_proto::to_json(&records)).encoding(Encoding::APPLICATION_JSON).await;
-            }
-            Err(e) => {
-                tracing::error!(%unit, error = %e, "maintenance query failed");
-                let _ = query.reply_err(eha_proto::to_json(&serde_json::json!({ "error": e.to_string() }))).await;
-            }
+        let (s, u) = (store.clone(), unit.clone());
+        if reply_stored(&query, key, "maintenance", move || s.maintenance(&u)).await {
+            counters.ok();
         }
         return;
     };
@@ -406,8 +393,7 @@ async fn serve_maintenance(
         Ok(c) => c,
         Err(e) => {
             tracing::warn!(%unit, error = %e, "maintenance command refused");
-            let _ = query.reply_err(refuse(format!("maintenance command: {e}"))).await;
-            return;
+            return refuse(&query, counters, format!("maintenance command: {e}")).await;
         }
     };
     let record = {
@@ -423,7 +409,7 @@ async fn serve_maintenance(
     };
     if let Err(e) = store.record_maintenance(&record).await {
         tracing::error!(%unit, error = %e, "maintenance not recorded");
-        let _ = query.reply_err(eha_proto::to_json(&serde_json::json!({ "error": e.to_string() }))).await;
+        let _ = query.reply_err(error_json(e)).await;
         return;
     }
     {
@@ -688,15 +674,16 @@ pub fn trend_series(reports: &[&HealthReport], estimator: &Estimator) -> Vec<Fau
     let complete: Vec<&HealthReport> = reports.iter().copied().filter(|r| r.complete).collect();
     let cycles: Vec<u64> = complete.iter().map(|r| r.cycle).collect();
     let life = &complete[current_life_start(&cycles)..];
-    let life_no = life.last().map_or(0, |r| r.life);
-    let life: Vec<&HealthReport> = life.iter().copied().filter(|r| r.life == life_no).collect();
-    // Only the estimates on the latest report's reference are comparable with it.
-    let (reference, baseline) = life.last().map(|r| (r.reference.as_str(), r.baseline_check)).unwrap_or_default();
+    // Only the estimates of the latest report's life and reference are comparable with it.
+    let (life_no, reference, baseline) =
+        life.last().map(|r| (r.life, r.reference.as_str(), r.baseline_check)).unwrap_or_default();
     let life: Vec<&HealthReport> = life
         .iter()
         .copied()
         .filter(|r| {
-            r.reference == reference && (reference != eha_proto::REFERENCE_BASELINE || r.baseline_check == baseline)
+            r.life == life_no
+                && r.reference == reference
+                && (reference != eha_proto::REFERENCE_BASELINE || r.baseline_check == baseline)
         })
         .collect();
     let reference =

@@ -33,7 +33,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Current [`Surrogate::format`].
-pub const SURROGATE_FORMAT: u32 = 8;
+pub const SURROGATE_FORMAT: u32 = 9;
 
 /// Smooth, bounded scale on which precursor `name` is modelled.
 ///
@@ -48,6 +48,7 @@ pub fn transform(name: &str, v: f64) -> f64 {
         || name.starts_with("e_")
         || name.starts_with("ramp_xs_")
         || name.starts_with("hyst_xs_")
+        || name.starts_with("load_xs_")
     {
         // Positive ratios of products of gains: additive on a log scale, which a polynomial follows.
         v.clamp(0.02, 50.0).ln()

@@ -15,7 +15,7 @@
 //! (`eha maps sensitivity`), not assumed.
 
 use crate::error::EstimationError;
-use crate::preflight::PreflightTraces;
+use crate::preflight::{PreflightTraces, Ramp};
 use eha_dsp::{correlation_coefficient, correlation_function, Spectrum};
 use eha_model::Trace;
 
@@ -176,31 +176,55 @@ pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<P
         });
     }
     let mut measured = Vec::new();
-    for ((sa, a), (sm, m)) in actual.ramps.iter().zip(&expected.ramps) {
-        if sa != sm {
+    for ((ra, a), (rm, m)) in actual.ramps.iter().zip(&expected.ramps) {
+        if ra != rm {
             return Err(EstimationError::MismatchedRecords {
                 check: "ramps".into(),
-                reason: format!("slopes {sa} vs {sm} m/s"),
+                reason: format!("slopes {} vs {} m/s, loads {} vs {} N", ra.slope, rm.slope, ra.load, rm.load),
             });
         }
         same_shape("ramp", a, m)?;
         let lag = |t: &Trace| ramp_shift(t, &|i| t.com[i] - t.xj[i]);
         let opening = |t: &Trace| ramp_shift(t, &|i| t.xs[i]);
-        measured.push((*sa, [lag(a), opening(a)], [lag(m), opening(m)]));
+        measured.push((*ra, [lag(a), opening(a), ramp_level(a)], [lag(m), opening(m), ramp_level(m)]));
     }
-    for (s, a, m) in &measured {
-        let tag = format!("{}mmps", s.abs() * 1e3);
-        let ratio = |a: f64, m: f64| (a / m).clamp(-RATIO_CAP, RATIO_CAP);
-        match measured.iter().position(|(o, _, _)| *o == -s) {
+    let ratio = |a: f64, m: f64| (a / m).clamp(-RATIO_CAP, RATIO_CAP);
+    // The opposite ramp of `r` under the same load, and the unloaded pair at the same speed.
+    let partner = |r: &Ramp| measured.iter().find(|(o, _, _)| o.slope == -r.slope && o.load == r.load);
+    let unloaded = |r: &Ramp| {
+        let up = measured.iter().find(|(o, _, _)| o.slope == r.slope.abs() && o.load == 0.0)?;
+        let down = measured.iter().find(|(o, _, _)| o.slope == -r.slope.abs() && o.load == 0.0)?;
+        Some((up, down))
+    };
+    for (r, a, m) in &measured {
+        let mut tag = format!("{}mmps", r.slope.abs() * 1e3);
+        if r.load != 0.0 {
+            tag = format!("{tag}_{}kn", r.load * 1e-3);
+        }
+        match partner(r) {
             // The pair is reported once, at its rising ramp.
-            Some(_) if *s < 0.0 => {}
-            Some(j) => {
-                let (_, a2, m2) = &measured[j];
+            Some(_) if r.slope < 0.0 => {}
+            Some((_, a2, m2)) => {
                 push(format!("hyst_lag_{tag}"), ratio(a[0] - a2[0], m[0] - m2[0]));
                 push(format!("hyst_xs_{tag}"), ratio(a[1] - a2[1], m[1] - m2[1]));
+                // A loaded pair with an unloaded one at its speed: the load's share of the opening measures the
+                // valve's pressure gain where the ramps run (`load_xs_*`), and the unloaded pair's hysteresis over
+                // it is the seals' friction in units of the known load, whatever the clearance did to the pressure
+                // gain (`fric_load_*`).
+                if let (true, Some(((_, ua, um), (_, da, dm)))) = (r.load != 0.0, unloaded(r)) {
+                    let share = |l1: f64, l2: f64, u1: f64, u2: f64| (l1 + l2 - u1 - u2) / 2.0;
+                    let (sa, sm) = (share(a[2], a2[2], ua[2], da[2]), share(m[2], m2[2], um[2], dm[2]));
+                    push(format!("load_xs_{tag}"), ratio(sa, sm));
+                    // ha / sa - hm / sm: the unit's hysteresis in units of the load's share, less the expected
+                    // one: (B*v + F)/FR less the nominal B*v/FR, with B = AJ^2*Kp/GQ the valve's flow force per
+                    // unit speed; the rounding of the corners scales both openings alike and cancels. (A ratio of
+                    // the two ratios would only repeat `hyst_xs_*` over `load_xs_*`.)
+                    let (ha, hm) = ((ua[1] - da[1]) / 2.0, (um[1] - dm[1]) / 2.0);
+                    push(format!("fric_load_{tag}"), (ha / sa - hm / sm).clamp(-RATIO_CAP, RATIO_CAP));
+                }
             }
             None => {
-                let tag = if *s < 0.0 { format!("minus_{tag}") } else { tag };
+                let tag = if r.slope < 0.0 { format!("minus_{tag}") } else { tag };
                 push(format!("ramp_lag_{tag}"), ratio(a[0], m[0]));
                 push(format!("ramp_xs_{tag}"), ratio(a[1], m[1]));
             }
@@ -209,15 +233,31 @@ pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<P
     Ok(Precursors { names, values, e_raw })
 }
 
-/// Mean of `x` over the second half of a ramp less its mean over the second half of the hold before it. The ramp
-/// ends where the command first reaches its final value (either sign).
-fn ramp_shift(t: &Trace, x: &dyn Fn(usize) -> f64) -> f64 {
+/// Where a ramp's trace starts moving and where its command first reaches its final value (either sign): sample
+/// indices.
+fn ramp_span(t: &Trace) -> (usize, usize) {
     let n = t.len();
     let start = t.com.iter().position(|c| *c != 0.0).unwrap_or(n);
     let last = t.com[n - 1].abs();
     let end = t.com.iter().position(|c| c.abs() >= last).unwrap_or(n).max(start + 2).min(n);
-    let mean = |r: std::ops::Range<usize>| r.clone().map(x).sum::<f64>() / r.len().max(1) as f64;
-    mean((start + end) / 2..end) - mean(start / 2..start)
+    (start, end)
+}
+
+fn mean_over(r: std::ops::Range<usize>, x: &dyn Fn(usize) -> f64) -> f64 {
+    r.clone().map(x).sum::<f64>() / r.len().max(1) as f64
+}
+
+/// Mean of `x` over the second half of a ramp less its mean over the second half of the hold before it.
+fn ramp_shift(t: &Trace, x: &dyn Fn(usize) -> f64) -> f64 {
+    let (start, end) = ramp_span(t);
+    mean_over((start + end) / 2..end, x) - mean_over(start / 2..start, x)
+}
+
+/// Mean spool position over the second half of a ramp, m: with the load's share in it (the hold before a loaded
+/// ramp already carries the load, so [`ramp_shift`] removes it).
+fn ramp_level(t: &Trace) -> f64 {
+    let (start, end) = ramp_span(t);
+    mean_over((start + end) / 2..end, &|i| t.xs[i])
 }
 
 fn pearson(a: &[f64], b: &[f64]) -> f64 {

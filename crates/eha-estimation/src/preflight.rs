@@ -15,8 +15,24 @@ pub struct PreflightTraces {
     pub ol_step: Trace,
     /// Open-loop current sines, with their frequency in Hz.
     pub ol_sines: Vec<(f64, Trace)>,
-    /// Closed-loop ramps, with their slope in m/s.
-    pub ramps: Vec<(f64, Trace)>,
+    /// Closed-loop ramps, each with what tells it from the others.
+    pub ramps: Vec<(Ramp, Trace)>,
+}
+
+/// What tells a ramp check from another: its slope and the external load on the jack during it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ramp {
+    /// Command slope, m/s.
+    pub slope: f64,
+    /// External load on the jack, N (positive opposes positive motion).
+    pub load: f64,
+}
+
+impl Ramp {
+    /// The ramp of the check `seq` (which must be a ramp: `Preflight::validate` checks the kind).
+    pub fn of(seq: &TestSequence) -> Ramp {
+        Ramp { slope: ramp_slope(seq), load: seq.load }
+    }
 }
 
 fn sine_frequency(seq: &TestSequence) -> f64 {
@@ -73,7 +89,7 @@ pub fn run_unit(
             .ramps
             .iter()
             .enumerate()
-            .map(|(i, r)| Ok((ramp_slope(r), check(50 + i as u64, r)?)))
+            .map(|(i, r)| Ok((Ramp::of(r), check(50 + i as u64, r)?)))
             .collect::<Result<_, EstimationError>>()?,
     })
 }
@@ -91,10 +107,6 @@ pub fn run_monitor(nominal: &Params, preflight: &Preflight) -> Result<PreflightT
             .iter()
             .map(|s| Ok((sine_frequency(s), check(s)?)))
             .collect::<Result<_, EstimationError>>()?,
-        ramps: preflight
-            .ramps
-            .iter()
-            .map(|r| Ok((ramp_slope(r), check(r)?)))
-            .collect::<Result<_, EstimationError>>()?,
+        ramps: preflight.ramps.iter().map(|r| Ok((Ramp::of(r), check(r)?))).collect::<Result<_, EstimationError>>()?,
     })
 }

@@ -76,6 +76,35 @@ fn the_ramp_pairs_see_jack_friction_on_every_unit_and_corner_rounding_the_other_
 }
 
 #[test]
+fn a_known_load_measures_the_pressure_gain_so_jack_friction_shows_through_any_clearance() {
+    let nominal = Params::nominal();
+    let tol = Tolerances::default();
+    for seed in 1001..1004 {
+        let unit = nominal.with_variability(&tol, seed);
+        let at = |jack: f64, clearance: f64| {
+            let f = FaultLevels::NONE.with(Fault::JackFriction, jack).unwrap();
+            precursors_of(&unit, f.with(Fault::RadialClearance, clearance).unwrap())
+        };
+        let h = |p: &crate::Precursors, name: &str| p.get(name).unwrap();
+        let (new, worn, worn_valve, both) = (at(0.0, 0.0), at(1.0, 0.0), at(0.0, 0.5), at(1.0, 0.5));
+        // A worn valve's pressure gain is several times smaller: the load needs that much more opening.
+        assert!(h(&worn_valve, "load_xs_3mmps_40kn") > 3.0 * h(&new, "load_xs_3mmps_40kn"), "unit {seed}");
+        // Unloaded, the same seal friction opens the valve several times further on the worn valve ...
+        let rise = |a: &crate::Precursors, b: &crate::Precursors, n: &str| h(b, n) - h(a, n);
+        let (sharp, loose) = (rise(&new, &worn, "hyst_xs_3mmps"), rise(&worn_valve, &both, "hyst_xs_3mmps"));
+        assert!(loose > 3.0 * sharp, "unit {seed}: hysteresis rise {sharp} on a new valve, {loose} on a worn one");
+        // ... but counted in units of the load it moves the loaded-pair precursor by the same amount on both.
+        let (sharp, loose) =
+            (rise(&new, &worn, "fric_load_3mmps_40kn"), rise(&worn_valve, &both, "fric_load_3mmps_40kn"));
+        assert!(sharp > 0.2, "unit {seed}: jack friction at 1 moves fric_load by {sharp}");
+        assert!(
+            (loose / sharp - 1.0).abs() < 0.15,
+            "unit {seed}: fric_load rises {sharp} on a new valve, {loose} on a worn one"
+        );
+    }
+}
+
+#[test]
 fn maps_of_the_papers_pair_are_usable_and_identify_it() {
     let nominal = Params::nominal();
     let set =

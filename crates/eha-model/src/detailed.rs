@@ -84,8 +84,12 @@ pub struct DetailedModel {
     step_index: u64,
     /// Steps left until the next servo-amplifier sample.
     countdown: u64,
-    /// External load held since the last sample, N.
+    /// External load held since the last sample, N (the check's set load times `load_gain`).
     load: f64,
+    /// The set load held since the last sample, N.
+    load_set: f64,
+    /// This check's ratio of the applied load to the set one (`load_noise` scatter).
+    load_gain: f64,
     /// Jack friction for that load.
     jack_friction: Friction,
     flapper: Mass,
@@ -116,6 +120,12 @@ impl DetailedModel {
             jack: Mass::new(p.mj, dt, 0.0, p.cj, p.xjm),
             jack_friction: Friction::symmetric(e.fdj, e.fdj * p.fsd),
             load: 0.0,
+            load_set: 0.0,
+            load_gain: {
+                // Its own stream, so that the sensor noise of a seed does not depend on the load's scatter.
+                let z: f64 = StandardNormal.sample(&mut Pcg64Mcg::seed_from_u64(noise_seed ^ 0x10AD_5EED));
+                1.0 + p.load_noise * z.clamp(-3.0, 3.0)
+            },
             countdown: 0,
             spool_friction: Friction::symmetric(e.fds, e.fss),
             lvdt: Adc::new(p.lvdt_offset, p.lvdt_noise, p.lvdt_range, p.lvdt_bits),
@@ -183,10 +193,11 @@ impl DetailedModel {
         if input.supply_ratio != self.supply_ratio {
             self.set_supply(input.supply_ratio);
         }
-        if input.load != self.load {
-            self.load = input.load;
+        if input.load != self.load_set {
+            self.load_set = input.load;
+            self.load = input.load * self.load_gain;
             let p = &self.p;
-            self.jack_friction = Friction::with_load(self.e.fdj, p.fsd, p.eta_opposing, p.eta_aiding, input.load);
+            self.jack_friction = Friction::with_load(self.e.fdj, p.fsd, p.eta_opposing, p.eta_aiding, self.load);
         }
         let z1: f64 = StandardNormal.sample(&mut self.rng);
         let z2: f64 = StandardNormal.sample(&mut self.rng);

@@ -106,6 +106,9 @@ pub struct Params {
     pub jack_range: f64,
     /// Jack ADC resolution, bits.
     pub jack_bits: f64,
+    /// Scatter of the external load a check applies (the set force of whatever holds the surface), relative
+    /// standard deviation, drawn per check.
+    pub load_noise: f64,
     /// Level-1 values of the six faults.
     pub faults: FaultMapping,
 }
@@ -250,6 +253,7 @@ const NOMINAL_SPECS: &[Spec<Params>] = &[
     spec!("sensors", jack_noise, "m", NonNegative),
     spec!("sensors", jack_range, "m", Positive),
     spec!("sensors", jack_bits, "1", Bits),
+    spec!("sensors", load_noise, "1", NonNegative),
 ];
 
 const FAULT_SPECS: &[Spec<FaultMapping>] = &[
@@ -434,6 +438,7 @@ impl Params {
             jack_noise: 0.0,
             jack_range: 0.0,
             jack_bits: 0.0,
+            load_noise: 0.0,
             faults,
         }
     }

@@ -1,6 +1,6 @@
 //! Preflight responses <-> telemetry batches, and the per-check assembly that tolerates reordering and loss.
 
-use eha_estimation::preflight::PreflightTraces;
+use eha_estimation::preflight::{PreflightTraces, Ramp};
 use eha_model::{Excitation, Preflight, Trace};
 use eha_proto::{Sample, TelemetryBatch, PROTOCOL_VERSION};
 
@@ -145,7 +145,7 @@ impl Side {
             .ramps
             .iter()
             .map(|s| match s.excitation {
-                Excitation::Ramp { slope, .. } => it.next().map(|t| (slope, t)),
+                Excitation::Ramp { .. } => it.next().map(|t| (Ramp::of(s), t)),
                 _ => None,
             })
             .collect::<Option<Vec<_>>>()?;

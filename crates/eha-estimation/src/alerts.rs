@@ -5,17 +5,19 @@
 //! |---|---|
 //! | `warning` | low >= `warning_low` (default 0.7): the fault is certainly near its maintenance limit |
 //! | `caution` | low >= `caution_low` (default 0.35): the fault is certainly well developed |
-//! | `advisory` | low >= `advisory_low` (default 0.15), or median >= `advisory_level` (default 0.3) with an interval no wider than `advisory_max_width` (0.6): the fault is developing; or high >= max(`advisory_high` (0.5), healthy reach + `advisory_margin` (0.1)): a level of 0.5 is not excluded where a healthy unit's interval would exclude it |
+//! | `advisory` | low >= `advisory_low` (default 0.15): the fault is developing; or high >= max(`advisory_high` (0.5), healthy reach + `advisory_margin` (0.1)): a level of 0.5 is not excluded where a healthy unit's interval would exclude it |
 //! | `nominal` | otherwise |
 //!
-//! The caution and warning rules use the lower end of the interval, so that a fault the signals cannot resolve
-//! (a wide interval) never escalates on a guess; the first advisory rule uses the median so that a growing fault is
-//! reported early, unless the interval is so wide that the signals do not resolve the fault at all (then its
-//! median is only the middle of the prior and means nothing). The last advisory rule is for that case: a fault the
-//! preflight resolves on a healthy unit (its interval stays low) but not on this one, because other faults mask it,
-//! is reported as possibly developed, with its wide interval, rather than as nominal. A fault the signals never
-//! resolve (jack friction: healthy units' intervals reach about 1) never takes that rule. The defaults were set so
-//! that healthy units (variability and noise) raise nothing above advisory; `eha evaluate` measures both the
+//! Every rule uses the ends of the interval, so that a fault the signals cannot resolve (a wide interval) never
+//! escalates on a guess. The median raises nothing: an earlier rule (median >= 0.3 with an interval no wider than
+//! 0.6) detected no fault at 0.5 or more that the lower bound did not (`eha evaluate`, 600 cases, both references)
+//! and raised the advisories of 9 (against the population) and 20 (against their baseline) of 1000 healthy
+//! units, whose jack-friction interval [0, 0.6] has its median at
+//! 0.3 (a little land-corner rounding and a little seal friction move the ramp pairs' openings the opposite ways).
+//! The second advisory rule is for a fault the preflight resolves on a healthy unit (its interval stays low) but not
+//! on this one, because other faults mask it: it is reported as possibly developed, with its wide interval, rather
+//! than as nominal; a fault whose healthy intervals reach high never takes that rule. The defaults were set so that
+//! healthy units (variability and noise) raise nothing above advisory; `eha evaluate` measures both the
 //! false-alarm and the missed-detection rates they give.
 
 use crate::estimator::LevelEstimate;
@@ -50,10 +52,6 @@ impl Alert {
 /// Thresholds of the alert rules, severity units.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct AlertThresholds {
-    /// Median at or above which a fault is `advisory`.
-    pub advisory_level: f64,
-    /// Widest interval for which the advisory rule on the median applies.
-    pub advisory_max_width: f64,
     /// Lower interval bound at or above which a fault is `advisory` whatever the interval's width.
     pub advisory_low: f64,
     /// Upper interval bound at or above which a fault is `advisory` when it passes the fault's healthy reach by
@@ -70,8 +68,6 @@ pub struct AlertThresholds {
 impl Default for AlertThresholds {
     fn default() -> Self {
         AlertThresholds {
-            advisory_level: 0.3,
-            advisory_max_width: 0.6,
             advisory_low: 0.15,
             advisory_high: 0.5,
             advisory_margin: 0.1,
@@ -89,10 +85,7 @@ impl AlertThresholds {
             Alert::Warning
         } else if e.low >= self.caution_low {
             Alert::Caution
-        } else if e.low >= self.advisory_low
-            || (e.level >= self.advisory_level && e.high - e.low <= self.advisory_max_width)
-            || e.high >= self.advisory_high.max(healthy_reach + self.advisory_margin)
-        {
+        } else if e.low >= self.advisory_low || e.high >= self.advisory_high.max(healthy_reach + self.advisory_margin) {
             Alert::Advisory
         } else {
             Alert::Nominal
@@ -115,7 +108,8 @@ mod tests {
         let e = |level, low, high| LevelEstimate { level, low, high };
         let c = |x: LevelEstimate| t.classify(&x, 1.0);
         assert_eq!(c(e(0.05, 0.0, 0.15)), Alert::Nominal);
-        assert_eq!(c(e(0.4, 0.1, 0.6)), Alert::Advisory);
+        assert_eq!(c(e(0.4, 0.2, 0.6)), Alert::Advisory);
+        assert_eq!(c(e(0.35, 0.0, 0.6)), Alert::Nominal, "a median with an interval down to 0 is no evidence");
         assert_eq!(c(e(0.6, 0.3, 0.85)), Alert::Advisory, "not yet certain: no escalation beyond advisory");
         assert_eq!(c(e(0.6, 0.0, 1.0)), Alert::Nominal, "unresolved on every unit: the median means nothing");
         assert_eq!(c(e(0.7, 0.3, 0.99)), Alert::Advisory, "wide but certainly above 0.15");

@@ -18,8 +18,8 @@ use crate::artifacts::{self, ArtifactArgs};
 use crate::evaluate::{percentile, Format};
 use anyhow::{Context, Result};
 use clap::Args;
-use eha_estimation::alerts::AlertThresholds;
-use eha_estimation::estimator::Estimator;
+use eha_estimation::alerts::{Alert, AlertThresholds};
+use eha_estimation::estimator::{Estimator, LevelEstimate, Reference};
 use eha_estimation::{precursors, preflight};
 use eha_model::{Fault, FaultLevels, Params, Preflight, Tolerances};
 use eha_nodes::config::RulSettings;
@@ -266,6 +266,8 @@ fn run_one(
         }
         _ => None,
     };
+    // Each fault's alert at the latest check (what gates a remaining life's alarm, as in the node).
+    let mut alerts = [Alert::Nominal; 6];
     let mut k = 0u64;
     loop {
         let t = k as f64 * traj.step;
@@ -283,12 +285,10 @@ fn run_one(
                 let e: f64 = rand_distr::Distribution::<f64>::sample(&rand_distr::StandardNormal, &mut rng);
                 let level = (truth[f.index()] + bias + sd * e).clamp(0.0, 1.0);
                 let half = 1.96 * (sd * sd + bias_sd * bias_sd).sqrt();
-                s.obs.push(Observation {
-                    cycle: t,
-                    level,
-                    low: (level - half).max(0.0),
-                    high: (level + half).min(1.0),
-                });
+                let (low, high) = ((level - half).max(0.0), (level + half).min(1.0));
+                alerts[f.index()] = AlertThresholds::default()
+                    .classify(&LevelEstimate { level, low, high }, est.healthy_reach(*f, Reference::Baseline));
+                s.obs.push(Observation { cycle: t, level, low, high });
             }
         } else {
             let levels = FaultLevels::from_array(truth)?;
@@ -297,6 +297,7 @@ fn run_one(
             // As the prognostics node: relative to the baseline, cross-checked against the population.
             let (id, distrusted) =
                 eha_estimation::identify_checked(est, &AlertThresholds::default(), &p, baseline.as_ref())?;
+            alerts = id.alerts;
             if distrusted {
                 baseline = None;
                 for s in &mut series {
@@ -344,7 +345,9 @@ fn run_one(
         }));
         if let Some(l) = &life.life {
             with_rul += 1;
-            if l.low <= settings.caution_cycles {
+            let driver =
+                Fault::ALL.iter().find(|f| f.as_str() == l.driver).map_or(Alert::Nominal, |f| alerts[f.index()]);
+            if settings.alert(l.low, driver).is_some() {
                 rul_alarms += 1;
             }
             if traj.eol.is_finite() {

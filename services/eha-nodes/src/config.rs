@@ -1,5 +1,6 @@
 //! Node configurations (TOML, `deny_unknown_fields`) and the built-in default fleet (`configs/nodes/fleet.toml`).
 
+use eha_estimation::alerts::Alert;
 use eha_model::{Fault, FaultLevels};
 use serde::Deserialize;
 use std::collections::BTreeMap;
@@ -112,6 +113,24 @@ impl RulSettings {
         u
     }
 
+    /// The alert a remaining life with a 90 % interval down to `low_cycles` raises for a fault whose own estimate
+    /// raises `fault_alert` (for the unit's life: the driving fault's): `warning` / `caution` when `low_cycles` is
+    /// at or under `warning_cycles` / `caution_cycles` and the fault already shows wear (`advisory` or above). The
+    /// trend of a fault whose estimates are all `nominal` extrapolates their scatter: on healthy units a jack
+    /// friction wandering in [0, 0.6] gave lower ends of 11-23 cycles with medians of 70-3800
+    /// (`eha evaluate-rul`, 5 of 40 healthy trajectories), which is not a reason to plan a replacement.
+    pub fn alert(&self, low_cycles: f64, fault_alert: Alert) -> Option<Alert> {
+        if fault_alert == Alert::Nominal {
+            None
+        } else if low_cycles <= self.warning_cycles {
+            Some(Alert::Warning)
+        } else if low_cycles <= self.caution_cycles {
+            Some(Alert::Caution)
+        } else {
+            None
+        }
+    }
+
     fn validate(&self) -> Result<(), ConfigError> {
         self.unit_config().validate().map_err(|e| ConfigError(format!("rul: {e}")))?;
         for (name, v) in [("rul.caution_cycles", self.caution_cycles), ("rul.warning_cycles", self.warning_cycles)] {
@@ -216,6 +235,17 @@ mod tests {
         }
         assert!(n >= 2, "configs/nodes/fleet.toml and deploy/fleet.toml");
         assert!(FleetConfig::default().units.len() >= 4);
+    }
+
+    #[test]
+    fn a_short_remaining_life_alarms_only_for_a_fault_that_shows_wear() {
+        let r = RulSettings::default();
+        assert_eq!((r.caution_cycles, r.warning_cycles), (30.0, 10.0));
+        assert_eq!(r.alert(5.0, Alert::Nominal), None, "the trend of nominal estimates extrapolates their scatter");
+        assert_eq!(r.alert(5.0, Alert::Advisory), Some(Alert::Warning));
+        assert_eq!(r.alert(10.0, Alert::Advisory), Some(Alert::Warning));
+        assert_eq!(r.alert(20.0, Alert::Caution), Some(Alert::Caution));
+        assert_eq!(r.alert(30.5, Alert::Warning), None);
     }
 
     #[test]

@@ -31,7 +31,7 @@ use crate::config::{BaselinePolicy, FleetConfig, RulSettings};
 use crate::store::{Store, StoreError};
 use crate::telemetry::Side;
 use crate::{error_json, zerr, Counters};
-use eha_estimation::alerts::AlertThresholds;
+use eha_estimation::alerts::{Alert, AlertThresholds};
 use eha_estimation::estimator::{Estimator, Reference};
 use eha_estimation::precursors;
 use eha_model::{Fault, Preflight};
@@ -616,8 +616,9 @@ fn assess(
 }
 
 /// Fills the report's `rul` (or `rul_reason`) from the unit's earlier complete reports and this one, and raises
-/// the alerts the remaining life calls for: `warning` / `caution` when the lower end of a fault's (and the unit's)
-/// 90 % interval is at or under `warning_cycles` / `caution_cycles`.
+/// the alerts the remaining life calls for ([`crate::config::RulSettings::alert`]): `warning` / `caution` when the
+/// lower end of a fault's (and the unit's, for its driving fault) 90 % interval is at or under `warning_cycles` /
+/// `caution_cycles` and that fault's estimate already raises at least `advisory`.
 fn remaining_life(report: &mut HealthReport, history: &[Arc<HealthReport>], deps: &Deps) {
     let mut reports: Vec<&HealthReport> = history.iter().map(|r| &**r).filter(|r| r.check < report.check).collect();
     reports.push(report);
@@ -631,15 +632,16 @@ fn remaining_life(report: &mut HealthReport, history: &[Arc<HealthReport>], deps
         }
     };
     let finite = |v: f64| v.is_finite().then_some(v);
-    let rul_alert = |low: f64| {
-        if low <= deps.rul.warning_cycles {
-            Some("warning")
-        } else if low <= deps.rul.caution_cycles {
-            Some("caution")
-        } else {
-            None
-        }
-    };
+    // Each fault's alert from its estimate, before the remaining life raises any.
+    let own: BTreeMap<String, Alert> = report
+        .alerts
+        .iter()
+        .map(|(name, a)| {
+            let alert = [Alert::Advisory, Alert::Caution, Alert::Warning].into_iter().find(|x| x.as_str() == a);
+            (name.clone(), alert.unwrap_or(Alert::Nominal))
+        })
+        .collect();
+    let own_alert = |name: &str| own.get(name).copied().unwrap_or(Alert::Nominal);
     let mut per_fault = BTreeMap::new();
     for f in &outcome.faults {
         per_fault.insert(
@@ -651,14 +653,14 @@ fn remaining_life(report: &mut HealthReport, history: &[Arc<HealthReport>], deps
                 models: f.life.models.iter().map(|(k, w)| (k.as_str().to_owned(), *w)).collect(),
             },
         );
-        if let Some(a) = rul_alert(f.life.low) {
-            raise(report.alerts.entry(f.name.clone()).or_insert_with(|| "nominal".into()), a);
+        if let Some(a) = deps.rul.alert(f.life.low, own_alert(&f.name)) {
+            raise(report.alerts.entry(f.name.clone()).or_insert_with(|| "nominal".into()), a.as_str());
         }
     }
     match outcome.life {
         Some(l) => {
-            if let Some(a) = rul_alert(l.low) {
-                raise(&mut report.alert, a);
+            if let Some(a) = deps.rul.alert(l.low, own_alert(&l.driver)) {
+                raise(&mut report.alert, a.as_str());
             }
             report.rul =
                 Some(Rul { cycles: l.median, low: l.low, high: finite(l.high), fault: l.driver, faults: per_fault });

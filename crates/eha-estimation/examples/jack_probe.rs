@@ -3,9 +3,11 @@
 //!
 //! `cargo run --release -p eha-estimation --example jack_probe -- 1001 hyst_xs_0.3mmps hyst_xs_5mmps ramp_xs_12mmps`
 //!
-//! It shows why jack friction is not resolved on a rounded valve: on unit 1001 the slow ramp pair's opening
-//! (`hyst_xs_0.3mmps`) rises by 94 % from no jack friction to its limit on a sharp valve, by 37 % once the corner
-//! rounding passes 0.35.
+//! It shows why the unloaded ramps do not resolve jack friction on a rounded valve: on unit 1001 the slow ramp
+//! pair's opening (`hyst_xs_0.3mmps`) rises by 94 % from no jack friction to its limit on a sharp valve, by 37 % once
+//! the corner rounding passes 0.35. With `fric_load_3mmps_40kn` (the loaded pair) it shows what is left: the friction
+//! moves it by 0.24 per unit level on a sharp valve and still by 0.15-0.17 past corner 0.35, but the rounding's
+//! first tenths shift it down (0.216 at no fault, 0.200 at corner 0.1 with jack friction 0.4).
 use eha_estimation::{precursors, preflight};
 use eha_model::{FaultLevels, Params, Preflight, Tolerances};
 use rayon::prelude::*;

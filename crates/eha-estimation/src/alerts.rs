@@ -38,6 +38,14 @@ pub enum Alert {
 }
 
 impl Alert {
+    /// Every alert, from the least to the most severe.
+    pub const ALL: [Alert; 4] = [Alert::Nominal, Alert::Advisory, Alert::Caution, Alert::Warning];
+
+    /// The alert of public name `name`, if it is one.
+    pub fn from_name(name: &str) -> Option<Alert> {
+        Alert::ALL.into_iter().find(|a| a.as_str() == name)
+    }
+
     /// The public name (`nominal`, `advisory`, `caution`, `warning`).
     pub fn as_str(self) -> &'static str {
         match self {
@@ -117,6 +125,8 @@ mod tests {
         assert_eq!(c(e(0.9, 0.8, 1.0)), Alert::Warning);
         assert_eq!(AlertThresholds::unit(&[Alert::Nominal, Alert::Caution, Alert::Advisory]), Alert::Caution);
         assert_eq!(AlertThresholds::unit(&[]), Alert::Nominal);
+        assert!(Alert::ALL.iter().all(|a| Alert::from_name(a.as_str()) == Some(*a)));
+        assert_eq!(Alert::from_name("alarm"), None);
     }
 
     #[test]

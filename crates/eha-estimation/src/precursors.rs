@@ -193,8 +193,7 @@ pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<P
     let partner = |r: &Ramp| measured.iter().find(|(o, _, _)| o.slope == -r.slope && o.load == r.load);
     let unloaded = |r: &Ramp| {
         let up = measured.iter().find(|(o, _, _)| o.slope == r.slope.abs() && o.load == 0.0)?;
-        let down = measured.iter().find(|(o, _, _)| o.slope == -r.slope.abs() && o.load == 0.0)?;
-        Some((up, down))
+        Some((up, partner(&up.0)?))
     };
     for (r, a, m) in &measured {
         let mut tag = format!("{}mmps", r.slope.abs() * 1e3);

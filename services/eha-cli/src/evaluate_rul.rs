@@ -345,8 +345,7 @@ fn run_one(
         }));
         if let Some(l) = &life.life {
             with_rul += 1;
-            let driver =
-                Fault::ALL.iter().find(|f| f.as_str() == l.driver).map_or(Alert::Nominal, |f| alerts[f.index()]);
+            let driver = l.driver.parse::<Fault>().map_or(Alert::Nominal, |f| alerts[f.index()]);
             if settings.alert(l.low, driver).is_some() {
                 rul_alarms += 1;
             }

@@ -633,15 +633,8 @@ fn remaining_life(report: &mut HealthReport, history: &[Arc<HealthReport>], deps
     };
     let finite = |v: f64| v.is_finite().then_some(v);
     // Each fault's alert from its estimate, before the remaining life raises any.
-    let own: BTreeMap<String, Alert> = report
-        .alerts
-        .iter()
-        .map(|(name, a)| {
-            let alert = [Alert::Advisory, Alert::Caution, Alert::Warning].into_iter().find(|x| x.as_str() == a);
-            (name.clone(), alert.unwrap_or(Alert::Nominal))
-        })
-        .collect();
-    let own_alert = |name: &str| own.get(name).copied().unwrap_or(Alert::Nominal);
+    let own = report.alerts.clone();
+    let own_alert = |name: &str| own.get(name).and_then(|a| Alert::from_name(a)).unwrap_or(Alert::Nominal);
     let mut per_fault = BTreeMap::new();
     for f in &outcome.faults {
         per_fault.insert(
@@ -654,13 +647,13 @@ fn remaining_life(report: &mut HealthReport, history: &[Arc<HealthReport>], deps
             },
         );
         if let Some(a) = deps.rul.alert(f.life.low, own_alert(&f.name)) {
-            raise(report.alerts.entry(f.name.clone()).or_insert_with(|| "nominal".into()), a.as_str());
+            raise(report.alerts.entry(f.name.clone()).or_insert_with(|| "nominal".into()), a);
         }
     }
     match outcome.life {
         Some(l) => {
             if let Some(a) = deps.rul.alert(l.low, own_alert(&l.driver)) {
-                raise(&mut report.alert, a.as_str());
+                raise(&mut report.alert, a);
             }
             report.rul =
                 Some(Rul { cycles: l.median, low: l.low, high: finite(l.high), fault: l.driver, faults: per_fault });
@@ -706,11 +699,10 @@ pub fn trend_series(reports: &[&HealthReport], estimator: &Estimator) -> Vec<Fau
         .collect()
 }
 
-/// Raises `alert` to at least `to` (alerts are ordered nominal < advisory < caution < warning).
-fn raise(alert: &mut String, to: &str) {
-    let rank = |a: &str| ["nominal", "advisory", "caution", "warning"].iter().position(|x| *x == a).unwrap_or(0);
-    if rank(to) > rank(alert) {
-        *alert = to.to_owned();
+/// Raises the alert named `alert` to at least `to` (an unknown name counts as `nominal`).
+fn raise(alert: &mut String, to: Alert) {
+    if to > Alert::from_name(alert).unwrap_or(Alert::Nominal) {
+        *alert = to.as_str().to_owned();
     }
 }
 

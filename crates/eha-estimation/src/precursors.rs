@@ -180,7 +180,10 @@ pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<P
         if ra != rm {
             return Err(EstimationError::MismatchedRecords {
                 check: "ramps".into(),
-                reason: format!("slopes {} vs {} m/s, loads {} vs {} N", ra.slope, rm.slope, ra.load, rm.load),
+                reason: format!(
+                    "slopes {} vs {} m/s, loads {} vs {} N, supply {} vs {}",
+                    ra.slope, rm.slope, ra.load, rm.load, ra.supply, rm.supply
+                ),
             });
         }
         same_shape("ramp", a, m)?;
@@ -189,10 +192,12 @@ pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<P
         measured.push((*ra, [lag(a), opening(a), ramp_level(a)], [lag(m), opening(m), ramp_level(m)]));
     }
     let ratio = |a: f64, m: f64| (a / m).clamp(-RATIO_CAP, RATIO_CAP);
-    // The opposite ramp of `r` under the same load, and the unloaded pair at the same speed.
-    let partner = |r: &Ramp| measured.iter().find(|(o, _, _)| o.slope == -r.slope && o.load == r.load);
+    // The opposite ramp of `r` under the same load and supply, and the unloaded pair at the same speed and the
+    // nominal supply.
+    let partner =
+        |r: &Ramp| measured.iter().find(|(o, _, _)| o.slope == -r.slope && o.load == r.load && o.supply == r.supply);
     let unloaded = |r: &Ramp| {
-        let up = measured.iter().find(|(o, _, _)| o.slope == r.slope.abs() && o.load == 0.0)?;
+        let up = measured.iter().find(|(o, _, _)| o.slope == r.slope.abs() && o.load == 0.0 && o.supply == 1.0)?;
         Some((up, partner(&up.0)?))
     };
     for (r, a, m) in &measured {
@@ -200,9 +205,24 @@ pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<P
         if r.load != 0.0 {
             tag = format!("{tag}_{}kn", r.load * 1e-3);
         }
+        if r.supply != 1.0 {
+            tag = format!("{tag}_{}pct", (r.supply * 100.0).round());
+        }
         match partner(r) {
             // The pair is reported once, at its rising ramp.
             Some(_) if r.slope < 0.0 => {}
+            // An unloaded pair at a reduced supply ratio s, with the pair at its speed at the nominal supply: the
+            // equivalent underlap of the rounded corners (`lap_xs_*`). Past the underlap each opening is
+            // (F/(AJ*Kp) + AJ*v/GQ) - u, and orifice flow makes both Kp and GQ scale with sqrt(s) while u stays:
+            // u = (sqrt(s)*h_s - h_1)/(1 - sqrt(s)) from the two half-differences h, whatever the seals' friction
+            // and the valve's gains. Reported in units of the monitoring model's h_1 (whose linearised valve does
+            // not scale with the supply, so it gives the scale only); 0 on a new valve.
+            Some((_, a2, _)) if r.load == 0.0 && r.supply != 1.0 && unloaded(r).is_some() => {
+                let ((_, ua, um), (_, da, dm)) = unloaded(r).expect("checked just above");
+                let root = r.supply.sqrt();
+                let (hs, h1, hm) = ((a[1] - a2[1]) / 2.0, (ua[1] - da[1]) / 2.0, (um[1] - dm[1]) / 2.0);
+                push(format!("lap_xs_{tag}"), ((root * hs - h1) / (1.0 - root) / hm).clamp(-RATIO_CAP, RATIO_CAP));
+            }
             Some((_, a2, m2)) => {
                 push(format!("hyst_lag_{tag}"), ratio(a[0] - a2[0], m[0] - m2[0]));
                 push(format!("hyst_xs_{tag}"), ratio(a[1] - a2[1], m[1] - m2[1]));

@@ -19,19 +19,21 @@ pub struct PreflightTraces {
     pub ramps: Vec<(Ramp, Trace)>,
 }
 
-/// What tells a ramp check from another: its slope and the external load on the jack during it.
+/// What tells a ramp check from another: its slope, the external load on the jack and the supply pressure.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Ramp {
     /// Command slope, m/s.
     pub slope: f64,
     /// External load on the jack, N (positive opposes positive motion).
     pub load: f64,
+    /// Mean supply pressure as a fraction of the unit's nominal, dimensionless (1 = nominal).
+    pub supply: f64,
 }
 
 impl Ramp {
     /// The ramp of the check `seq` (which must be a ramp: `Preflight::validate` checks the kind).
     pub fn of(seq: &TestSequence) -> Ramp {
-        Ramp { slope: ramp_slope(seq), load: seq.load }
+        Ramp { slope: ramp_slope(seq), load: seq.load, supply: seq.supply.mean }
     }
 }
 

@@ -105,6 +105,36 @@ fn a_known_load_measures_the_pressure_gain_so_jack_friction_shows_through_any_cl
 }
 
 #[test]
+fn a_reduced_supply_measures_the_corner_underlap_whatever_the_seals_and_the_clearance() {
+    let nominal = Params::nominal();
+    let tol = Tolerances::default();
+    for seed in 1001..1004 {
+        let unit = nominal.with_variability(&tol, seed);
+        let at = |corner: f64, jack: f64, clearance: f64| {
+            let f = FaultLevels::NONE.with(Fault::CornerRadius, corner).unwrap();
+            let f = f.with(Fault::JackFriction, jack).unwrap().with(Fault::RadialClearance, clearance).unwrap();
+            precursors_of(&unit, f)
+        };
+        let lap = |p: &crate::Precursors| p.get("lap_xs_12mmps_50pct").unwrap();
+        let fric = |p: &crate::Precursors| p.get("fric_load_3mmps_40kn").unwrap();
+        let (new, sticky) = (at(0.0, 0.0, 0.0), at(0.0, 1.0, 0.0));
+        let (rounded, both, loose) = (at(0.1, 0.0, 0.0), at(0.1, 1.0, 0.0), at(0.1, 1.0, 0.5));
+        // Why it is needed: a tenth of the corner rounding moves the loaded pair's friction precursor as far as a
+        // fifth of the seals' friction range does.
+        assert!(fric(&new) - fric(&rounded) > 0.2 * (fric(&sticky) - fric(&new)), "unit {seed}");
+        // A new valve has no underlap, sticky seals or not; a tenth of the rounding shows well above that ...
+        assert!(lap(&new).abs() < 0.01 && lap(&sticky).abs() < 0.01, "unit {seed}: {} {}", lap(&new), lap(&sticky));
+        let rise = lap(&rounded) - lap(&new);
+        assert!(rise > 0.02, "unit {seed}: corner 0.1 moves lap_xs by {rise}");
+        // ... and the seals' friction at its limit, or a worn clearance on top, change it by far less.
+        for (what, p) in [("jack friction 1", &both), ("jack friction 1 and clearance 0.5", &loose)] {
+            let d = lap(p) - lap(&rounded);
+            assert!(d.abs() < 0.2 * rise, "unit {seed}: {what} moves lap_xs by {d} (corner 0.1: {rise})");
+        }
+    }
+}
+
+#[test]
 fn maps_of_the_papers_pair_are_usable_and_identify_it() {
     let nominal = Params::nominal();
     let set =
@@ -298,4 +328,32 @@ fn a_surrogate_with_a_term_that_is_neither_a_power_nor_a_hinge_is_refused() {
         let err = Estimator::new(bad).err().expect("refused").to_string();
         assert!(err.contains("term") && err.contains(&code.to_string()), "{err}");
     }
+}
+
+/// A few cases far off the smooth surface (as a spool that seizes at the edge of the fault space) must not set a
+/// precursor's noise model: the robust fit's residual sd stays that of the noise. Measured: 0.0025 with the Huber
+/// reweighting (noise 0.002, 6 of the 1500 cases at -2), 0.12 with plain least squares.
+#[test]
+fn a_few_cases_off_the_surface_do_not_set_a_precursors_noise() {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(8);
+    let noise = Normal::new(0.0, 0.002).unwrap();
+    let (mut levels, mut values, mut baselines) = (Vec::new(), Vec::new(), Vec::new());
+    let mut off = 0;
+    for _ in 0..1500 {
+        let l = estimator::random_levels(&mut rng, 0.4);
+        let seized = l[0] > 0.9 && l[5] > 0.8;
+        off += seized as usize;
+        let mut v = vec![if seized { -2.0 } else { 0.3 * l[0] + 0.1 * l[1] + noise.sample(&mut rng) }];
+        v.extend((1..6).map(|d| l[d] + noise.sample(&mut rng)));
+        levels.push(l);
+        values.push(v);
+        baselines.push((0..6).map(|_| noise.sample(&mut rng)).collect());
+    }
+    assert!((5..40).contains(&off), "{off} cases off the surface");
+    let names = (0..6).map(|i| format!("p{i}")).collect();
+    let s = Surrogate::fit(&TrainingSet { levels, values, baselines, names }, 3, "off".into()).unwrap();
+    let sd = s.residual_cov[0].sqrt() * s.scale[0];
+    assert!(sd < 0.003, "residual sd {sd:.4} (noise 0.002) with {off} cases off the surface");
 }

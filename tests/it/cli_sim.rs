@@ -65,6 +65,35 @@ fn bad_arguments_fail_with_a_message_naming_them() {
     assert!(e.contains("--frequency"), "{e}");
     let e = eha_err(&["sim", "--test", "warp"]);
     assert!(e.contains("warp"), "{e}");
+    let e = eha_err(&["sim", "--supply", "0"]);
+    assert!(e.contains("--supply"), "{e}");
+}
+
+/// Orifice flow: at half the supply the valve passes 1/sqrt(2) of the flow per opening, so a ramp at the same speed
+/// needs sqrt(2) times the spool opening.
+#[test]
+fn a_ramp_at_half_the_supply_needs_a_wider_spool_opening() {
+    let opening = |supply: &str| {
+        let out = eha_ok(&[
+            "sim",
+            "--test",
+            "ramp",
+            "--slope",
+            "0.012",
+            "--amplitude",
+            "0.006",
+            "--duration",
+            "0.6",
+            "--supply",
+            supply,
+        ]);
+        let (header, rows) = parse_csv(&out);
+        let (t, xs) = (0, header.iter().position(|h| h == "xs_true").unwrap());
+        let mid: Vec<f64> = rows.iter().filter(|r| r[t] > 0.25 && r[t] < 0.45).map(|r| r[xs]).collect();
+        mid.iter().sum::<f64>() / mid.len() as f64
+    };
+    let ratio = opening("0.5") / opening("1");
+    assert!((ratio - 2f64.sqrt()).abs() < 0.1, "opening at half supply over nominal: {ratio}");
 }
 
 #[test]

@@ -66,6 +66,9 @@ pub struct SimArgs {
     /// External load on the jack, N (positive opposes positive motion).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     load: f64,
+    /// Supply pressure as a fraction of the unit's nominal, dimensionless (the preflight's last ramp pair runs at 0.5).
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    supply: f64,
     /// A fault and its severity in [0, 1], e.g. `--fault spool_friction=0.5`; repeatable.
     #[arg(long = "fault", value_name = "NAME=LEVEL")]
     faults: Vec<String>,
@@ -133,9 +136,11 @@ fn sequence(args: &SimArgs) -> anyhow::Result<TestSequence> {
     if !args.load.is_finite() {
         bail!("--load must be a finite number, got {}", args.load);
     }
+    let supply = positive("supply", args.supply)?;
     let mut seq = TestSequence::new(excitation, duration + args.start);
     seq.start = args.start;
     seq.load = args.load;
+    seq.supply.mean = supply;
     seq.validate().context("invalid test sequence")?;
     Ok(seq)
 }

@@ -2,13 +2,12 @@
 //!
 //! 1. **Surrogate.** Each precursor, transformed to a smooth scale (logs of ratios, `ln(1 - rho)`), is fitted by a
 //!    full polynomial in the six levels (degree 1 to 4, chosen by the caller: degree 3 has 84 terms, degree 4 210;
-//!    ridge least squares made robust by Huber reweighting; the `eha` commands default to degree 4), plus *hinges*
-//!    in the corner rounding (`w ln(1 + e^{(x − knot)/w})` at five knots, alone and times each other level: 30
-//!    terms), whose ramp
+//!    ridge least squares; the `eha` commands default to degree 4), plus *hinges* in the corner rounding
+//!    (`w ln(1 + e^{(x − knot)/w})` at five knots, alone and times each other level: 30 terms), whose ramp
 //!    precursors follow it linearly and then stop, a kink no polynomial follows, on detailed-model preflights of units
 //!    with random faults (each level 0 with probability 0.4, else uniform), healthy-unit variability and sensor
-//!    noise. The residual covariance (healthy scatter plus surrogate error, all precursors jointly, winsorized at
-//!    the Huber threshold) is the noise model of the likelihood.
+//!    noise. The residual covariance (healthy scatter plus surrogate error, all precursors jointly) is the noise
+//!    model of the likelihood.
 //! 2. **Bayesian inversion.** Uniform prior on [0,1]^6, Gaussian likelihood with that covariance. The posterior is
 //!    explored by adaptive Metropolis chains started from the best points of a Halton design. Each level is
 //!    reported as the posterior median with the 95 % credible interval. Where the precursors cannot tell two faults
@@ -34,7 +33,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Current [`Surrogate::format`].
-pub const SURROGATE_FORMAT: u32 = 13;
+pub const SURROGATE_FORMAT: u32 = 14;
 
 /// Smooth, bounded scale on which precursor `name` is modelled.
 ///
@@ -431,73 +430,21 @@ impl Surrogate {
 /// A least-squares fit: coefficients (`terms x k`), residual covariance (`k x k`) and R^2 per column.
 type Fit = (DMatrix<f64>, DMatrix<f64>, Vec<f64>);
 
-/// Huber threshold of the robust fit, in robust standard deviations of a precursor's residuals.
-pub const HUBER_K: f64 = 4.0;
-
-/// Reweighting passes of the robust fit after the plain least-squares start.
-pub const IRLS_PASSES: usize = 3;
-
-/// Robust standard deviation of `r`: 1.4826 times its median absolute deviation from its median.
-fn robust_sd(r: &[f64]) -> f64 {
-    let median = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
-    let mut v = r.to_vec();
-    let m = median(&mut v);
-    let mut dev: Vec<f64> = r.iter().map(|x| (x - m).abs()).collect();
-    1.4826 * median(&mut dev).max(1e-12)
-}
-
-/// Robust ridge regression of `y` on `x`: least squares, then [`IRLS_PASSES`] passes of iteratively reweighted
-/// least squares with Huber weights (residuals past [`HUBER_K`] robust sds count linearly, not squared), each
-/// column on its own. The residual covariance is that of the residuals winsorized at the same threshold.
-///
-/// Why robust: a few combinations at the edge of the fault space make a precursor leave the smooth surface the
-/// polynomial follows (a seized spool, a valve past its last knot, a seizing spool at a reduced supply: measured, a
-/// quarter-supply underlap precursor read -2 there where it lies in [0, 0.3] everywhere else). In plain least
-/// squares those few cases set the residual variance of the whole precursor, and its resolution everywhere else
-/// is lost; the likelihood's Student-t tails take the misfit of those cases instead.
+/// Ridge least squares of `y` on `x`.
 fn ridge(x: &DMatrix<f64>, y: &DMatrix<f64>) -> Result<Fit, EstimationError> {
-    let (n, t, k) = (x.nrows(), x.ncols(), y.ncols());
-    let solve = |mut xtx: DMatrix<f64>, xty: DMatrix<f64>| -> Result<DMatrix<f64>, EstimationError> {
-        for d in 0..t {
-            xtx[(d, d)] += 1e-8 * n as f64;
-        }
-        let chol = xtx
-            .cholesky()
-            .ok_or(EstimationError::Incompatible { what: "surrogate", reason: "singular normal equations".into() })?;
-        Ok(chol.solve(&xty))
-    };
-    let mut b = solve(x.transpose() * x, x.transpose() * y)?;
-    let mut resid = y - x * &b;
-    let mut clip = vec![f64::INFINITY; k];
-    for _ in 0..IRLS_PASSES {
-        clip = (0..k).map(|j| HUBER_K * robust_sd(resid.column(j).as_slice())).collect();
-        let columns: Vec<DMatrix<f64>> = (0..k)
-            .into_par_iter()
-            .map(|j| {
-                let w = |i: usize| {
-                    let r = resid[(i, j)].abs();
-                    if r <= clip[j] {
-                        1.0
-                    } else {
-                        clip[j] / r
-                    }
-                };
-                let xw = DMatrix::from_fn(n, t, |i, c| x[(i, c)] * w(i));
-                solve(xw.transpose() * x, xw.transpose() * y.columns(j, 1))
-            })
-            .collect::<Result<_, _>>()?;
-        for (j, c) in columns.iter().enumerate() {
-            b.set_column(j, &c.column(0));
-        }
-        resid = y - x * &b;
+    let (n, t) = (x.nrows(), x.ncols());
+    let mut xtx = x.transpose() * x;
+    for d in 0..t {
+        xtx[(d, d)] += 1e-8 * n as f64;
     }
+    let chol = xtx
+        .cholesky()
+        .ok_or(EstimationError::Incompatible { what: "surrogate", reason: "singular normal equations".into() })?;
+    let b = chol.solve(&(x.transpose() * y));
+    let resid = y - x * &b;
     let dof = (n - t) as f64;
-    let wins = DMatrix::from_fn(n, k, |i, j| resid[(i, j)].clamp(-clip[j], clip[j]));
-    let cov = wins.transpose() * &wins / dof;
-    let r2 = (0..k)
+    let cov = resid.transpose() * &resid / dof;
+    let r2 = (0..y.ncols())
         .map(|j| {
             let col = y.column(j);
             let m = col.mean();

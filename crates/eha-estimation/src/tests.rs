@@ -330,30 +330,3 @@ fn a_surrogate_with_a_term_that_is_neither_a_power_nor_a_hinge_is_refused() {
     }
 }
 
-/// A few cases far off the smooth surface (as a spool that seizes at the edge of the fault space) must not set a
-/// precursor's noise model: the robust fit's residual sd stays that of the noise. Measured: 0.0025 with the Huber
-/// reweighting (noise 0.002, 6 of the 1500 cases at -2), 0.12 with plain least squares.
-#[test]
-fn a_few_cases_off_the_surface_do_not_set_a_precursors_noise() {
-    use rand::SeedableRng;
-    use rand_distr::{Distribution, Normal};
-    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(8);
-    let noise = Normal::new(0.0, 0.002).unwrap();
-    let (mut levels, mut values, mut baselines) = (Vec::new(), Vec::new(), Vec::new());
-    let mut off = 0;
-    for _ in 0..1500 {
-        let l = estimator::random_levels(&mut rng, 0.4);
-        let seized = l[0] > 0.9 && l[5] > 0.8;
-        off += seized as usize;
-        let mut v = vec![if seized { -2.0 } else { 0.3 * l[0] + 0.1 * l[1] + noise.sample(&mut rng) }];
-        v.extend((1..6).map(|d| l[d] + noise.sample(&mut rng)));
-        levels.push(l);
-        values.push(v);
-        baselines.push((0..6).map(|_| noise.sample(&mut rng)).collect());
-    }
-    assert!((5..40).contains(&off), "{off} cases off the surface");
-    let names = (0..6).map(|i| format!("p{i}")).collect();
-    let s = Surrogate::fit(&TrainingSet { levels, values, baselines, names }, 3, "off".into()).unwrap();
-    let sd = s.residual_cov[0].sqrt() * s.scale[0];
-    assert!(sd < 0.003, "residual sd {sd:.4} (noise 0.002) with {off} cases off the surface");
-}

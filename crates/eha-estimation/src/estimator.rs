@@ -55,8 +55,9 @@ pub fn transform(name: &str, v: f64) -> f64 {
     } else if name.starts_with("ramp_") || name.starts_with("hyst_") {
         v.clamp(-10.0, 30.0)
     } else if name.starts_with("lap_") {
-        // The corners' underlap over the nominal opening: 0 to ~0.3 over the corner rounding's range, negative
-        // only when the spool cannot follow at the reduced supply.
+        // The corners' underlap over the nominal opening: 0 to ~0.3 over the corner rounding's range, a little
+        // negative where heavy clearance and filter clogging meet sticky seals, far off where the spool cannot
+        // follow at the reduced supply.
         v.clamp(-0.1, 0.5)
     } else {
         v

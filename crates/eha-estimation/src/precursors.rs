@@ -200,6 +200,8 @@ pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<P
         let up = measured.iter().find(|(o, _, _)| o.slope == r.slope.abs() && o.load == 0.0 && o.supply == 1.0)?;
         Some((up, partner(&up.0)?))
     };
+    // Half the difference of the openings of a pair.
+    let half = |up: &[f64; 3], down: &[f64; 3]| (up[1] - down[1]) / 2.0;
     for (r, a, m) in &measured {
         let mut tag = format!("{}mmps", r.slope.abs() * 1e3);
         if r.load != 0.0 {
@@ -208,29 +210,30 @@ pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<P
         if r.supply != 1.0 {
             tag = format!("{tag}_{}pct", (r.supply * 100.0).round());
         }
-        match partner(r) {
+        // The unloaded nominal-supply pair at this speed, for a loaded pair or one at a reduced supply.
+        let reference = if r.load != 0.0 || r.supply != 1.0 { unloaded(r) } else { None };
+        match (partner(r), reference) {
             // The pair is reported once, at its rising ramp.
-            Some(_) if r.slope < 0.0 => {}
+            (Some(_), _) if r.slope < 0.0 => {}
             // An unloaded pair at a reduced supply ratio s, with the pair at its speed at the nominal supply: the
             // equivalent underlap of the rounded corners (`lap_xs_*`). Past the underlap each opening is
             // (F/(AJ*Kp) + AJ*v/GQ) - u, and orifice flow makes both Kp and GQ scale with sqrt(s) while u stays:
             // u = (sqrt(s)*h_s - h_1)/(1 - sqrt(s)) from the two half-differences h, whatever the seals' friction
             // and the valve's gains. Reported in units of the monitoring model's h_1 (whose linearised valve does
             // not scale with the supply, so it gives the scale only); 0 on a new valve.
-            Some((_, a2, _)) if r.load == 0.0 && r.supply != 1.0 && unloaded(r).is_some() => {
-                let ((_, ua, um), (_, da, dm)) = unloaded(r).expect("checked just above");
+            (Some((_, a2, _)), Some(((_, ua, um), (_, da, dm)))) if r.load == 0.0 => {
                 let root = r.supply.sqrt();
-                let (hs, h1, hm) = ((a[1] - a2[1]) / 2.0, (ua[1] - da[1]) / 2.0, (um[1] - dm[1]) / 2.0);
+                let (hs, h1, hm) = (half(a, a2), half(ua, da), half(um, dm));
                 push(format!("lap_xs_{tag}"), ((root * hs - h1) / (1.0 - root) / hm).clamp(-RATIO_CAP, RATIO_CAP));
             }
-            Some((_, a2, m2)) => {
+            (Some((_, a2, m2)), reference) => {
                 push(format!("hyst_lag_{tag}"), ratio(a[0] - a2[0], m[0] - m2[0]));
                 push(format!("hyst_xs_{tag}"), ratio(a[1] - a2[1], m[1] - m2[1]));
                 // A loaded pair with an unloaded one at its speed: the load's share of the opening measures the
                 // valve's pressure gain where the ramps run (`load_xs_*`), and the unloaded pair's hysteresis over
                 // it is the seals' friction in units of the known load, whatever the clearance did to the pressure
                 // gain (`fric_load_*`).
-                if let (true, Some(((_, ua, um), (_, da, dm)))) = (r.load != 0.0, unloaded(r)) {
+                if let Some(((_, ua, um), (_, da, dm))) = reference {
                     let share = |l1: f64, l2: f64, u1: f64, u2: f64| (l1 + l2 - u1 - u2) / 2.0;
                     let (sa, sm) = (share(a[2], a2[2], ua[2], da[2]), share(m[2], m2[2], um[2], dm[2]));
                     push(format!("load_xs_{tag}"), ratio(sa, sm));
@@ -238,11 +241,11 @@ pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<P
                     // one: (B*v + F)/FR less the nominal B*v/FR, with B = AJ^2*Kp/GQ the valve's flow force per
                     // unit speed; the rounding of the corners scales both openings alike and cancels. (A ratio of
                     // the two ratios would only repeat `hyst_xs_*` over `load_xs_*`.)
-                    let (ha, hm) = ((ua[1] - da[1]) / 2.0, (um[1] - dm[1]) / 2.0);
+                    let (ha, hm) = (half(ua, da), half(um, dm));
                     push(format!("fric_load_{tag}"), (ha / sa - hm / sm).clamp(-RATIO_CAP, RATIO_CAP));
                 }
             }
-            None => {
+            (None, _) => {
                 let tag = if r.slope < 0.0 { format!("minus_{tag}") } else { tag };
                 push(format!("ramp_lag_{tag}"), ratio(a[0], m[0]));
                 push(format!("ramp_xs_{tag}"), ratio(a[1], m[1]));

@@ -329,4 +329,3 @@ fn a_surrogate_with_a_term_that_is_neither_a_power_nor_a_hinge_is_refused() {
         assert!(err.contains("term") && err.contains(&code.to_string()), "{err}");
     }
 }
-

@@ -33,7 +33,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Current [`Surrogate::format`].
-pub const SURROGATE_FORMAT: u32 = 14;
+pub const SURROGATE_FORMAT: u32 = 15;
 
 /// Smooth, bounded scale on which precursor `name` is modelled.
 ///

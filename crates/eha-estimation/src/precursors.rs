@@ -188,8 +188,16 @@ pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<P
         }
         same_shape("ramp", a, m)?;
         let lag = |t: &Trace| ramp_shift(t, &|i| t.com[i] - t.xj[i]);
-        let opening = |t: &Trace| ramp_shift(t, &|i| t.xs[i]);
-        measured.push((*ra, [lag(a), opening(a), ramp_level(a)], [lag(m), opening(m), ramp_level(m)]));
+        // The openings at the ramp's own speed: a unit whose loop rings (a large clearance with a clogged filter
+        // leaves a ~10 Hz oscillation undamped through the ramp) moves its jack a little faster or slower than the
+        // ramp over the averaging window, and the mean opening follows the mean speed through the valve's flow
+        // gain. Correcting by the monitoring model's opening per unit speed, (v_window - slope) * o_m / slope,
+        // takes it out to first order (the gain's unit-to-unit error only scales the already small correction).
+        let gain = ramp_shift(m, &|i| m.xs[i]) / ra.slope;
+        let at_slope = |t: &Trace, o: f64| o - gain * (window_speed(t) - ra.slope);
+        let opening = |t: &Trace| at_slope(t, ramp_shift(t, &|i| t.xs[i]));
+        let level = |t: &Trace| at_slope(t, ramp_level(t));
+        measured.push((*ra, [lag(a), opening(a), level(a)], [lag(m), opening(m), level(m)]));
     }
     let ratio = |a: f64, m: f64| (a / m).clamp(-RATIO_CAP, RATIO_CAP);
     // The opposite ramp of `r` under the same load and supply, and the unloaded pair at the same speed and the
@@ -273,6 +281,17 @@ fn mean_over(r: std::ops::Range<usize>, x: &dyn Fn(usize) -> f64) -> f64 {
 fn ramp_shift(t: &Trace, x: &dyn Fn(usize) -> f64) -> f64 {
     let (start, end) = ramp_span(t);
     mean_over((start + end) / 2..end, x) - mean_over(start / 2..start, x)
+}
+
+/// Mean jack speed over the second half of a ramp (the window of [`ramp_shift`]), m/s: from the transducer's means
+/// over the window's first and last tenths, which average its noise and quantisation.
+fn window_speed(t: &Trace) -> f64 {
+    let (start, end) = ramp_span(t);
+    let mid = (start + end) / 2;
+    let m = ((end - mid) / 10).max(1);
+    let dx = mean_over(end - m..end, &|i| t.xj[i]) - mean_over(mid..mid + m, &|i| t.xj[i]);
+    let dt = mean_over(end - m..end, &|i| t.t[i]) - mean_over(mid..mid + m, &|i| t.t[i]);
+    dx / dt
 }
 
 /// Mean spool position over the second half of a ramp, m: with the load's share in it (the hold before a loaded

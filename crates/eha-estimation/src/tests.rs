@@ -135,6 +135,20 @@ fn a_reduced_supply_measures_the_corner_underlap_whatever_the_seals_and_the_clea
 }
 
 #[test]
+fn a_ringing_loop_does_not_read_as_a_rounded_corner() {
+    // A worn clearance behind a clogged filter leaves the position loop ringing (~10 Hz) through the 12 mm/s ramps,
+    // so the jack runs a little off the ramp's speed over the averaging window and the mean opening with it. The
+    // underlap precursor amplifies an opening's error by 1 / (1 - sqrt(1/2)) ~ 3.4: uncorrected it read 0.05 on a
+    // sharp valve (0.16 corner levels) and -0.07 with the seals' friction at its limit on unit 1002.
+    let unit = Params::nominal().with_variability(&Tolerances::default(), 1002);
+    for jack in [0.0, 1.0] {
+        let f = FaultLevels::from_array([0.4, jack, 0.97, 0.0, 0.0, 0.92]).unwrap();
+        let lap = precursors_of(&unit, f).get("lap_xs_12mmps_50pct").unwrap();
+        assert!(lap.abs() < 0.035, "jack friction {jack}: a sharp valve reads lap_xs {lap}");
+    }
+}
+
+#[test]
 fn maps_of_the_papers_pair_are_usable_and_identify_it() {
     let nominal = Params::nominal();
     let set =

@@ -574,22 +574,45 @@ fn whitening(k: usize, cov: &[f64]) -> Result<DMatrix<f64>, EstimationError> {
 }
 
 /// One posterior: the surrogate's prediction `coef * monomials(levels)` of the target `y`, whitened residuals.
+///
+/// The whitening is folded in once (`a = whiten * coef`, `b = whiten * y`), so that each of the ~10 000
+/// evaluations of a chain is one pass of multiply-adds over `a`'s columns into a scratch buffer, with no allocation
+/// (see [`Likelihood::scratch`]).
 struct Likelihood<'a> {
     terms: &'a [[u8; 6]],
-    coef: DMatrix<f64>,
-    whiten: &'a DMatrix<f64>,
-    y: DVector<f64>,
+    /// `whiten * coef`, column-major: term `c`'s column is `a[c * k..(c + 1) * k]` (`k` precursors).
+    a: Vec<f64>,
+    /// `whiten * y`.
+    b: Vec<f64>,
 }
 
-impl Likelihood<'_> {
+impl<'a> Likelihood<'a> {
+    fn new(terms: &'a [[u8; 6]], coef: &DMatrix<f64>, whiten: &DMatrix<f64>, y: &DVector<f64>) -> Self {
+        let wc = whiten * coef;
+        Likelihood { terms, a: wc.as_slice().to_vec(), b: (whiten * y).as_slice().to_vec() }
+    }
+
+    /// A buffer for [`Likelihood::log_lik`]: the design row, then the residual.
+    fn scratch(&self) -> Vec<f64> {
+        vec![0.0; self.terms.len() + self.b.len()]
+    }
+
     /// Multivariate Student-t log-likelihood (nu = 4): the surrogate's misfit is heavier-tailed than Gaussian where
     /// the physics turns sharply (a spool that starts to seize), and a Gaussian would be overconfident there.
-    fn log_lik(&self, l: &[f64; 6], row: &mut [f64]) -> f64 {
+    fn log_lik(&self, l: &[f64; 6], scratch: &mut [f64]) -> f64 {
         const NU: f64 = 4.0;
+        let (row, r) = scratch.split_at_mut(self.terms.len());
         design_row(self.terms, l, row);
-        let r = &self.y - &self.coef * DVector::from_column_slice(row);
-        let m2 = (self.whiten * r).norm_squared();
-        -0.5 * (NU + self.y.len() as f64) * (1.0 + m2 / NU).ln()
+        let k = self.b.len();
+        r.copy_from_slice(&self.b);
+        // Column by column: the inner loop runs over independent residuals, so it vectorises.
+        for (&x, col) in row.iter().zip(self.a.chunks_exact(k)) {
+            for (rj, aj) in r.iter_mut().zip(col) {
+                *rj -= aj * x;
+            }
+        }
+        let m2: f64 = r.iter().map(|v| v * v).sum();
+        -0.5 * (NU + k as f64) * (1.0 + m2 / NU).ln()
     }
 }
 
@@ -739,11 +762,11 @@ impl Estimator {
                         target += col;
                     }
                 }
-                let lik = Likelihood { terms: &self.s.terms, coef, whiten: &rel.whiten, y: y - yb };
+                let lik = Likelihood::new(&self.s.terms, &coef, &rel.whiten, &(y - yb));
                 Ok((self.posterior(&lik, &model.interval_scale), Reference::Baseline))
             }
             _ => {
-                let lik = Likelihood { terms: &self.s.terms, coef: self.coef.clone(), whiten: &self.whiten, y };
+                let lik = Likelihood::new(&self.s.terms, &self.coef, &self.whiten, &y);
                 Ok((self.posterior(&lik, &self.s.interval_scale), Reference::Population))
             }
         }
@@ -751,7 +774,7 @@ impl Estimator {
 
     /// Samples the posterior of `lik` and summarises it, intervals widened by `interval_scale`.
     fn posterior(&self, lik: &Likelihood, interval_scale: &[f64; 6]) -> [LevelEstimate; 6] {
-        let mut row = vec![0.0; self.s.terms.len()];
+        let mut row = lik.scratch();
         let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(0xE57_1A7E);
 
         // Stage 1: a Halton design over the prior, plus the healthy corner.
@@ -905,9 +928,9 @@ fn posterior_summary(samples: &[[f64; 6]]) -> [LevelEstimate; 6] {
 
 /// One adaptive Metropolis chain on the box [0,1]^6 (reflecting proposals keep the proposal symmetric):
 /// per-dimension step sizes follow the chain's own spread during burn-in, then stay fixed.
-fn chain(lik: &Likelihood, start: [f64; 6], row: &mut [f64], rng: &mut impl Rng, out: &mut Vec<[f64; 6]>) {
+fn chain(lik: &Likelihood, start: [f64; 6], scratch: &mut [f64], rng: &mut impl Rng, out: &mut Vec<[f64; 6]>) {
     let mut x = start;
-    let mut ll = lik.log_lik(&x, row);
+    let mut ll = lik.log_lik(&x, scratch);
     let mut sd = [0.05; 6];
     let mut scale = 1.0;
     let mut accepted = 0usize;
@@ -929,7 +952,7 @@ fn chain(lik: &Likelihood, start: [f64; 6], row: &mut [f64], rng: &mut impl Rng,
             }
             prop[d] = v.clamp(0.0, 1.0);
         }
-        let llp = lik.log_lik(&prop, row);
+        let llp = lik.log_lik(&prop, scratch);
         if (rng.gen::<f64>()).ln() < llp - ll {
             x = prop;
             ll = llp;

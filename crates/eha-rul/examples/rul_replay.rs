@@ -7,7 +7,7 @@
 //! FIELD is a `TrendConfig` field (`memory`, `systematic_scale`, `rate_prior_sd`, `level_prior_sd`, `sigma_floor`,
 //! `noise_shape`, `noise_scale`) or `min_reports`. With no FIELD it reproduces `evaluate-rul`'s figures from the
 //! trace, up to the checks where the chain dropped a distrusted baseline (the trace keeps each check's estimates,
-//! not the series the chain cleared).
+//! not the series the chain cleared). It also scores the trajectories by their first fault to fail.
 use eha_rul::metrics::{Prediction, Profile};
 use eha_rul::unit::assess;
 use eha_rul::{FaultSeries, Observation, UnitConfig};
@@ -36,6 +36,7 @@ fn main() {
     let file = std::fs::File::open(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
     let lines: Vec<String> = std::io::BufReader::new(file).lines().map(|l| l.expect("reading the trace")).collect();
     let (mut n, mut pass5, mut pass75, mut ph) = (0usize, 0usize, 0usize, Vec::new());
+    let mut by_fault: std::collections::BTreeMap<&str, (usize, usize, usize)> = Default::default();
     for line in &lines {
         let r: serde_json::Value = serde_json::from_str(line).expect("a trace line");
         let Some(eol) = r["eol"].as_f64() else { continue };
@@ -57,9 +58,18 @@ fn main() {
         }
         let p = Profile { t_eol: eol, predictions };
         n += 1;
-        pass5 += usize::from(p.alpha_lambda(0.5, 0.2, 0.5).is_some_and(|a| a.pass_median));
-        pass75 += usize::from(p.alpha_lambda(0.75, 0.2, 0.5).is_some_and(|a| a.pass_median));
+        let (a5, a75) = (
+            usize::from(p.alpha_lambda(0.5, 0.2, 0.5).is_some_and(|a| a.pass_median)),
+            usize::from(p.alpha_lambda(0.75, 0.2, 0.5).is_some_and(|a| a.pass_median)),
+        );
+        pass5 += a5;
+        pass75 += a75;
         ph.push(p.horizon(0.2).first / eol);
+        // The first fault to fail: the highest true level at the last check.
+        let last = &r["checks"].as_array().expect("checks").last().expect("a check")["truth"];
+        let first = (0..6).max_by(|&i, &j| last[i].as_f64().unwrap().total_cmp(&last[j].as_f64().unwrap()));
+        let e = by_fault.entry(FAULTS[first.expect("six levels")]).or_insert((0, 0, 0));
+        *e = (e.0 + 1, e.1 + a5, e.2 + a75);
     }
     ph.sort_by(f64::total_cmp);
     println!(
@@ -68,4 +78,11 @@ fn main() {
         pass75 as f64 / n.max(1) as f64,
         ph.get(ph.len() / 2).copied().unwrap_or(f64::NAN)
     );
+    for (f, (k, a5, a75)) in by_fault {
+        println!("  first to fail {f} ({k}): {:.3} / {:.3}", a5 as f64 / k as f64, a75 as f64 / k as f64);
+    }
 }
+
+/// The six faults in the order of the trace's `truth` arrays.
+const FAULTS: [&str; 6] =
+    ["spool_friction", "jack_friction", "radial_clearance", "corner_radius", "torque_motor", "filter_clogging"];

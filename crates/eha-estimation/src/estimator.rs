@@ -33,7 +33,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Current [`Surrogate::format`].
-pub const SURROGATE_FORMAT: u32 = 15;
+pub const SURROGATE_FORMAT: u32 = 16;
 
 /// Smooth, bounded scale on which precursor `name` is modelled.
 ///
@@ -157,8 +157,13 @@ pub struct RelativeModel {
     pub healthy_high: [f64; 6],
 }
 
-/// Largest number of baseline components of the relative model.
-pub const MAX_COMPONENTS: usize = 6;
+/// Largest number of baseline components of the relative model. 12, not 6: a fault's effect scales with parts of
+/// the unit's build (the seals' friction fault multiplies the unit's own friction, whose spread moves the loaded
+/// pair's response to a jack-friction level of 0.5 from 0.12 to 0.17 across ten units, 20 times its noise) that
+/// six components do not all carry. With 12 (6000 training units, 576 columns: ten cases per coefficient),
+/// `eha evaluate` seeds 3 / 5: six-fault combinations within 0.15 98.1 / 98.2 % (97.0 / 97.4 with 6), spool
+/// friction's MAE in pairs 0.029 / 0.030 (0.033 / 0.034); `eha evaluate-rul`: α-λ 0.645 / 0.750 (0.650 / 0.705).
+pub const MAX_COMPONENTS: usize = 12;
 
 /// Degree of the monomials multiplied by the baseline components.
 pub const INTERACTION_DEGREE: u32 = 2;

@@ -194,7 +194,10 @@ pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<P
         // gain. Correcting by the monitoring model's opening per unit speed, (v_window - slope) * o_m / slope,
         // takes it out to first order (the gain's unit-to-unit error only scales the already small correction).
         let gain = ramp_shift(m, &|i| m.xs[i]) / ra.slope;
-        let at_slope = |t: &Trace, o: f64| o - gain * (window_speed(t) - ra.slope);
+        let at_slope = |t: &Trace, o: f64| match window_speed(t) {
+            Some(v) if gain.is_finite() => o - gain * (v - ra.slope),
+            _ => o,
+        };
         let opening = |t: &Trace| at_slope(t, ramp_shift(t, &|i| t.xs[i]));
         let level = |t: &Trace| at_slope(t, ramp_level(t));
         measured.push((*ra, [lag(a), opening(a), level(a)], [lag(m), opening(m), level(m)]));
@@ -284,14 +287,15 @@ fn ramp_shift(t: &Trace, x: &dyn Fn(usize) -> f64) -> f64 {
 }
 
 /// Mean jack speed over the second half of a ramp (the window of [`ramp_shift`]), m/s: from the transducer's means
-/// over the window's first and last tenths, which average its noise and quantisation.
-fn window_speed(t: &Trace) -> f64 {
+/// over the window's first and last tenths, which average its noise and quantisation. None for a window too short
+/// to have two separate tenths.
+fn window_speed(t: &Trace) -> Option<f64> {
     let (start, end) = ramp_span(t);
     let mid = (start + end) / 2;
     let m = ((end - mid) / 10).max(1);
     let dx = mean_over(end - m..end, &|i| t.xj[i]) - mean_over(mid..mid + m, &|i| t.xj[i]);
     let dt = mean_over(end - m..end, &|i| t.t[i]) - mean_over(mid..mid + m, &|i| t.t[i]);
-    dx / dt
+    (dt > 0.0).then(|| dx / dt)
 }
 
 /// Mean spool position over the second half of a ramp, m: with the load's share in it (the hold before a loaded

@@ -779,7 +779,7 @@ impl Estimator {
 
     /// Samples the posterior of `lik` and summarises it, intervals widened by `interval_scale`.
     fn posterior(&self, lik: &Likelihood, interval_scale: &[f64; 6]) -> [LevelEstimate; 6] {
-        let mut row = lik.scratch();
+        let mut scratch = lik.scratch();
         let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(0xE57_1A7E);
 
         // Stage 1: a Halton design over the prior, plus the healthy corner.
@@ -794,7 +794,7 @@ impl Estimator {
             })
             .chain(std::iter::once([0.0; 6]))
             .map(|l| {
-                let ll = lik.log_lik(&l, &mut row);
+                let ll = lik.log_lik(&l, &mut scratch);
                 (l, ll)
             })
             .collect();
@@ -811,7 +811,7 @@ impl Estimator {
         }
         let mut samples: Vec<[f64; 6]> = Vec::with_capacity(CHAINS * KEEP);
         for start in starts {
-            chain(lik, start, &mut row, &mut rng, &mut samples);
+            chain(lik, start, &mut scratch, &mut rng, &mut samples);
         }
         tracing::debug!(samples = samples.len(), "posterior sample");
         let raw = posterior_summary(&samples);

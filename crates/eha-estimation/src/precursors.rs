@@ -193,14 +193,15 @@ pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<P
         // ramp over the averaging window, and the mean opening follows the mean speed through the valve's flow
         // gain. Correcting by the monitoring model's opening per unit speed, (v_window - slope) * o_m / slope,
         // takes it out to first order (the gain's unit-to-unit error only scales the already small correction).
-        let gain = ramp_shift(m, &|i| m.xs[i]) / ra.slope;
+        let raw_opening = |t: &Trace| ramp_shift(t, &|i| t.xs[i]);
+        let (oa, om) = (raw_opening(a), raw_opening(m));
+        let gain = om / ra.slope;
         let at_slope = |t: &Trace, o: f64| match window_speed(t) {
             Some(v) if gain.is_finite() => o - gain * (v - ra.slope),
             _ => o,
         };
-        let opening = |t: &Trace| at_slope(t, ramp_shift(t, &|i| t.xs[i]));
         let level = |t: &Trace| at_slope(t, ramp_level(t));
-        measured.push((*ra, [lag(a), opening(a), level(a)], [lag(m), opening(m), level(m)]));
+        measured.push((*ra, [lag(a), at_slope(a, oa), level(a)], [lag(m), at_slope(m, om), level(m)]));
     }
     let ratio = |a: f64, m: f64| (a / m).clamp(-RATIO_CAP, RATIO_CAP);
     // The opposite ramp of `r` under the same load and supply, and the unloaded pair at the same speed and the

@@ -33,7 +33,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Current [`Surrogate::format`].
-pub const SURROGATE_FORMAT: u32 = 16;
+pub const SURROGATE_FORMAT: u32 = 17;
 
 /// Smooth, bounded scale on which precursor `name` is modelled.
 ///
@@ -157,13 +157,16 @@ pub struct RelativeModel {
     pub healthy_high: [f64; 6],
 }
 
-/// Largest number of baseline components of the relative model. 12, not 6: a fault's effect scales with parts of
-/// the unit's build (the seals' friction fault multiplies the unit's own friction, whose spread moves the loaded
-/// pair's response to a jack-friction level of 0.5 from 0.12 to 0.17 across ten units, 20 times its noise) that
-/// six components do not all carry. With 12 (6000 training units, 576 columns: ten cases per coefficient),
-/// `eha evaluate` seeds 3 / 5: six-fault combinations within 0.15 98.1 / 98.2 % (97.0 / 97.4 with 6), spool
-/// friction's MAE in pairs 0.029 / 0.030 (0.033 / 0.034); `eha evaluate-rul`: α-λ 0.645 / 0.750 (0.650 / 0.705).
-pub const MAX_COMPONENTS: usize = 12;
+/// Largest number of baseline components of the relative model: 24, more than the 21 that carry the build (at least
+/// 1e-3 of the largest variance) on the default training set, so every one of them is in. A fault's effect scales
+/// with parts of the unit's build (the seals' friction fault multiplies the unit's own friction, whose spread moves
+/// the loaded pair's response to a jack-friction level of 0.5 from 0.12 to 0.17 across ten units, 20 times its noise)
+/// that the leading components do not all carry. On 40 units with jack friction alone (levels 0.7 / 0.8 / 0.9),
+/// the error's rms was 0.096 / 0.108 / 0.079 with 12 components, 0.071 / 0.078 / 0.054 with 21, and its slope
+/// against the unit's own seal friction fell from 0.46-0.49 to 0.29-0.31 (per unit of the friction's ratio to
+/// nominal; what remains is beyond these linear interactions). With 21 (6000 training units, 828 columns: seven
+/// cases per coefficient), `eha evaluate-rul`: α-λ 0.68 / 0.775 (12 components: 0.645 / 0.75; 6: 0.65 / 0.705).
+pub const MAX_COMPONENTS: usize = 24;
 
 /// Degree of the monomials multiplied by the baseline components.
 pub const INTERACTION_DEGREE: u32 = 2;
@@ -373,6 +376,17 @@ fn design_row(terms: &[[u8; 6]], l: &[f64; 6], row: &mut [f64]) {
 impl Surrogate {
     /// Fits the surrogate on `set` with `scale` (healthy sd of each transformed precursor).
     pub fn fit(set: &TrainingSet, degree: u32, key: String) -> Result<Self, EstimationError> {
+        Self::fit_with_components(set, degree, key, MAX_COMPONENTS)
+    }
+
+    /// As [`Surrogate::fit`], with at most `max_components` baseline components in the relative model (the training
+    /// budget of four cases per coefficient still applies): to compare component counts on one training set.
+    pub fn fit_with_components(
+        set: &TrainingSet,
+        degree: u32,
+        key: String,
+        max_components: usize,
+    ) -> Result<Self, EstimationError> {
         if !(1..=MAX_DEGREE).contains(&degree) {
             return Err(EstimationError::OutOfRange {
                 field: "degree".into(),
@@ -413,7 +427,7 @@ impl Surrogate {
         }
         let y = DMatrix::<f64>::from_fn(n, k, |i, j| set.values[i][j] / scale[j]);
         let (b, cov, r2) = ridge(&x, &y)?;
-        let relative = RelativeModel::fit(set, &terms, &scale)?;
+        let relative = RelativeModel::fit(set, &terms, &scale, max_components)?;
         Ok(Surrogate {
             format: SURROGATE_FORMAT,
             key,
@@ -464,12 +478,17 @@ fn ridge(x: &DMatrix<f64>, y: &DMatrix<f64>) -> Result<Fit, EstimationError> {
 impl RelativeModel {
     /// Fits the change from the baseline on `set` (see the module docs), with the surrogate's `terms` and `scale`.
     /// `None` when the training set is too small for even one baseline component.
-    fn fit(set: &TrainingSet, terms: &[[u8; 6]], scale: &[f64]) -> Result<Option<Self>, EstimationError> {
+    fn fit(
+        set: &TrainingSet,
+        terms: &[[u8; 6]],
+        scale: &[f64],
+        max_components: usize,
+    ) -> Result<Option<Self>, EstimationError> {
         let (n, k, t) = (set.levels.len(), set.names.len(), terms.len());
         let inter = monomials(INTERACTION_DEGREE);
         // At least four cases per coefficient: the interactions must not overfit a small training set.
         let budget = (n / 4).saturating_sub(t) / inter.len();
-        let kmax = budget.min(MAX_COMPONENTS).min(k);
+        let kmax = budget.min(max_components).min(k);
         if kmax == 0 || set.baselines.len() != n {
             return Ok(None);
         }

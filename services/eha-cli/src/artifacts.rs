@@ -29,8 +29,8 @@ pub struct ArtifactArgs {
     #[arg(long, default_value_t = 6000)]
     pub training: usize,
     /// Polynomial degree of the estimator's surrogate (1 to 4). Its baseline-relative model needs four training units
-    /// per coefficient (degree 4: about 1100 for one baseline component, 1650 for all six); with fewer, the estimator
-    /// has only the population reference.
+    /// per coefficient (degree 4: about 1100 for one baseline component, 3300 for the 21 of the default set); with
+    /// fewer, the estimator has only the population reference.
     #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=4))]
     pub surrogate_degree: u32,
     /// Held-out preflights that calibrate the estimator's intervals (and half as many healthy units, checked twice,

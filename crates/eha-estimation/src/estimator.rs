@@ -8,7 +8,8 @@
 //!    with random faults (each level 0 with probability 0.4, else uniform), healthy-unit variability and sensor
 //!    noise. The residual covariance (healthy scatter plus surrogate error, all precursors jointly) is the noise
 //!    model of the likelihood.
-//! 2. **Bayesian inversion.** Uniform prior on [0,1]^6, Gaussian likelihood with that covariance. The posterior is
+//! 2. **Bayesian inversion.** Uniform prior on [0, 1.1]^6 ([`LEVEL_BOX_HIGH`]: a little past the limit, so that a
+//!    fault at its limit is not read low by the box's edge; reports are clipped to [0, 1]), Gaussian likelihood with that covariance. The posterior is
 //!    explored by adaptive Metropolis chains started from the best points of a Halton design. Each level is
 //!    reported as the posterior median with the 95 % credible interval. Where the precursors cannot tell two faults
 //!    apart the posterior is wide along them, and so are the intervals: the estimator does not guess.
@@ -33,7 +34,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Current [`Surrogate::format`].
-pub const SURROGATE_FORMAT: u32 = 17;
+pub const SURROGATE_FORMAT: u32 = 18;
 
 /// Smooth, bounded scale on which precursor `name` is modelled.
 ///
@@ -165,7 +166,8 @@ pub struct RelativeModel {
 /// the error's rms was 0.096 / 0.108 / 0.079 with 12 components, 0.071 / 0.078 / 0.054 with 21, and its slope
 /// against the unit's own seal friction fell from 0.46-0.49 to 0.29-0.31 (per unit of the friction's ratio to
 /// nominal; what remains is beyond these linear interactions). With 21 (6000 training units, 828 columns: seven
-/// cases per coefficient), `eha evaluate-rul`: α-λ 0.68 / 0.775 (12 components: 0.645 / 0.75; 6: 0.65 / 0.705).
+/// cases per coefficient), `eha evaluate-rul`: α-λ 0.68 / 0.775 (12 components: 0.645 / 0.75; 6: 0.65 / 0.705; all
+/// with the posterior's box ending at 1).
 pub const MAX_COMPONENTS: usize = 24;
 
 /// Degree of the monomials multiplied by the baseline components.
@@ -200,6 +202,13 @@ pub const INTERVAL_FLOOR: f64 = 0.02;
 
 /// Target coverage of the calibrated intervals.
 pub const COVERAGE: f64 = 0.95;
+
+/// Upper edge of the box the posterior is sampled on, severity: the prior is uniform on `[0, LEVEL_BOX_HIGH]^6`, the
+/// surrogate extrapolated a little past the maintenance limit, and the reported median and interval are clipped to
+/// [0, 1]. A box that ended at 1 would read a fault at its limit low: with a posterior as wide as spool or jack
+/// friction's near the limit (sd ~0.06-0.1), the median of a posterior cut at 1 sits 0.02-0.07 under a truth of
+/// 0.95-1, just where the trend must see the level cross 1.
+pub const LEVEL_BOX_HIGH: f64 = 1.1;
 
 /// The training set: fault levels and transformed precursors of each case.
 pub struct TrainingSet {
@@ -807,7 +816,7 @@ impl Estimator {
             .map(|i| {
                 let mut l = [0.0; 6];
                 for d in 0..6 {
-                    l[d] = halton(i, PRIMES[d]);
+                    l[d] = halton(i, PRIMES[d]) * LEVEL_BOX_HIGH;
                 }
                 l
             })
@@ -839,6 +848,7 @@ impl Estimator {
             let c = interval_scale[d];
             let lo = o.level - c * (raw[d].level - raw[d].low + INTERVAL_FLOOR);
             let hi = o.level + c * (raw[d].high - raw[d].level + INTERVAL_FLOOR);
+            o.level = o.level.min(1.0);
             o.low = lo.clamp(0.0, 1.0);
             o.high = hi.clamp(0.0, 1.0);
         }
@@ -950,7 +960,7 @@ fn posterior_summary(samples: &[[f64; 6]]) -> [LevelEstimate; 6] {
     out
 }
 
-/// One adaptive Metropolis chain on the box [0,1]^6 (reflecting proposals keep the proposal symmetric):
+/// One adaptive Metropolis chain on the box [0, LEVEL_BOX_HIGH]^6 (reflecting proposals keep the proposal symmetric):
 /// per-dimension step sizes follow the chain's own spread during burn-in, then stay fixed.
 fn chain(lik: &Likelihood, start: [f64; 6], scratch: &mut [f64], rng: &mut impl Rng, out: &mut Vec<[f64; 6]>) {
     let mut x = start;
@@ -964,17 +974,17 @@ fn chain(lik: &Likelihood, start: [f64; 6], scratch: &mut [f64], rng: &mut impl 
         for d in 0..6 {
             let z: f64 = StandardNormal.sample(rng);
             let mut v = x[d] + scale * sd[d] * z;
-            // Reflect into [0, 1].
+            // Reflect into [0, LEVEL_BOX_HIGH].
             for _ in 0..4 {
                 if v < 0.0 {
                     v = -v;
-                } else if v > 1.0 {
-                    v = 2.0 - v;
+                } else if v > LEVEL_BOX_HIGH {
+                    v = 2.0 * LEVEL_BOX_HIGH - v;
                 } else {
                     break;
                 }
             }
-            prop[d] = v.clamp(0.0, 1.0);
+            prop[d] = v.clamp(0.0, LEVEL_BOX_HIGH);
         }
         let llp = lik.log_lik(&prop, scratch);
         if (rng.gen::<f64>()).ln() < llp - ll {

@@ -343,3 +343,40 @@ fn a_surrogate_with_a_term_that_is_neither_a_power_nor_a_hinge_is_refused() {
         assert!(err.contains("term") && err.contains(&code.to_string()), "{err}");
     }
 }
+
+/// A fault at its maintenance limit is not read low by the edge of the posterior's box: on a synthetic surrogate
+/// whose first precursor follows spool friction with noise worth 0.08 of level (as wide as spool or jack friction's
+/// posterior near the limit), the mean reading of a true 1 over 100 noise draws. Measured: 0.916 with a box ending at
+/// 1, which cuts every posterior there; 0.956 with the box to [`estimator::LEVEL_BOX_HIGH`] and the reading clipped
+/// to 1 (the clipping keeps a little of the bias: a reading cannot exceed the truth at the top).
+#[test]
+fn a_fault_at_its_limit_is_not_read_low_by_the_edge_of_the_prior() {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(21);
+    let (wide, tight) = (Normal::new(0.0, 0.08).unwrap(), Normal::new(0.0, 0.01).unwrap());
+    let (mut levels, mut values, mut baselines) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..600 {
+        let l = estimator::random_levels(&mut rng, 0.4);
+        let mut v = vec![l[0] + wide.sample(&mut rng)];
+        v.extend((1..6).map(|d| l[d] + tight.sample(&mut rng)));
+        levels.push(l);
+        values.push(v);
+        baselines.push(vec![0.0; 6]);
+    }
+    let names: Vec<String> = (0..6).map(|i| format!("p{i}")).collect();
+    let set = TrainingSet { levels, values, baselines, names: names.clone() };
+    let est = Estimator::new(Surrogate::fit(&set, 2, "edge".into()).unwrap()).unwrap();
+    let readings: Vec<f64> = (0..100)
+        .map(|_| {
+            let mut values = vec![1.0 + wide.sample(&mut rng)];
+            values.extend((1..6).map(|_| tight.sample(&mut rng)));
+            let p = crate::Precursors { names: names.clone(), values, e_raw: Vec::new() };
+            let e = est.estimate(&p).unwrap()[0];
+            assert!(e.level <= 1.0 && e.high <= 1.0 && e.low <= e.level, "{e:?}");
+            e.level
+        })
+        .collect();
+    let mean = readings.iter().sum::<f64>() / readings.len() as f64;
+    assert!(mean > 0.94, "mean reading of a fault at its limit {mean:.3}");
+}

@@ -9,10 +9,11 @@
 //!    noise. The residual covariance (healthy scatter plus surrogate error, all precursors jointly) is the noise
 //!    model of the likelihood.
 //! 2. **Bayesian inversion.** Uniform prior on [0, 1.1]^6 ([`LEVEL_BOX_HIGH`]: a little past the limit, so that a
-//!    fault at its limit is not read low by the box's edge; reports are clipped to [0, 1]), Gaussian likelihood with that covariance. The posterior is
-//!    explored by adaptive Metropolis chains started from the best points of a Halton design. Each level is
-//!    reported as the posterior median with the 95 % credible interval. Where the precursors cannot tell two faults
-//!    apart the posterior is wide along them, and so are the intervals: the estimator does not guess.
+//!    fault at its limit is not read low by the box's edge; reports are clipped to [0, 1]), Student-t likelihood
+//!    (nu = 4) with that covariance. The posterior is explored by adaptive Metropolis chains started from the best
+//!    points of a Halton design. Each level is reported as the posterior median with the 95 % credible interval.
+//!    Where the precursors cannot tell two faults apart the posterior is wide along them, and so are the intervals:
+//!    the estimator does not guess.
 //! 3. **The unit's own reference (beyond the paper).** Most of a healthy unit's precursor scatter is the unit's
 //!    build (manufacturing tolerances), not sensor noise: a repeat preflight of the same healthy unit scatters about
 //!    20 times less than the population (`cargo run --release -p eha-estimation --example baseline_probe`). When

@@ -28,6 +28,10 @@ fn main() {
             "sigma_floor" => cfg.trend.sigma_floor = v,
             "noise_shape" => cfg.trend.noise_shape = v,
             "noise_scale" => cfg.trend.noise_scale = v,
+            "change_latest" => cfg.trend.change_latest = v,
+            "change_min_obs" => cfg.trend.change_min_obs = v as usize,
+            "change_grid" => cfg.trend.change_grid = v as usize,
+            "exp_grid" => cfg.trend.exp_grid = v as usize,
             "min_reports" => cfg.min_reports = v as usize,
             _ => panic!("unknown field `{k}`"),
         }

@@ -162,6 +162,25 @@ fn a_change_of_rate_is_followed() {
 }
 
 #[test]
+fn a_recent_change_of_rate_is_followed() {
+    // 0.005/cycle for 51 cycles, then 0.015/cycle for the last 9 (the change at 85 % of the span, as a rate change
+    // at 70 % of a fault's life is seen at λ = 0.75 of `eha evaluate-rul`): at t = 60 the level is 0.39, 40.7
+    // cycles to go at the new rate. A grid whose latest change is at 70 % of the span reads the two rates mixed
+    // (about 0.01/cycle, 61 cycles). Twenty noise draws at σ = 0.01, the estimator's check-to-check scatter; 9
+    // observations after the change, more than `change_min_obs`.
+    let f = |t: f64| if t < 51.0 { 0.005 * t } else { 0.255 + 0.015 * (t - 51.0) };
+    let truth = (1.0 - 0.39) / 0.015;
+    let mut medians: Vec<f64> = (0..20)
+        .map(|seed| Trend::fit(&series(f, 61, 1.0, 0.01, 300 + seed), &TrendConfig::default()).unwrap().life().median)
+        .collect();
+    let (within, median) = accuracy(&mut medians, truth, 0.2);
+    assert!(within >= 0.7, "{within} within 20 %: {medians:?}");
+    // The change falls between two points of the change-time grid (5 cycles apart here): the median of the
+    // medians is about 15 % late, inside the α = 0.2 cone.
+    assert!((median - truth).abs() < 0.2 * truth, "median of medians {median} vs {truth}");
+}
+
+#[test]
 fn the_90_percent_interval_covers_the_truth_about_as_often_as_it_says() {
     // 200 linear trajectories with random rates and noise, observed over their first half.
     let mut rng = Pcg64::seed_from_u64(77);
@@ -203,6 +222,11 @@ fn bad_inputs_are_rejected_naming_what() {
         let cfg = TrendConfig { memory, ..TrendConfig::default() };
         let e = Trend::fit(&series(|t| 0.01 * t, 10, 1.0, 0.03, 6), &cfg).unwrap_err();
         assert!(e.to_string().contains("memory"), "{e}");
+    }
+    for change_latest in [0.15, 1.0, f64::NAN] {
+        let cfg = TrendConfig { change_latest, ..TrendConfig::default() };
+        let e = Trend::fit(&series(|t| 0.01 * t, 10, 1.0, 0.03, 6), &cfg).unwrap_err();
+        assert!(e.to_string().contains("change_latest"), "{e}");
     }
     let u = UnitConfig { min_reports: 1, ..UnitConfig::default() };
     assert!(assess(&[], &u).unwrap_err().to_string().contains("min_reports"));

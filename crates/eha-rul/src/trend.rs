@@ -9,7 +9,7 @@
 //! | `stationary` | `a` | — |
 //! | `linear` | `a + b·τ` | — |
 //! | `exponential` | `a + b·(e^{βτ} − 1)/β` | `β·span` in [0.3, 8], log-spaced |
-//! | `rate_change` | `a + b·τ + d·min(0, τ − τc)` (slope `b + d` before `τc`, `b` after) | `τc` in [15 %, 70 %] of the span (the latest rate rests on at least 30 % of it) |
+//! | `rate_change` | `a + b·τ + d·min(0, τ − τc)` (slope `b + d` before `τc`, `b` after) | `τc` in [15 %, 90 %] of the span, at least 6 observations before the last (`change_latest`, `change_min_obs`) |
 //!
 //! The exponential basis tends to the linear one as β → 0, so the two nest smoothly; its `a` is MATLAB's φ + θ and
 //! its `b` is θβ. Observation `i` has noise `s·σ_i`, with `σ_i` from its 95 % interval (`(high − low)/3.92`, at least
@@ -112,6 +112,14 @@ pub struct TrendConfig {
     pub exp_grid: usize,
     /// Points of the change-time grid.
     pub change_grid: usize,
+    /// Latest change time of `rate_change`, fraction of the history's span from its first check (the grid runs
+    /// from 0.15 to this). Default 0.9: a fault whose rate changes at 70 % of its life is seen at λ = 0.75 of
+    /// `eha evaluate-rul` with its latest rate on only the last 10–15 % of the span. With near-perfect estimates
+    /// (`--oracle-noise 0.01`, seed 4) 0.9 against 0.7 raises α-λ at λ = 0.75 from 0.94 to 0.97.
+    pub change_latest: f64,
+    /// Fewest observations after the latest change time of `rate_change` (the grid ends earlier when the span's
+    /// last `1 − change_latest` holds fewer): a rate fitted on fewer follows the noise.
+    pub change_min_obs: usize,
     /// Draws of the remaining-life distribution.
     pub draws: usize,
     /// Draws beyond this many flight cycles count as "not within the horizon" (+∞).
@@ -123,8 +131,8 @@ pub struct TrendConfig {
     /// Half-life of an observation's weight, as a fraction of the history's span: an observation that old counts
     /// half (its standard deviation times sqrt 2). The estimator's errors drift with the level, so recent checks
     /// say more about the path to the limit than old ones. +∞: all observations weigh by their intervals only.
-    /// Default 0.25: on `eha evaluate-rul`'s 200 trajectories it brings the 90 % interval's coverage of the true
-    /// remaining life from 0.83 to 0.90, at equal α-λ accuracy.
+    /// Default 0.5: replayed on the estimates of `eha evaluate-rul --trace` (seed 4, `rul_replay`), weighing every
+    /// check alike (+∞) gives α-λ 0.63 / 0.77 at λ = 0.5 / 0.75 against 0.69 / 0.775.
     pub memory: f64,
     /// Seed of the sampler.
     pub seed: u64,
@@ -142,6 +150,8 @@ impl Default for TrendConfig {
             sigma_floor: 0.02,
             exp_grid: 12,
             change_grid: 10,
+            change_latest: 0.9,
+            change_min_obs: 6,
             draws: 1000,
             horizon_cycles: 100_000.0,
             models: ModelKind::ALL.to_vec(),
@@ -179,6 +189,12 @@ impl TrendConfig {
         }
         if self.memory.is_nan() || self.memory <= 0.0 {
             return Err(RulError::Config { field: "memory", reason: format!("{} must be > 0", self.memory) });
+        }
+        if !(self.change_latest > 0.15 && self.change_latest < 1.0) {
+            return Err(RulError::Config {
+                field: "change_latest",
+                reason: format!("{} must be in (0.15, 1)", self.change_latest),
+            });
         }
         if !self.level_prior_mean.is_finite() {
             return Err(RulError::Config { field: "level_prior_mean", reason: "must be finite".into() });
@@ -448,8 +464,14 @@ impl Trend {
             push(ModelKind::Exponential, (beta, 0.0), -(ne as f64).ln(), rows, &[m, 0.0], &[lv, rv]);
         }
         let nc = cfg.change_grid;
+        // The latest change time, fraction of the span: at most `change_latest`, and `change_min_obs` observations
+        // after it (never before the grid's start).
+        let latest = obs
+            .len()
+            .checked_sub(cfg.change_min_obs + 1)
+            .map_or(0.15, |i| ((obs[i].cycle - obs[0].cycle) / span).clamp(0.15, cfg.change_latest));
         for k in 0..nc {
-            let f = if nc == 1 { 0.5 } else { 0.15 + 0.55 * k as f64 / (nc - 1) as f64 };
+            let f = if nc == 1 { 0.5 } else { 0.15 + (latest - 0.15) * k as f64 / (nc - 1) as f64 };
             let tc = -span * (1.0 - f);
             let rows = tau.iter().map(|&t| vec![1.0, t, (t - tc).min(0.0)]).collect();
             push(ModelKind::RateChange, (0.0, tc), -(nc as f64).ln(), rows, &[m, 0.0, 0.0], &[lv, rv, rv]);

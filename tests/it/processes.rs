@@ -201,10 +201,13 @@ fn history_survives_kill_9() {
     });
     let _watch = Killed(vec![watch]);
     let count = || seen.lock().unwrap().len();
+    // The first start trains the small estimator before its first report (minutes on a loaded 2-core machine in a
+    // debug build); later starts load it from the cache.
     let wait_for = |n: usize, what: &str| {
         let start = Instant::now();
+        let limit = Duration::from_secs(if count() == 0 { 900 } else { 120 });
         while count() < n {
-            assert!(start.elapsed() < Duration::from_secs(120), "{what}: {} reports, waited for {n}", count());
+            assert!(start.elapsed() < limit, "{what}: {} reports, waited for {n}", count());
             std::thread::sleep(Duration::from_millis(50));
         }
     };

@@ -9,7 +9,7 @@
 //! | `stationary` | `a` | — |
 //! | `linear` | `a + b·τ` | — |
 //! | `exponential` | `a + b·(e^{βτ} − 1)/β` | `β·span` in [0.3, 8], log-spaced |
-//! | `rate_change` | `a + b·τ + d·min(0, τ − τc)` (slope `b + d` before `τc`, `b` after) | `τc` in [15 %, 90 %] of the span, at least 6 observations before the last (`change_latest`, `change_min_obs`) |
+//! | `rate_change` | `a + b·τ + d·min(0, τ − τc)` (slope `b + d` before `τc`, `b` after) | `τc` in [15 %, 90 %] of the span, with at least 6 observations after its latest point (`change_latest`, `change_min_obs`) |
 //!
 //! The exponential basis tends to the linear one as β → 0, so the two nest smoothly; its `a` is MATLAB's φ + θ and
 //! its `b` is θβ. Observation `i` has noise `s·σ_i`, with `σ_i` from its 95 % interval (`(high − low)/3.92`, at least
@@ -40,6 +40,10 @@ use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Gamma, StandardNormal};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
+
+/// Earliest change time of `rate_change`, fraction of the history's span from its first check (the first point
+/// of the change-time grid).
+pub const CHANGE_EARLIEST: f64 = 0.15;
 
 /// Highest level an estimate can take (the top of the severity scale).
 pub const LEVEL_CAP: f64 = 1.0;
@@ -113,7 +117,7 @@ pub struct TrendConfig {
     /// Points of the change-time grid.
     pub change_grid: usize,
     /// Latest change time of `rate_change`, fraction of the history's span from its first check (the grid runs
-    /// from 0.15 to this). Default 0.9: a fault whose rate changes at 70 % of its life is seen at λ = 0.75 of
+    /// from [`CHANGE_EARLIEST`] to this). Default 0.9: a fault whose rate changes at 70 % of its life is seen at λ = 0.75 of
     /// `eha evaluate-rul` with its latest rate on only the last 10–15 % of the span. With near-perfect estimates
     /// (`--oracle-noise 0.01`, seed 4) 0.9 against 0.7 raises α-λ at λ = 0.75 from 0.94 to 0.97.
     pub change_latest: f64,
@@ -190,10 +194,10 @@ impl TrendConfig {
         if self.memory.is_nan() || self.memory <= 0.0 {
             return Err(RulError::Config { field: "memory", reason: format!("{} must be > 0", self.memory) });
         }
-        if !(self.change_latest > 0.15 && self.change_latest < 1.0) {
+        if !(self.change_latest > CHANGE_EARLIEST && self.change_latest < 1.0) {
             return Err(RulError::Config {
                 field: "change_latest",
-                reason: format!("{} must be in (0.15, 1)", self.change_latest),
+                reason: format!("{} must be in ({CHANGE_EARLIEST}, 1)", self.change_latest),
             });
         }
         if !self.level_prior_mean.is_finite() {
@@ -466,12 +470,12 @@ impl Trend {
         let nc = cfg.change_grid;
         // The latest change time, fraction of the span: at most `change_latest`, and `change_min_obs` observations
         // after it (never before the grid's start).
-        let latest = obs
-            .len()
-            .checked_sub(cfg.change_min_obs + 1)
-            .map_or(0.15, |i| ((obs[i].cycle - obs[0].cycle) / span).clamp(0.15, cfg.change_latest));
+        let latest = obs.len().checked_sub(cfg.change_min_obs + 1).map_or(CHANGE_EARLIEST, |i| {
+            ((obs[i].cycle - obs[0].cycle) / span).clamp(CHANGE_EARLIEST, cfg.change_latest)
+        });
         for k in 0..nc {
-            let f = if nc == 1 { 0.5 } else { 0.15 + (latest - 0.15) * k as f64 / (nc - 1) as f64 };
+            let f =
+                if nc == 1 { 0.5 } else { CHANGE_EARLIEST + (latest - CHANGE_EARLIEST) * k as f64 / (nc - 1) as f64 };
             let tc = -span * (1.0 - f);
             let rows = tau.iter().map(|&t| vec![1.0, t, (t - tc).min(0.0)]).collect();
             push(ModelKind::RateChange, (0.0, tc), -(nc as f64).ln(), rows, &[m, 0.0, 0.0], &[lv, rv, rv]);

@@ -114,12 +114,16 @@ pub struct Params {
 }
 
 /// How each fault level maps onto the physics: the value each parameter takes at level 1 (linear in between).
+///
+/// The two frictions and the corner radius reach an absolute value at level 1 (a maintenance limit in newtons or
+/// metres, the same for every unit), from the unit's own value at level 0. The other three scale the unit's own
+/// parameter.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FaultMapping {
-    /// Spool friction multiplier at level 1, dimensionless.
-    pub spool_friction_factor: f64,
-    /// Jack friction multiplier at level 1, dimensionless.
-    pub jack_friction_factor: f64,
+    /// Spool dynamic friction at level 1, N (the static friction keeps the unit's static/dynamic ratio).
+    pub spool_friction_level_one: f64,
+    /// Jack load-independent dynamic friction at level 1, N.
+    pub jack_friction_level_one: f64,
     /// Radial clearance multiplier at level 1, dimensionless.
     pub radial_clearance_factor: f64,
     /// Land corner radius at level 1, m.
@@ -257,8 +261,8 @@ const NOMINAL_SPECS: &[Spec<Params>] = &[
 ];
 
 const FAULT_SPECS: &[Spec<FaultMapping>] = &[
-    spec!("spool_friction", factor => spool_friction_factor, "1", AtLeastOne),
-    spec!("jack_friction", factor => jack_friction_factor, "1", AtLeastOne),
+    spec!("spool_friction", level_one => spool_friction_level_one, "N", Positive),
+    spec!("jack_friction", level_one => jack_friction_level_one, "N", Positive),
     spec!("radial_clearance", factor => radial_clearance_factor, "1", AtLeastOne),
     spec!("corner_radius", level_one => corner_radius_level_one, "m", NonNegative),
     spec!("torque_motor", loss => torque_motor_loss, "1", NonNegative),
@@ -336,8 +340,8 @@ impl FaultMapping {
     /// Parses a fault-mapping file (format of `configs/faults.toml`).
     pub fn from_toml_str(text: &str) -> Result<Self, ModelError> {
         let mut m = FaultMapping {
-            spool_friction_factor: 1.0,
-            jack_friction_factor: 1.0,
+            spool_friction_level_one: 0.0,
+            jack_friction_level_one: 0.0,
             radial_clearance_factor: 1.0,
             corner_radius_level_one: 0.0,
             torque_motor_loss: 0.0,
@@ -377,6 +381,18 @@ impl Params {
     pub fn validate(&self) -> Result<(), ModelError> {
         let checks = [
             ("spool.fss", self.fss, self.fss >= self.fds, "static spool friction must be >= dynamic (spool.fds)"),
+            (
+                "spool_friction.level_one",
+                self.faults.spool_friction_level_one,
+                self.faults.spool_friction_level_one > self.fds,
+                "the friction at the maintenance limit must exceed a new spool's (spool.fds)",
+            ),
+            (
+                "jack_friction.level_one",
+                self.faults.jack_friction_level_one,
+                self.faults.jack_friction_level_one > self.fdj,
+                "the friction at the maintenance limit must exceed a new jack's (jack.fdj)",
+            ),
             ("sensors.lvdt_range", self.lvdt_range, self.lvdt_range >= self.xsm, "must cover the spool stroke"),
             ("sensors.jack_range", self.jack_range, self.jack_range >= self.xjm, "must cover the jack stroke"),
             (
@@ -542,8 +558,11 @@ impl Params {
     pub fn effective(&self, faults: &FaultLevels) -> Effective {
         let m = &self.faults;
         let lerp = |lvl: f64, one: f64| 1.0 + (one - 1.0) * lvl;
-        let spool = lerp(faults.get(Fault::SpoolFriction), m.spool_friction_factor);
-        let jack = lerp(faults.get(Fault::JackFriction), m.jack_friction_factor);
+        // The frictions go from the unit's own value to the absolute limit, so that level 1 is the same force on
+        // every unit whatever its friction when new.
+        let fds = self.fds + (m.spool_friction_level_one - self.fds) * faults.get(Fault::SpoolFriction);
+        let static_ratio = if self.fds > 0.0 { self.fss / self.fds } else { 1.0 };
+        let fdj = self.fdj + (m.jack_friction_level_one - self.fdj) * faults.get(Fault::JackFriction);
         let clearance = lerp(faults.get(Fault::RadialClearance), m.radial_clearance_factor);
         let corner =
             self.corner_radius + (m.corner_radius_level_one - self.corner_radius) * faults.get(Fault::CornerRadius);
@@ -557,9 +576,9 @@ impl Params {
             gm: self.gm * (1.0 - m.torque_motor_loss * faults.get(Fault::TorqueMotor)),
             gqf: self.gqf * (1.0 - kintas),
             pf_max: self.psr * (1.0 - kintas),
-            fds: self.fds * spool,
-            fss: self.fss * spool,
-            fdj: self.fdj * jack,
+            fds,
+            fss: self.fss + (m.spool_friction_level_one * static_ratio - self.fss) * faults.get(Fault::SpoolFriction),
+            fdj,
             gp,
             underlap,
             corner_radius: corner,
@@ -619,13 +638,47 @@ mod tests {
     }
 
     #[test]
+    fn friction_limits_are_the_same_force_on_every_unit() {
+        let p = Params::nominal();
+        let tol = Tolerances::default();
+        let (a, b) = (p.with_variability(&tol, 1), p.with_variability(&tol, 2));
+        assert!((a.fdj - b.fdj).abs() > 10.0 && (a.fds - b.fds).abs() > 0.01, "two units with their own frictions");
+        let level = |l: f64| {
+            let mut f = FaultLevels::NONE;
+            f.set(Fault::JackFriction, l).unwrap();
+            f.set(Fault::SpoolFriction, l).unwrap();
+            f
+        };
+        let (a1, b1) = (a.effective(&level(1.0)), b.effective(&level(1.0)));
+        assert!((a1.fdj - b1.fdj).abs() < 1e-9 && (a1.fds - b1.fds).abs() < 1e-12, "level 1 is one force");
+        assert!((a1.fdj - p.faults.jack_friction_level_one).abs() < 1e-9);
+        // In between, the unit's own share fades linearly: at 0.8 a fifth of the difference is left.
+        let (a8, b8) = (a.effective(&level(0.8)), b.effective(&level(0.8)));
+        assert!(((a8.fdj - b8.fdj) - 0.2 * (a.fdj - b.fdj)).abs() < 1e-9);
+        assert!(((a8.fss - b8.fss) - 0.2 * (a.fss - b.fss)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_friction_limit_below_a_new_unit_is_rejected() {
+        let mut m = FaultMapping::default();
+        m.jack_friction_level_one = 500.0;
+        let err = Params::from_toml_str(NOMINAL_TOML, m).unwrap_err();
+        assert!(matches!(&err, ModelError::OutOfRange { field, .. } if field == "jack_friction.level_one"), "{err}");
+        let bad = FAULTS_TOML.replace("value = 20.0, unit = \"N\"", "value = 20.0, unit = \"1\"");
+        let err = FaultMapping::from_toml_str(&bad).unwrap_err();
+        assert!(matches!(&err, ModelError::WrongUnit { field, .. } if field == "spool_friction.level_one"), "{err}");
+    }
+
+    #[test]
     fn fault_mapping_endpoints() {
         let p = Params::nominal();
         let e0 = p.effective(&FaultLevels::NONE);
         let all = FaultLevels::from_array([1.0; 6]).unwrap();
         let e1 = p.effective(&all);
-        assert!((e1.fds / e0.fds - p.faults.spool_friction_factor).abs() < 1e-12);
-        assert!((e1.fdj / e0.fdj - p.faults.jack_friction_factor).abs() < 1e-12);
+        assert!((e1.fds - p.faults.spool_friction_level_one).abs() < 1e-12);
+        assert!((e1.fss / e1.fds - p.fss / p.fds).abs() < 1e-12, "the static/dynamic ratio is kept");
+        assert!((e1.fdj - p.faults.jack_friction_level_one).abs() < 1e-9);
+        assert_eq!((e0.fds, e0.fss, e0.fdj), (p.fds, p.fss, p.fdj));
         assert!((e1.radial_clearance / e0.radial_clearance - p.faults.radial_clearance_factor).abs() < 1e-12);
         assert!((e1.corner_radius - p.faults.corner_radius_level_one).abs() < 1e-15);
         assert_eq!(e0.underlap, 0.0, "a new valve's own corner radius is in its nominal gains");

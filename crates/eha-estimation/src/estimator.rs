@@ -161,9 +161,10 @@ pub struct RelativeModel {
 
 /// Largest number of baseline components of the relative model: 24, more than the 21 that carry the build (at least
 /// 1e-3 of the largest variance) on the default training set, so every one of them is in. A fault's effect scales
-/// with parts of the unit's build (the seals' friction fault multiplies the unit's own friction, whose spread moves
-/// the loaded pair's response to a jack-friction level of 0.5 from 0.12 to 0.17 across ten units, 20 times its noise)
-/// that the leading components do not all carry. On 40 units with jack friction alone (levels 0.7 / 0.8 / 0.9),
+/// with parts of the unit's build that the leading components do not all carry. Measured when the seals' friction
+/// fault still multiplied the unit's own friction (before its limit became one force for every unit, cb3738d),
+/// whose spread moved the loaded pair's response to a jack-friction level of 0.5 from 0.12 to 0.17 across ten units,
+/// 20 times its noise: on 40 units with jack friction alone (levels 0.7 / 0.8 / 0.9),
 /// the error's rms was 0.096 / 0.108 / 0.079 with 12 components, 0.071 / 0.078 / 0.054 with 21, and its slope
 /// against the unit's own seal friction fell from 0.46-0.49 to 0.29-0.31 (per unit of the friction's ratio to
 /// nominal; what remains is beyond these linear interactions). With 21 (6000 training units, 828 columns: seven

@@ -660,8 +660,7 @@ mod tests {
 
     #[test]
     fn a_friction_limit_below_a_new_unit_is_rejected() {
-        let mut m = FaultMapping::default();
-        m.jack_friction_level_one = 500.0;
+        let m = FaultMapping { jack_friction_level_one: 500.0, ..FaultMapping::default() };
         let err = Params::from_toml_str(NOMINAL_TOML, m).unwrap_err();
         assert!(matches!(&err, ModelError::OutOfRange { field, .. } if field == "jack_friction.level_one"), "{err}");
         let bad = FAULTS_TOML.replace("value = 20.0, unit = \"N\"", "value = 20.0, unit = \"1\"");

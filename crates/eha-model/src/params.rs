@@ -558,14 +558,15 @@ impl Params {
     pub fn effective(&self, faults: &FaultLevels) -> Effective {
         let m = &self.faults;
         let lerp = |lvl: f64, one: f64| 1.0 + (one - 1.0) * lvl;
-        // The frictions go from the unit's own value to the absolute limit, so that level 1 is the same force on
-        // every unit whatever its friction when new.
-        let fds = self.fds + (m.spool_friction_level_one - self.fds) * faults.get(Fault::SpoolFriction);
+        // The frictions and the corner radius go from the unit's own value to the absolute limit, so that level 1 is
+        // the same force or radius on every unit whatever its value when new.
+        let toward = |fault: Fault, own: f64, one: f64| own + (one - own) * faults.get(fault);
         let static_ratio = if self.fds > 0.0 { self.fss / self.fds } else { 1.0 };
-        let fdj = self.fdj + (m.jack_friction_level_one - self.fdj) * faults.get(Fault::JackFriction);
+        let fds = toward(Fault::SpoolFriction, self.fds, m.spool_friction_level_one);
+        let fss = toward(Fault::SpoolFriction, self.fss, m.spool_friction_level_one * static_ratio);
+        let fdj = toward(Fault::JackFriction, self.fdj, m.jack_friction_level_one);
         let clearance = lerp(faults.get(Fault::RadialClearance), m.radial_clearance_factor);
-        let corner =
-            self.corner_radius + (m.corner_radius_level_one - self.corner_radius) * faults.get(Fault::CornerRadius);
+        let corner = toward(Fault::CornerRadius, self.corner_radius, m.corner_radius_level_one);
         let kintas = m.filter_kintas * faults.get(Fault::FilterClogging);
         // Kp0 ~ 1/hr^2 (Merritt). Rounding beyond the new valve's own corner radius (whose effect is already in the
         // nominal GQ and GP) acts as an underlap u in series: Kp0(underlap) = 2*PSR/u.
@@ -577,7 +578,7 @@ impl Params {
             gqf: self.gqf * (1.0 - kintas),
             pf_max: self.psr * (1.0 - kintas),
             fds,
-            fss: self.fss + (m.spool_friction_level_one * static_ratio - self.fss) * faults.get(Fault::SpoolFriction),
+            fss,
             fdj,
             gp,
             underlap,

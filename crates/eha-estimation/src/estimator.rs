@@ -6,11 +6,12 @@
 //!    (`w ln(1 + e^{(x − knot)/w})` at five knots, alone and times each other level: 30 terms), whose ramp
 //!    precursors follow it linearly and then stop, a kink no polynomial follows, on detailed-model preflights of units
 //!    with random faults (each level 0 with probability 0.4, else uniform), healthy-unit variability and sensor
-//!    noise. The residual covariance (healthy scatter plus surrogate error, all precursors jointly) is the noise
-//!    model of the likelihood.
+//!    noise. The residuals (healthy scatter plus surrogate error) are the noise model of the likelihood: each
+//!    precursor's spread follows the levels (a quadratic in its log, [`NoiseModel`]: a precursor weighs where it fits),
+//!    all precursors jointly correlated.
 //! 2. **Bayesian inversion.** Uniform prior on [0, 1.1]^6 ([`LEVEL_BOX_HIGH`]: a little past the limit, so that a
 //!    fault at its limit is not read low by the box's edge; reports are clipped to [0, 1]), Student-t likelihood
-//!    (nu = 4) with that covariance. The posterior is explored by adaptive Metropolis chains started from the best
+//!    (nu = 4) with that noise model. The posterior is explored by adaptive Metropolis chains started from the best
 //!    points of a Halton design. Each level is reported as the posterior median with the 95 % credible interval.
 //!    Where the precursors cannot tell two faults apart the posterior is wide along them, and so are the intervals:
 //!    the estimator does not guess.
@@ -35,7 +36,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Current [`Surrogate::format`].
-pub const SURROGATE_FORMAT: u32 = 18;
+pub const SURROGATE_FORMAT: u32 = 19;
 
 /// Smooth, bounded scale on which precursor `name` is modelled.
 ///
@@ -107,8 +108,10 @@ pub struct Surrogate {
     pub scale: Vec<f64>,
     /// Coefficients, `[precursor][term]`, in scaled units.
     pub coef: Vec<Vec<f64>>,
-    /// Residual covariance of the scaled precursors, row-major `k x k`.
+    /// Residual covariance of the scaled precursors, row-major `k x k`, pooled over the training set.
     pub residual_cov: Vec<f64>,
+    /// The likelihood's noise model: the residuals' spread as it depends on the levels.
+    pub noise: NoiseModel,
     /// Coefficient of determination of each precursor's fit.
     pub r2: Vec<f64>,
     /// Number of training preflights.
@@ -146,8 +149,10 @@ pub struct RelativeModel {
     pub interaction_terms: Vec<[u8; 6]>,
     /// Coefficients, `[precursor][term]`.
     pub coef: Vec<Vec<f64>>,
-    /// Residual covariance of the scaled changes, row-major `k x k`.
+    /// Residual covariance of the scaled changes, row-major `k x k`, pooled over the training set.
     pub residual_cov: Vec<f64>,
+    /// As [`Surrogate::noise`], for the changes.
+    pub noise: NoiseModel,
     /// Coefficient of determination of each precursor's change.
     pub r2: Vec<f64>,
     /// As [`Surrogate::interval_scale`], for estimates relative to a baseline.
@@ -301,23 +306,6 @@ pub fn transformed(p: &Precursors) -> (Vec<String>, Vec<f64>) {
     p.names.iter().zip(&p.values).filter(|(n, _)| uses(n)).map(|(n, v)| (n.clone(), transform(n, *v))).unzip()
 }
 
-/// The coordinate in which the surrogate's polynomials take fault `d`'s level, dimensionless in [0, 1].
-///
-/// The rounding of the land corners acts as an underlap: the ramp pairs' openings fall with it until it outgrows
-/// the ramp's spool opening, then stop (`eha maps sensitivity --levels 11`: the 0.3 and 0.8 mm/s pairs at about
-/// 0.4, the 5 mm/s pair at about 0.7; the open-loop gains follow it linearly over the whole range). The kinks are
-/// the hinges' work ([`HINGE_KNOTS`]); the polynomials take the rounding in `sqrt(level)`, which resolves its first
-/// tenths, where the kinks of small units lie. Measured with the hinges on `eha evaluate-rul` (200 trajectories,
-/// seed 4): α-λ 0.62 / 0.665 in `sqrt(level)`, 0.585 / 0.685 in the level, with 1 and 5 healthy checks raising a
-/// RUL alarm.
-pub fn design_coordinate(d: usize, level: f64) -> f64 {
-    if d == Fault::CornerRadius.index() {
-        level.max(0.0).sqrt()
-    } else {
-        level
-    }
-}
-
 /// Knots of the hinge basis, severity: where the slow ramp pairs' openings stop following the corner rounding (the
 /// underlap outgrows the spool opening of the ramp, about 0.4 for the 0.3 and 0.8 mm/s pairs, 0.7 for the 5 mm/s
 /// pair; the place moves with the unit and with the other faults).
@@ -359,11 +347,22 @@ fn surrogate_terms(degree: u32) -> Vec<[u8; 6]> {
     terms
 }
 
+/// The surrogate's design row at levels `l`: each term's monomial (or hinge) of the levels.
+///
+/// The polynomials take every level as it is. The corner rounding's used to be taken in `sqrt(level)`, to resolve
+/// its first tenths; but the detailed model's precursors follow a small rounding with a finite slope
+/// (`jack_probe`: with the seals at their limit, the 0.8 mm/s ramp pair's lag goes from 2.02-2.22 with no rounding
+/// to 1.78-1.99 at 0.05, units 300, 301, 305 and 310), and the fitted polynomial in the square root, whose slope is
+/// infinite at 0, fell there from 2.31 to 1.37: 0.05 of rounding read as a fifth less seal friction. Measured on
+/// `eha identify --fault jack_friction=0.95 --fault corner_radius=C --baseline` over units 300-314, the jack error at
+/// C = 0.05 / 0.1 / 0.2: -0.145 / -0.128 / -0.089 in the square root, -0.049 / -0.065 / -0.091 in the level (both
+/// with the pooled residual covariance); `eha evaluate-rul` (200 trajectories, seed 4) α-λ 0.715 / 0.78 in the square
+/// root, 0.70 / 0.83 in the level, 0.765 / 0.84 in the level with the level-dependent spreads ([`NoiseModel`]).
 fn design_row(terms: &[[u8; 6]], l: &[f64; 6], row: &mut [f64]) {
     const W: usize = MAX_DEGREE as usize + 1 + HINGE_KNOTS.len();
     let mut pow = [[1.0f64; W]; 6];
     for d in 0..6 {
-        let x = design_coordinate(d, l[d]);
+        let x = l[d];
         for e in 1..=MAX_DEGREE as usize {
             pow[d][e] = pow[d][e - 1] * x;
         }
@@ -438,7 +437,8 @@ impl Surrogate {
         }
         let y = DMatrix::<f64>::from_fn(n, k, |i, j| set.values[i][j] / scale[j]);
         let (b, cov, r2) = ridge(&x, &y)?;
-        let relative = RelativeModel::fit(set, &terms, &scale, max_components)?;
+        let noise = NoiseModel::fit(&set.levels, &(&y - &x * &b), (n - t) as f64, degree)?;
+        let relative = RelativeModel::fit(set, &terms, &scale, max_components, degree)?;
         Ok(Surrogate {
             format: SURROGATE_FORMAT,
             key,
@@ -448,6 +448,7 @@ impl Surrogate {
             scale,
             coef: (0..k).map(|j| b.column(j).iter().cloned().collect()).collect(),
             residual_cov: cov.iter().cloned().collect::<Vec<f64>>(),
+            noise,
             r2,
             training_cases: n,
             interval_scale: [1.0; 6],
@@ -455,6 +456,98 @@ impl Surrogate {
             healthy_high: [1.0; 6],
             relative,
         })
+    }
+}
+
+/// Degree of the polynomial in the levels that the log of each precursor's residual sd follows
+/// ([`NoiseModel`]): 2, so that a pair of faults that together spoil a fit (heavy clearance with clogging) gets its
+/// own spread, with 28 terms, each resolved by the training set's thousands of residuals. Measured on the default
+/// training set (levels in the design as they are), against the pooled covariance: `eha evaluate-rul` (200
+/// trajectories, seed 4) α-λ 0.765 / 0.84 (pooled 0.70 / 0.83); `eha evaluate`, estimates against the population,
+/// pairs within 0.1 93.2 % (90.2 %), against the unit's baseline 99.5 % (98.7 %).
+pub const NOISE_DEGREE: u32 = 2;
+
+/// Training cases per coefficient of a precursor's `ln sd` below which the spreads are pooled (one per precursor, as
+/// a level-independent residual covariance): `ln e^2` of one residual scatters by about 2.2, so that `ln sd` is
+/// resolved to about `1.1 sqrt(terms / n)`, under 0.1 (10 % of the sd) from 121 cases per term: 3388 for degree 2.
+pub const NOISE_CASES_PER_TERM: usize = 121;
+
+/// A residual model whose spreads depend on the levels (heteroscedastic): precursor `j`'s residual at levels `l` is
+/// `sd_j(l) u_j`, with `ln sd_j(l)` a polynomial of degree [`NOISE_DEGREE`] in the levels and
+/// the standardised residuals `u` jointly correlated. A precursor that fits well where its fault acts and badly
+/// elsewhere is then weighed where it fits, not by a spread pooled over the whole box. The polynomials sum to a
+/// constant over the precursors: the levels move the precursors' weights relative to each other, not the
+/// likelihood's overall scale (see [`NoiseModel::fit`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NoiseModel {
+    /// Monomials of the levels of `ln sd`.
+    pub terms: Vec<[u8; 6]>,
+    /// Coefficients of `ln sd_j`, `[precursor][term]`, in the surrogate's scaled units.
+    pub log_sd: Vec<Vec<f64>>,
+    /// Range of each precursor's fitted `ln sd` over the training set: outside it (extrapolation to the box's edge)
+    /// the polynomial is clamped.
+    pub log_sd_range: Vec<[f64; 2]>,
+    /// Covariance of the standardised residuals `u`, row-major `k x k` (unit diagonal up to sampling).
+    pub standardised_cov: Vec<f64>,
+}
+
+impl NoiseModel {
+    /// Fits the model on the residuals `resid` (`n x k`) of a fit at `levels`.
+    fn fit(levels: &[[f64; 6]], resid: &DMatrix<f64>, dof: f64, degree: u32) -> Result<Self, EstimationError> {
+        let n = resid.nrows();
+        let mut terms = monomials(degree.min(NOISE_DEGREE));
+        if n < NOISE_CASES_PER_TERM * terms.len() {
+            // Too few residuals to resolve how the spreads move: one spread per precursor, pooled.
+            terms = monomials(0);
+        }
+        let (k, q) = (resid.ncols(), terms.len());
+        let mut v = DMatrix::<f64>::zeros(n, q);
+        let mut row = vec![0.0; q];
+        for (i, l) in levels.iter().enumerate() {
+            design_row(&terms, l, &mut row);
+            for (c, x) in row.iter().enumerate() {
+                v[(i, c)] = *x;
+            }
+        }
+        // ln e^2 against the levels; a floor keeps an exact zero residual finite.
+        let target = DMatrix::<f64>::from_fn(n, k, |i, j| {
+            let floor = 1e-6 * resid.column(j).norm_squared() / n as f64;
+            (resid[(i, j)].powi(2) + floor.max(1e-300)).ln()
+        });
+        let (mut h, _, _) = ridge(&v, &target)?;
+        // Only the precursors' spreads relative to each other follow the levels; their common part is taken out, so
+        // that the scale's determinant does not depend on the levels. A multivariate Student-t barely penalises a
+        // scale too small for its residual (the likelihood falls only as `scale^nu` once the residual dominates),
+        // so a determinant that shrank toward the healthy corner would draw the posterior there, whatever the data.
+        for m in 0..q {
+            let common = h.row(m).mean();
+            for j in 0..k {
+                h[(m, j)] -= common;
+            }
+        }
+        let fitted = &v * &h;
+        let mut log_sd = Vec::with_capacity(k);
+        let mut log_sd_range = Vec::with_capacity(k);
+        let mut u = DMatrix::<f64>::zeros(n, k);
+        for j in 0..k {
+            // Normalised so that the standardised residuals have unit mean square: with a constant spread the model
+            // is the pooled residual variance, as before it depended on the levels.
+            let ms = (0..n).map(|i| resid[(i, j)].powi(2) / fitted[(i, j)].exp()).sum::<f64>() / dof;
+            let shift = ms.max(1e-300).ln();
+            let mut coef: Vec<f64> = h.column(j).iter().map(|c| 0.5 * c).collect();
+            coef[0] += 0.5 * shift;
+            let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+            for i in 0..n {
+                let s = 0.5 * (fitted[(i, j)] + shift);
+                lo = lo.min(s);
+                hi = hi.max(s);
+                u[(i, j)] = resid[(i, j)] / s.exp();
+            }
+            log_sd.push(coef);
+            log_sd_range.push([lo, hi]);
+        }
+        let cov = u.transpose() * &u / dof;
+        Ok(NoiseModel { terms, log_sd, log_sd_range, standardised_cov: cov.iter().cloned().collect() })
     }
 }
 
@@ -494,6 +587,7 @@ impl RelativeModel {
         terms: &[[u8; 6]],
         scale: &[f64],
         max_components: usize,
+        degree: u32,
     ) -> Result<Option<Self>, EstimationError> {
         let (n, k, t) = (set.levels.len(), set.names.len(), terms.len());
         let inter = monomials(INTERACTION_DEGREE);
@@ -541,6 +635,7 @@ impl RelativeModel {
         }
         let y = DMatrix::<f64>::from_fn(n, k, |i, j| set.values[i][j] / scale[j] - base[(i, j)]);
         let (b, cov, r2) = ridge(&x, &y)?;
+        let noise = NoiseModel::fit(&set.levels, &(&y - &x * &b), (n - width) as f64, degree)?;
         Ok(Some(RelativeModel {
             components: kc,
             mean,
@@ -548,6 +643,7 @@ impl RelativeModel {
             interaction_terms: inter,
             coef: (0..k).map(|j| b.column(j).iter().cloned().collect()).collect(),
             residual_cov: cov.iter().cloned().collect(),
+            noise,
             r2,
             interval_scale: [1.0; 6],
             median_width: [1.0; 6],
@@ -570,15 +666,14 @@ pub struct LevelEstimate {
 /// The estimator ready to run: surrogate plus the factorised noise models.
 pub struct Estimator {
     s: Surrogate,
-    /// Inverse Cholesky factor of the residual covariance (whitening), `k x k`.
-    whiten: DMatrix<f64>,
+    noise: PreparedNoise,
     coef: DMatrix<f64>,
     relative: Option<PreparedRelative>,
 }
 
 /// The relative model's matrices.
 struct PreparedRelative {
-    whiten: DMatrix<f64>,
+    noise: PreparedNoise,
     coef: DMatrix<f64>,
     basis: DMatrix<f64>,
     mean: DVector<f64>,
@@ -608,46 +703,108 @@ fn whitening(k: usize, cov: &[f64]) -> Result<DMatrix<f64>, EstimationError> {
         .ok_or(EstimationError::Incompatible { what: "surrogate", reason: "singular residual covariance".into() })
 }
 
-/// One posterior: the surrogate's prediction `coef * monomials(levels)` of the target `y`, whitened residuals.
+/// A [`NoiseModel`] ready for the likelihood.
+struct PreparedNoise {
+    /// Column of the surrogate's terms that each of the noise model's terms is.
+    position: Vec<usize>,
+    /// `ln sd` coefficients, column-major: term `m`'s column is `g[m * k..(m + 1) * k]`.
+    g: Vec<f64>,
+    /// Clamp of each precursor's `ln sd`.
+    range: Vec<[f64; 2]>,
+    /// Inverse Cholesky factor of the standardised residuals' covariance, row-major `k x k`, lower triangular.
+    whiten: Vec<f64>,
+}
+
+impl PreparedNoise {
+    fn new(m: &NoiseModel, terms: &[[u8; 6]], k: usize) -> Result<Self, EstimationError> {
+        let q = m.terms.len();
+        if m.log_sd.len() != k
+            || m.log_sd.iter().any(|c| c.len() != q)
+            || m.log_sd_range.len() != k
+            || m.standardised_cov.len() != k * k
+        {
+            return Err(EstimationError::Incompatible {
+                what: "surrogate",
+                reason: "inconsistent dimensions of the noise model".into(),
+            });
+        }
+        let position =
+            m.terms.iter().map(|x| terms.iter().position(|t| t == x)).collect::<Option<Vec<usize>>>().ok_or(
+                EstimationError::Incompatible {
+                    what: "surrogate",
+                    reason: "a term of the noise model is not a term of the surrogate".into(),
+                },
+            )?;
+        let mut g = vec![0.0; q * k];
+        for (j, c) in m.log_sd.iter().enumerate() {
+            for (t, v) in c.iter().enumerate() {
+                g[t * k + j] = *v;
+            }
+        }
+        let w = whitening(k, &m.standardised_cov)?;
+        let whiten = (0..k * k).map(|i| w[(i / k, i % k)]).collect();
+        Ok(PreparedNoise { position, g, range: m.log_sd_range.clone(), whiten })
+    }
+}
+
+/// One posterior: the surrogate's prediction `coef * monomials(levels)` of the target `y`, residuals scaled by the
+/// noise model's spread at the levels, then whitened.
 ///
-/// The whitening is folded in once (`a = whiten * coef`, `b = whiten * y`), so that each of the ~10 000
-/// evaluations of a chain is one pass of multiply-adds over `a`'s columns into a scratch buffer, with no allocation
-/// (see [`Likelihood::scratch`]).
+/// Each of the ~10 000 evaluations of a chain is a few passes of multiply-adds into a scratch buffer, with no
+/// allocation (see [`Likelihood::scratch`]).
 struct Likelihood<'a> {
     terms: &'a [[u8; 6]],
-    /// `whiten * coef`, column-major: term `c`'s column is `a[c * k..(c + 1) * k]` (`k` precursors).
+    /// `coef`, column-major: term `c`'s column is `a[c * k..(c + 1) * k]` (`k` precursors).
     a: Vec<f64>,
-    /// `whiten * y`.
-    b: Vec<f64>,
+    y: Vec<f64>,
+    noise: &'a PreparedNoise,
 }
 
 impl<'a> Likelihood<'a> {
-    fn new(terms: &'a [[u8; 6]], coef: &DMatrix<f64>, whiten: &DMatrix<f64>, y: &DVector<f64>) -> Self {
-        let wc = whiten * coef;
-        Likelihood { terms, a: wc.as_slice().to_vec(), b: (whiten * y).as_slice().to_vec() }
+    fn new(terms: &'a [[u8; 6]], coef: &DMatrix<f64>, noise: &'a PreparedNoise, y: &DVector<f64>) -> Self {
+        Likelihood { terms, a: coef.as_slice().to_vec(), y: y.as_slice().to_vec(), noise }
     }
 
-    /// A buffer for [`Likelihood::log_lik`]: the design row, then the residual.
+    /// A buffer for [`Likelihood::log_lik`]: the design row, the residual, the log spreads.
     fn scratch(&self) -> Vec<f64> {
-        vec![0.0; self.terms.len() + self.b.len()]
+        vec![0.0; self.terms.len() + 2 * self.y.len()]
     }
 
-    /// Multivariate Student-t log-likelihood (nu = 4): the surrogate's misfit is heavier-tailed than Gaussian where
-    /// the physics turns sharply (a spool that starts to seize), and a Gaussian would be overconfident there.
+    /// Multivariate Student-t log-likelihood (nu = 4), scale `D(l) R D(l)` with `D(l)` the noise model's spreads:
+    /// the surrogate's misfit is heavier-tailed than Gaussian where the physics turns sharply (a spool that starts to
+    /// seize), and a Gaussian would be overconfident there.
     fn log_lik(&self, l: &[f64; 6], scratch: &mut [f64]) -> f64 {
         const NU: f64 = 4.0;
-        let (row, r) = scratch.split_at_mut(self.terms.len());
+        let k = self.y.len();
+        let (row, rest) = scratch.split_at_mut(self.terms.len());
+        let (r, ls) = rest.split_at_mut(k);
         design_row(self.terms, l, row);
-        let k = self.b.len();
-        r.copy_from_slice(&self.b);
+        r.copy_from_slice(&self.y);
         // Column by column: the inner loop runs over independent residuals, so it vectorises.
         for (&x, col) in row.iter().zip(self.a.chunks_exact(k)) {
             for (rj, aj) in r.iter_mut().zip(col) {
                 *rj -= aj * x;
             }
         }
-        let m2: f64 = r.iter().map(|v| v * v).sum();
-        -0.5 * (NU + k as f64) * (1.0 + m2 / NU).ln()
+        ls.fill(0.0);
+        for (&pos, col) in self.noise.position.iter().zip(self.noise.g.chunks_exact(k)) {
+            let x = row[pos];
+            for (sj, gj) in ls.iter_mut().zip(col) {
+                *sj += gj * x;
+            }
+        }
+        let mut log_det = 0.0;
+        for ((rj, sj), [lo, hi]) in r.iter_mut().zip(ls.iter()).zip(&self.noise.range) {
+            let s = sj.clamp(*lo, *hi);
+            log_det += s;
+            *rj *= (-s).exp();
+        }
+        let mut m2 = 0.0;
+        for (i, w) in self.noise.whiten.chunks_exact(k).enumerate() {
+            let wi: f64 = w[..=i].iter().zip(&r[..=i]).map(|(a, b)| a * b).sum();
+            m2 += wi * wi;
+        }
+        -0.5 * (NU + k as f64) * (1.0 + m2 / NU).ln() - log_det
     }
 }
 
@@ -674,7 +831,7 @@ impl Estimator {
                 reason: format!("term {bad:?} is neither a power up to {MAX_DEGREE} nor a hinge of a hinged fault"),
             });
         }
-        let whiten = whitening(k, &s.residual_cov)?;
+        let noise = PreparedNoise::new(&s.noise, &s.terms, k)?;
         let coef = DMatrix::from_fn(k, t, |j, c| s.coef[j][c]);
         let relative = match &s.relative {
             None => None,
@@ -702,7 +859,7 @@ impl Estimator {
                         reason: "an interaction term is not a term of the surrogate".into(),
                     })?;
                 Some(PreparedRelative {
-                    whiten: whitening(k, &r.residual_cov)?,
+                    noise: PreparedNoise::new(&r.noise, &s.terms, k)?,
                     coef: DMatrix::from_fn(k, width, |j, c| r.coef[j][c]),
                     basis: DMatrix::from_row_slice(kc, k, &r.basis),
                     mean: DVector::from_column_slice(&r.mean),
@@ -710,7 +867,7 @@ impl Estimator {
                 })
             }
         };
-        Ok(Estimator { s, whiten, coef, relative })
+        Ok(Estimator { s, noise, coef, relative })
     }
 
     /// The surrogate in use.
@@ -782,6 +939,38 @@ impl Estimator {
         p: &Precursors,
         baseline: Option<&Precursors>,
     ) -> Result<([LevelEstimate; 6], Reference), EstimationError> {
+        let (lik, reference) = self.likelihood(p, baseline)?;
+        let interval_scale = match (reference, &self.s.relative) {
+            (Reference::Baseline, Some(model)) => &model.interval_scale,
+            _ => &self.s.interval_scale,
+        };
+        Ok((self.posterior(&lik, interval_scale), reference))
+    }
+
+    /// Diagnostics of an estimate: at `levels`, each precursor's residual (measured minus the surrogate's
+    /// prediction, against `baseline` as in [`Estimator::estimate_with`]) in standard deviations of its noise model
+    /// there, in the surrogate's precursor order, and the log-likelihood. Comparing the truth's residuals with the
+    /// estimate's shows which precursors pull a reading where.
+    pub fn residuals_at(
+        &self,
+        p: &Precursors,
+        baseline: Option<&Precursors>,
+        levels: &[f64; 6],
+    ) -> Result<(Vec<f64>, f64, Reference), EstimationError> {
+        let (lik, reference) = self.likelihood(p, baseline)?;
+        let mut scratch = lik.scratch();
+        let ll = lik.log_lik(levels, &mut scratch);
+        let (t, k) = (self.s.terms.len(), self.s.precursors.len());
+        Ok((scratch[t..t + k].to_vec(), ll, reference))
+    }
+
+    /// The likelihood of `p`'s levels, relative to `baseline` when one is given and the surrogate has a relative
+    /// model.
+    fn likelihood(
+        &self,
+        p: &Precursors,
+        baseline: Option<&Precursors>,
+    ) -> Result<(Likelihood<'_>, Reference), EstimationError> {
         let y = self.scaled(p, "precursors")?;
         match (baseline, &self.relative, &self.s.relative) {
             (Some(b), Some(rel), Some(model)) => {
@@ -797,13 +986,9 @@ impl Estimator {
                         target += col;
                     }
                 }
-                let lik = Likelihood::new(&self.s.terms, &coef, &rel.whiten, &(y - yb));
-                Ok((self.posterior(&lik, &model.interval_scale), Reference::Baseline))
+                Ok((Likelihood::new(&self.s.terms, &coef, &rel.noise, &(y - yb)), Reference::Baseline))
             }
-            _ => {
-                let lik = Likelihood::new(&self.s.terms, &self.coef, &self.whiten, &y);
-                Ok((self.posterior(&lik, &self.s.interval_scale), Reference::Population))
-            }
+            _ => Ok((Likelihood::new(&self.s.terms, &self.coef, &self.noise, &y), Reference::Population)),
         }
     }
 

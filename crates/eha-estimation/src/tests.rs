@@ -380,3 +380,65 @@ fn a_fault_at_its_limit_is_not_read_low_by_the_edge_of_the_prior() {
     let mean = readings.iter().sum::<f64>() / readings.len() as f64;
     assert!(mean > 0.94, "mean reading of a fault at its limit {mean:.3}");
 }
+
+/// A synthetic training set of `n` cases in which precursor 0 follows spool friction with a noise that grows five-fold
+/// with jack friction (0.01 to 0.05, geometrically), the others their own level with a noise of 0.01.
+fn spread_set(n: usize) -> TrainingSet {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(31);
+    let (mut levels, mut values, mut baselines) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..n {
+        let l = estimator::random_levels(&mut rng, 0.4);
+        let mut z = || -> f64 { StandardNormal.sample(&mut rng) };
+        let mut v = vec![l[0] + 0.01 * 5f64.powf(l[1]) * z()];
+        v.extend((1..6).map(|d| l[d] + 0.01 * z()));
+        levels.push(l);
+        values.push(v);
+        baselines.push((0..6).map(|_| 0.01 * z()).collect());
+    }
+    TrainingSet { levels, values, baselines, names: (0..6).map(|i| format!("p{i}")).collect() }
+}
+
+/// `ln sd` of precursor `j` of `noise` at levels `l`, unclamped.
+fn log_sd(noise: &estimator::NoiseModel, j: usize, l: &[f64; 6]) -> f64 {
+    noise
+        .terms
+        .iter()
+        .zip(&noise.log_sd[j])
+        .map(|(t, c)| c * (0..6).map(|d| l[d].powi(t[d] as i32)).product::<f64>())
+        .sum()
+}
+
+/// The noise model follows a spread that one fault moves: precursor 0's spread relative to the others' grows
+/// five-fold from no jack friction to its limit, and their product stays put (the levels move the weights, not the
+/// likelihood's overall scale). A precursor that is precise where the unit is healthy is then weighed there: the
+/// spool-friction interval of a unit without jack friction is narrower than with the spreads pooled.
+#[test]
+fn the_noise_model_follows_a_spread_that_one_fault_moves() {
+    let set = spread_set(20000);
+    let s = Surrogate::fit(&set, 2, "spread".into()).unwrap();
+    let noise = &s.noise;
+    assert_eq!(noise.terms.len(), 28, "20000 cases resolve a quadratic in every level");
+    let (at0, at1) = ([0.5, 0.0, 0.0, 0.0, 0.0, 0.0], [0.5, 1.0, 0.0, 0.0, 0.0, 0.0]);
+    let ratio = |l: &[f64; 6]| (log_sd(noise, 0, l) - log_sd(noise, 2, l)).exp();
+    let growth = ratio(&at1) / ratio(&at0);
+    assert!((4.0..6.0).contains(&growth), "precursor 0's spread over precursor 2's grows {growth:.2}-fold (truth 5)");
+    let total = |l: &[f64; 6]| (0..6).map(|j| log_sd(noise, j, l)).sum::<f64>();
+    assert!((total(&at1) - total(&at0)).abs() < 1e-9, "the overall scale moves with the levels");
+    // Against the spreads pooled: the same set with its noise model reduced to one spread per precursor.
+    let mut pooled = s.clone();
+    pooled.noise = Surrogate::fit(&spread_set(400), 2, "small".into()).unwrap().noise;
+    assert_eq!(pooled.noise.terms.len(), 1, "400 cases are too few to resolve how the spreads move");
+    let k = pooled.precursors.len();
+    pooled.noise.log_sd = (0..k).map(|j| vec![0.5 * s.residual_cov[j * k + j].ln()]).collect();
+    pooled.noise.log_sd_range = pooled.noise.log_sd.iter().map(|c| [c[0], c[0]]).collect();
+    let sd: Vec<f64> = (0..k).map(|j| s.residual_cov[j * k + j].sqrt()).collect();
+    pooled.noise.standardised_cov = (0..k * k).map(|i| s.residual_cov[i] / (sd[i / k] * sd[i % k])).collect();
+    let (level, fitted, pooled) = (Estimator::new(s.clone()).unwrap(), at0, Estimator::new(pooled).unwrap());
+    let p =
+        crate::Precursors { names: set.names.clone(), values: vec![0.5, 0.0, 0.0, 0.0, 0.0, 0.0], e_raw: Vec::new() };
+    let (a, b) = (level.estimate(&p).unwrap()[0], pooled.estimate(&p).unwrap()[0]);
+    assert!((a.level - fitted[0]).abs() < 0.03, "{a:?}");
+    assert!(a.high - a.low < b.high - b.low, "level-dependent {a:?} vs pooled {b:?}");
+}

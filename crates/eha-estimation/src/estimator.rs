@@ -510,10 +510,8 @@ impl NoiseModel {
             }
         }
         // ln e^2 against the levels; a floor keeps an exact zero residual finite.
-        let target = DMatrix::<f64>::from_fn(n, k, |i, j| {
-            let floor = 1e-6 * resid.column(j).norm_squared() / n as f64;
-            (resid[(i, j)].powi(2) + floor.max(1e-300)).ln()
-        });
+        let floor: Vec<f64> = (0..k).map(|j| (1e-6 * resid.column(j).norm_squared() / n as f64).max(1e-300)).collect();
+        let target = DMatrix::<f64>::from_fn(n, k, |i, j| (resid[(i, j)].powi(2) + floor[j]).ln());
         let (mut h, _, _) = ridge(&v, &target)?;
         // Only the precursors' spreads relative to each other follow the levels; their common part is taken out, so
         // that the scale's determinant does not depend on the levels. A multivariate Student-t barely penalises a
@@ -703,6 +701,14 @@ fn whitening(k: usize, cov: &[f64]) -> Result<DMatrix<f64>, EstimationError> {
         .ok_or(EstimationError::Incompatible { what: "surrogate", reason: "singular residual covariance".into() })
 }
 
+/// The column of `terms` that each of `sub` is; `missing` is the error's reason when one is not there.
+fn term_positions(sub: &[[u8; 6]], terms: &[[u8; 6]], missing: &str) -> Result<Vec<usize>, EstimationError> {
+    sub.iter()
+        .map(|x| terms.iter().position(|t| t == x))
+        .collect::<Option<Vec<usize>>>()
+        .ok_or_else(|| EstimationError::Incompatible { what: "surrogate", reason: missing.into() })
+}
+
 /// A [`NoiseModel`] ready for the likelihood.
 struct PreparedNoise {
     /// Column of the surrogate's terms that each of the noise model's terms is.
@@ -728,13 +734,7 @@ impl PreparedNoise {
                 reason: "inconsistent dimensions of the noise model".into(),
             });
         }
-        let position =
-            m.terms.iter().map(|x| terms.iter().position(|t| t == x)).collect::<Option<Vec<usize>>>().ok_or(
-                EstimationError::Incompatible {
-                    what: "surrogate",
-                    reason: "a term of the noise model is not a term of the surrogate".into(),
-                },
-            )?;
+        let position = term_positions(&m.terms, terms, "a term of the noise model is not a term of the surrogate")?;
         let mut g = vec![0.0; q * k];
         for (j, c) in m.log_sd.iter().enumerate() {
             for (t, v) in c.iter().enumerate() {
@@ -849,15 +849,11 @@ impl Estimator {
                         reason: "inconsistent dimensions of the relative model".into(),
                     });
                 }
-                let position = r
-                    .interaction_terms
-                    .iter()
-                    .map(|m| s.terms.iter().position(|x| x == m))
-                    .collect::<Option<Vec<usize>>>()
-                    .ok_or(EstimationError::Incompatible {
-                        what: "surrogate",
-                        reason: "an interaction term is not a term of the surrogate".into(),
-                    })?;
+                let position = term_positions(
+                    &r.interaction_terms,
+                    &s.terms,
+                    "an interaction term is not a term of the surrogate",
+                )?;
                 Some(PreparedRelative {
                     noise: PreparedNoise::new(&r.noise, &s.terms, k)?,
                     coef: DMatrix::from_fn(k, width, |j, c| r.coef[j][c]),

@@ -10,8 +10,8 @@
 //! | `<prefix>/<unit>/health/history` | queryable: selector parameters ([`crate::HistoryQuery`]) in, JSON array of [`crate::HealthReport`] out, oldest first | prognostics node | operator |
 //! | `<prefix>/<unit>/preflight` | queryable: no payload in, [`crate::HealthReport`] out (JSON) | prognostics node | operator |
 //! | `<prefix>/<unit>/maintenance` | queryable: [`crate::MaintenanceCommand`] in, the new [`crate::MaintenanceRecord`] out; no payload: the unit's records as a JSON array, oldest first | prognostics node | operator |
-//! | `<prefix>/alive/node/<name>` | liveliness token | each node | presence |
-//! | `<prefix>/alive/unit/<unit>` | liveliness token | plant node | presence |
+//! | `<prefix>/alive/node/<name>` | liveliness token | each node | presence, once ready |
+//! | `<prefix>/alive/unit/<unit>` | liveliness token | plant node | presence, once it answers checks |
 
 use crate::ProtoError;
 

@@ -310,7 +310,8 @@ async fn a_plant_restarted_mid_check_gives_an_incomplete_check_then_a_complete_o
     let health = client.declare_subscriber(keys::health(&p, "u1")).await.unwrap();
     let plant_tm = client.declare_subscriber(keys::telemetry(&p, "u1", keys::Source::Plant)).await.unwrap();
 
-    // First plant: killed as soon as its first telemetry batch of the first check is seen.
+    // First plant: killed as soon as its first telemetry batch of the first check is seen (the check the
+    // prognostics node starts as soon as the unit appears).
     let plant_s = eha_nodes::open(connect(())).await.unwrap();
     let (kill, kill_rx) = tokio::sync::oneshot::channel::<()>();
     let plant1 = tokio::spawn(plant::run(
@@ -322,11 +323,6 @@ async fn a_plant_restarted_mid_check_gives_an_incomplete_check_then_a_complete_o
             let _ = kill_rx.await;
         },
     ));
-    tokio::time::sleep(Duration::from_millis(1500)).await;
-    let asked = {
-        let (client, key) = (client.clone(), keys::preflight(&p, "u1"));
-        tokio::spawn(async move { query(&client, &key, None).await })
-    };
     ztimeout!(plant_tm.recv_async()).unwrap();
     // Stop listening at once: a subscriber that stops reading fills its queue, and with the plant's blocking
     // telemetry publisher that back-pressures the hub and stalls every route through it.
@@ -339,8 +335,8 @@ async fn a_plant_restarted_mid_check_gives_an_incomplete_check_then_a_complete_o
     assert!(!first.complete, "the interrupted check is reported incomplete");
     assert!(first.reason.as_deref().unwrap_or("").contains("plant"), "{:?}", first.reason);
     assert!(first.faults.is_empty());
-    let answered: HealthReport = serde_json::from_str(&ztimeout!(asked).unwrap().unwrap()).unwrap();
-    assert_eq!(answered.check, first.check, "the on-demand query is answered with the incomplete report");
+    assert_eq!(first.check, 1, "the unit's first check is the one started when it appeared");
+    assert_eq!(first.cycle, 0, "checked before it has flown");
 
     // A new plant: the next check is complete.
     cfg.batch_samples = 300;

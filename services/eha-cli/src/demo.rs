@@ -69,6 +69,36 @@ async fn stored_history(client: &zenoh::Session, prefix: &str, unit: &str) -> Re
     eha_proto::from_json(body.as_bytes()).context("history reply")
 }
 
+/// Waits until every node of `names` holds its liveliness token (`<prefix>/alive/node/<name>`).
+async fn wait_for_nodes(client: &zenoh::Session, prefix: &str, names: &[&str], limit: Duration) -> Result<()> {
+    let deadline = tokio::time::Instant::now() + limit;
+    loop {
+        let replies = client
+            .liveliness()
+            .get(keys::node_token(prefix, "*"))
+            .timeout(Duration::from_secs(1))
+            .await
+            .map_err(|e| anyhow::anyhow!("liveliness query: {e}"))?;
+        let mut alive = std::collections::BTreeSet::new();
+        while let Ok(reply) = replies.recv_async().await {
+            if let Ok(sample) = reply.result() {
+                alive.insert(sample.key_expr().as_str().rsplit('/').next().unwrap_or_default().to_owned());
+            }
+        }
+        let missing: Vec<&str> = names.iter().copied().filter(|n| !alive.contains(*n)).collect();
+        if missing.is_empty() {
+            return Ok(());
+        }
+        anyhow::ensure!(
+            tokio::time::Instant::now() < deadline,
+            "nodes not ready after {:.0} s: {}",
+            limit.as_secs_f64(),
+            missing.join(", ")
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
 async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::estimator::Estimator>) -> Result<()> {
     let estimator_ref = estimator.clone();
     let endpoint = match &args.listen {
@@ -91,8 +121,6 @@ async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::e
     };
     let health = client.declare_subscriber(keys::health_all(&cfg.prefix)).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     let fleet = plant::fleet(&cfg)?;
-    let plant_t =
-        tokio::spawn(plant::run(plant_s, cfg.clone(), fleet, Arc::new(Counters::default()), until(rx.clone())));
     let mon_t = tokio::spawn(monitor::run(mon_s, cfg.clone(), Arc::new(Counters::default()), until(rx.clone())));
     // A fresh history per demo: the plant restarts its units at cycle 0.
     let data_dir = args.out.join("data");
@@ -101,7 +129,12 @@ async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::e
     }
     let store = eha_nodes::store::Store::open(&data_dir).with_context(|| format!("opening {}", data_dir.display()))?;
     let deps = prognostics::Deps { estimator, thresholds: AlertThresholds::default(), store, rul: cfg.rul.clone() };
-    let prog_t = tokio::spawn(prognostics::run(prog_s, cfg.clone(), deps, Arc::new(Counters::default()), until(rx)));
+    let prog_t =
+        tokio::spawn(prognostics::run(prog_s, cfg.clone(), deps, Arc::new(Counters::default()), until(rx.clone())));
+    // The units start flying once the monitor and the prognostics node are ready (their liveliness tokens), so
+    // that each unit's first check finds it new, at cycle 0.
+    wait_for_nodes(&client, &cfg.prefix, &["monitor", "prognostics"], Duration::from_secs(60)).await?;
+    let plant_t = tokio::spawn(plant::run(plant_s, cfg.clone(), fleet, Arc::new(Counters::default()), until(rx)));
     eprintln!("nodes up on {endpoint} (prefix `{}`), {} units", cfg.prefix, cfg.units.len());
 
     let total = args.cycles * cfg.units.len() as u64;

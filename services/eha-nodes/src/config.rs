@@ -260,6 +260,8 @@ mod tests {
         assert_eq!(c.baseline_policy("u2"), BaselinePolicy::FirstHealthyCheck);
         assert_eq!(c.baseline_policy("not-listed"), BaselinePolicy::None);
         assert_eq!(FleetConfig::default().baseline_policy("u1"), BaselinePolicy::FirstHealthyCheck);
+        // The built-in fleet's already-worn unit is estimated against the population.
+        assert_eq!(FleetConfig::default().baseline_policy("u3"), BaselinePolicy::None);
     }
 
     #[test]

@@ -17,7 +17,6 @@ pub async fn run(
     shutdown: impl Future<Output = ()>,
 ) -> anyhow::Result<()> {
     let prefix = cfg.prefix.clone();
-    let _token = session.liveliness().declare_token(keys::node_token(&prefix, "monitor")).await.map_err(zerr)?;
     // The monitoring model is deterministic and nominal: its responses to the preflight are the same for every
     // check, so they are computed once.
     let expected = Arc::new(
@@ -28,6 +27,8 @@ pub async fn run(
         .with(zenoh::handlers::FifoChannel::new(4096))
         .await
         .map_err(zerr)?;
+    // The token last: a node that is alive is ready (the model computed, the requests subscribed).
+    let _token = session.liveliness().declare_token(keys::node_token(&prefix, "monitor")).await.map_err(zerr)?;
     tokio::pin!(shutdown);
     tracing::info!(%prefix, "monitor node running");
     loop {

@@ -95,18 +95,19 @@ pub async fn run(
 ) -> anyhow::Result<()> {
     let prefix = cfg.prefix.clone();
     let preflight_def = Arc::new(Preflight::default());
-    let _node_token = session.liveliness().declare_token(keys::node_token(&prefix, "plant")).await.map_err(zerr)?;
-    let mut unit_tokens = Vec::new();
-    let ids: Vec<String> = fleet.lock().unwrap().keys().cloned().collect();
-    for id in ids {
-        unit_tokens.push(session.liveliness().declare_token(keys::unit_token(&prefix, &id)).await.map_err(zerr)?);
-    }
     let faults_q = session.declare_queryable(keys::fault_all(&prefix)).await.map_err(zerr)?;
     let checks = session
         .declare_subscriber(keys::check_request_all(&prefix))
         .with(zenoh::handlers::FifoChannel::new(4096))
         .await
         .map_err(zerr)?;
+    // The tokens last: a unit that is alive answers check requests.
+    let _node_token = session.liveliness().declare_token(keys::node_token(&prefix, "plant")).await.map_err(zerr)?;
+    let mut unit_tokens = Vec::new();
+    let ids: Vec<String> = fleet.lock().unwrap().keys().cloned().collect();
+    for id in ids {
+        unit_tokens.push(session.liveliness().declare_token(keys::unit_token(&prefix, &id)).await.map_err(zerr)?);
+    }
     let mut cycle = tokio::time::interval(Duration::from_secs_f64(cfg.cycle_period_s));
     cycle.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     cycle.tick().await;

@@ -25,7 +25,9 @@
 //! node resumes each unit's check counter and trend from the store. `<prefix>/<unit>/health/history` serves the
 //! stored reports.
 //!
-//! Units are discovered from their liveliness tokens (`<prefix>/alive/unit/*`), so the node needs no fleet list.
+//! Units are discovered from their liveliness tokens (`<prefix>/alive/unit/*`), so the node needs no fleet list; a
+//! unit is checked as soon as it appears, then once per flight cycle. The node's own token
+//! (`<prefix>/alive/node/prognostics`) is declared once it is ready to serve.
 
 use crate::config::{BaselinePolicy, FleetConfig, RulSettings};
 use crate::store::{Store, StoreError};
@@ -202,7 +204,6 @@ pub async fn run(
             }
         }
     }
-    let _token = session.liveliness().declare_token(keys::node_token(&prefix, "prognostics")).await.map_err(zerr)?;
     let alive =
         session.liveliness().declare_subscriber(keys::unit_token(&prefix, "*")).history(true).await.map_err(zerr)?;
     // Deep queues: a fleet checking at once sends thousands of batches; zenoh's reception must never wait on us.
@@ -219,6 +220,8 @@ pub async fn run(
     let preflight_q = session.declare_queryable(keys::preflight_all(&prefix)).await.map_err(zerr)?;
     let history_q = session.declare_queryable(keys::health_history_all(&prefix)).await.map_err(zerr)?;
     let maintenance_q = session.declare_queryable(keys::maintenance_all(&prefix)).await.map_err(zerr)?;
+    // The token last: a node that is alive has its history loaded and its subscribers and queryables declared.
+    let _token = session.liveliness().declare_token(keys::node_token(&prefix, "prognostics")).await.map_err(zerr)?;
     let mut cycle = tokio::time::interval(Duration::from_secs_f64(cfg.cycle_period_s));
     cycle.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut sweep = tokio::time::interval(Duration::from_millis(100));
@@ -255,10 +258,18 @@ pub async fn run(
                 let Ok(sample) = s else { break };
                 let key = sample.key_expr().as_str().to_owned();
                 let Some(unit) = key.rsplit('/').next().filter(|u| keys::validate_id("unit", u).is_ok()) else { continue };
-                let mut st = state.lock().unwrap();
-                match sample.kind() {
-                    SampleKind::Put => { st.units.insert(unit.to_owned()); }
-                    SampleKind::Delete => { st.units.remove(unit); }
+                let (new, busy) = {
+                    let mut st = state.lock().unwrap();
+                    let new = match sample.kind() {
+                        SampleKind::Put => st.units.insert(unit.to_owned()),
+                        SampleKind::Delete => { st.units.remove(unit); false }
+                    };
+                    (new, st.pending.keys().any(|(u, _)| u == unit))
+                };
+                // A unit that appears is checked at once, not at the next cycle: a unit first seen new gets its
+                // first check (and its baseline) before it has flown.
+                if new && !busy {
+                    start_check(&session, &prefix, &state, &deps.store, unit, None).await;
                 }
             }
             s = plant.recv_async() => {

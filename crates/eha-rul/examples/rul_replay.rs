@@ -19,6 +19,18 @@ fn main() {
     let mut cfg = UnitConfig::default();
     for kv in std::env::args().skip(2) {
         let (k, v) = kv.split_once('=').expect(usage);
+        if k == "models" {
+            cfg.trend.models = v
+                .split('+')
+                .map(|m| {
+                    eha_rul::ModelKind::ALL
+                        .into_iter()
+                        .find(|k| k.as_str() == m)
+                        .unwrap_or_else(|| panic!("unknown model `{m}`"))
+                })
+                .collect();
+            continue;
+        }
         let v: f64 = v.parse().unwrap_or_else(|_| panic!("{k}: `{v}` is not a number"));
         match k {
             "memory" => cfg.trend.memory = v,
@@ -32,6 +44,8 @@ fn main() {
             "change_min_obs" => cfg.trend.change_min_obs = v as usize,
             "change_grid" => cfg.trend.change_grid = v as usize,
             "exp_grid" => cfg.trend.exp_grid = v as usize,
+            "error_correlation" => cfg.trend.error_correlation = v,
+            "error_correlation_length" => cfg.trend.error_correlation_length = v,
             "min_reports" => cfg.min_reports = v as usize,
             _ => panic!("unknown field `{k}`"),
         }

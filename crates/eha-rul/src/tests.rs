@@ -74,6 +74,48 @@ fn evidence_of_the_stationary_model_matches_numerical_integration() {
 }
 
 /// Fraction of `medians` within `rel` of `truth`, and their median.
+#[test]
+fn evidence_with_correlated_errors_is_the_multivariate_student_t_density() {
+    // With errors s·S·C^{1/2} and the conjugate prior, the stationary model's marginal likelihood is a multivariate
+    // Student-t: y ~ t_{2a0}(m·1, (b0/a0)(S C S + v·11ᵀ)). The whitened fit must give exactly that density.
+    let obs = series(|t| 0.2 + 0.002 * t, 12, 3.0, 0.04, 21);
+    let cfg = TrendConfig {
+        error_correlation: 0.7,
+        error_correlation_length: 0.3,
+        memory: f64::INFINITY,
+        ..TrendConfig::default()
+    };
+    let trend = Trend::fit(&obs, &cfg).unwrap();
+    let n = obs.len();
+    let span = obs[n - 1].cycle - obs[0].cycle;
+    let (m, v, a0, b0) = (cfg.level_prior_mean, cfg.level_prior_sd.powi(2), cfg.noise_shape, cfg.noise_scale);
+    let sig: Vec<f64> = obs.iter().map(|o| ((o.high - o.low) / 3.92).max(cfg.sigma_floor)).collect();
+    let psi = nalgebra::DMatrix::<f64>::from_fn(n, n, |i, j| {
+        let c = if i == j {
+            1.0
+        } else {
+            cfg.error_correlation * (-(obs[i].cycle - obs[j].cycle).abs() / (cfg.error_correlation_length * span)).exp()
+        };
+        (b0 / a0) * (sig[i] * sig[j] * c + v)
+    });
+    let r = nalgebra::DVector::<f64>::from_fn(n, |i, _| obs[i].level - m);
+    let ch = psi.cholesky().unwrap();
+    let log_det: f64 = (0..n).map(|i| 2.0 * ch.l()[(i, i)].ln()).sum();
+    let q = r.dot(&ch.solve(&r));
+    let nu = 2.0 * a0;
+    let nf = n as f64;
+    let expected = ln_gamma_for_tests((nu + nf) / 2.0)
+        - ln_gamma_for_tests(nu / 2.0)
+        - 0.5 * nf * (nu * std::f64::consts::PI).ln()
+        - 0.5 * log_det
+        - 0.5 * (nu + nf) * (1.0 + q / nu).ln();
+    let got = trend.log_evidence_for_tests(ModelKind::Stationary);
+    assert!((got - expected).abs() < 1e-8, "whitened evidence {got} vs the Student-t density {expected}");
+    // And with independent errors the two differ: the correlation is not ignored.
+    let indep = Trend::fit(&obs, &TrendConfig { error_correlation: 0.0, ..cfg }).unwrap();
+    assert!((indep.log_evidence_for_tests(ModelKind::Stationary) - expected).abs() > 0.1);
+}
+
 fn accuracy(medians: &mut [f64], truth: f64, rel: f64) -> (f64, f64) {
     let within = medians.iter().filter(|m| (*m - truth).abs() <= rel * truth).count() as f64 / medians.len() as f64;
     medians.sort_by(f64::total_cmp);
@@ -130,18 +172,26 @@ fn a_fault_whose_estimates_sit_at_the_top_of_the_scale_has_no_life_left() {
 fn an_exponential_trend_beats_the_linear_one_and_is_extrapolated() {
     // Level 0.05 + 0.05 (e^{t/25} − 1), reaching 1 at t = 25 ln 20 = 74.9, observed for 50 cycles.
     let f = |t: f64| 0.05 + 0.05 * ((t / 25.0).exp() - 1.0);
+    // The noise here is independent from check to check, and the trend is told so (`error_correlation` 0). With
+    // the default, which takes half of each estimate's variance as a smooth error of the estimator, the same
+    // histories give 12 of 20 medians within 20 % (not 14) and a median of medians still within 10 %.
     let truth = 25.0 * 20f64.ln() - 50.0;
-    let mut medians = Vec::new();
+    let independent = TrendConfig { error_correlation: 0.0, ..TrendConfig::default() };
+    let (mut medians, mut default_medians) = (Vec::new(), Vec::new());
     for seed in 0..20 {
         let obs = series(f, 51, 1.0, 0.02, 100 + seed);
-        let trend = Trend::fit(&obs, &TrendConfig::default()).unwrap();
-        let (e, l) = (weight(&trend, ModelKind::Exponential), weight(&trend, ModelKind::Linear));
-        assert!(e > l, "exponential {e} linear {l}");
-        medians.push(trend.life().median);
+        for (cfg, out) in [(&independent, &mut medians), (&TrendConfig::default(), &mut default_medians)] {
+            let trend = Trend::fit(&obs, cfg).unwrap();
+            let (e, l) = (weight(&trend, ModelKind::Exponential), weight(&trend, ModelKind::Linear));
+            assert!(e > l, "exponential {e} linear {l}");
+            out.push(trend.life().median);
+        }
     }
     let (within, median) = accuracy(&mut medians, truth, 0.2);
     assert!(within >= 0.7, "{within} within 20 %: {medians:?}");
     assert!((median - truth).abs() < 0.1 * truth, "median of medians {median} vs {truth}");
+    let (_, median) = accuracy(&mut default_medians, truth, 0.2);
+    assert!((median - truth).abs() < 0.1 * truth, "default settings: median of medians {median} vs {truth}");
 }
 
 #[test]
@@ -223,6 +273,16 @@ fn bad_inputs_are_rejected_naming_what() {
         let e = Trend::fit(&series(|t| 0.01 * t, 10, 1.0, 0.03, 6), &cfg).unwrap_err();
         assert!(e.to_string().contains("memory"), "{e}");
     }
+    for error_correlation in [-0.1, 1.0, f64::NAN] {
+        let cfg = TrendConfig { error_correlation, ..TrendConfig::default() };
+        let e = Trend::fit(&series(|t| 0.01 * t, 10, 1.0, 0.03, 6), &cfg).unwrap_err();
+        assert!(e.to_string().contains("error_correlation"), "{e}");
+    }
+    for error_correlation_length in [0.0, f64::INFINITY] {
+        let cfg = TrendConfig { error_correlation: 0.5, error_correlation_length, ..TrendConfig::default() };
+        let e = Trend::fit(&series(|t| 0.01 * t, 10, 1.0, 0.03, 6), &cfg).unwrap_err();
+        assert!(e.to_string().contains("error_correlation_length"), "{e}");
+    }
     for change_latest in [0.15, 1.0, f64::NAN] {
         let cfg = TrendConfig { change_latest, ..TrendConfig::default() };
         let e = Trend::fit(&series(|t| 0.01 * t, 10, 1.0, 0.03, 6), &cfg).unwrap_err();
@@ -289,4 +349,36 @@ fn saxena_metrics_of_perfect_biased_and_missing_predictions() {
     let h = gap.horizon(0.2);
     assert_eq!((h.first, h.stable), (90.0, 50.0));
     assert!(gap.convergence().unwrap() > perfect.convergence().unwrap());
+}
+
+#[test]
+fn a_smooth_error_of_the_estimates_is_not_read_as_a_change_of_rate() {
+    // A linear fault (0.1 + 0.004 t, at the limit at cycle 225) whose estimates carry a smooth error of the level,
+    // ±0.025 severity over a 0.4 period (the shape `eha evaluate-rul --trace` shows for friction), and a little
+    // independent scatter; 95 % intervals of ±0.06 as the estimator's. Observed to cycle 150 (level 0.7): 75 to go.
+    // Treating the smooth error as independent noise reads its wiggles as accelerations or slowdowns.
+    let (mut corr, mut indep) = (Vec::new(), Vec::new());
+    for k in 0..16 {
+        let phase = k as f64 / 16.0;
+        let truth = |t: f64| 0.1 + 0.004 * t;
+        let wiggle = |t: f64| 0.025 * (2.0 * std::f64::consts::PI * ((truth(t) - 0.1) / 0.4 + phase)).sin();
+        let mut obs = series(|t| truth(t) + wiggle(t), 51, 3.0, 0.004, 300 + k);
+        for o in &mut obs {
+            (o.low, o.high) = ((o.level - 0.06).max(0.0), (o.level + 0.06).min(1.0));
+        }
+        let d = TrendConfig::default();
+        corr.push(Trend::fit(&obs, &d).unwrap().life().median);
+        indep.push(Trend::fit(&obs, &TrendConfig { error_correlation: 0.0, ..d }).unwrap().life().median);
+    }
+    let err = |v: &[f64]| v.iter().map(|m| (m / 75.0).ln().abs()).sum::<f64>() / v.len() as f64;
+    let (wc, _) = accuracy(&mut corr.clone(), 75.0, 0.2);
+    let (wi, _) = accuracy(&mut indep.clone(), 75.0, 0.2);
+    eprintln!("correlated {wc} {:.3} {corr:?}\nindependent {wi} {:.3} {indep:?}", err(&corr), err(&indep));
+    assert!(
+        err(&corr) < err(&indep),
+        "mean |ln(median / truth)|: correlated {} vs independent {}",
+        err(&corr),
+        err(&indep)
+    );
+    assert!(wc > wi, "within 20 %: correlated {wc} vs independent {wi}");
 }

@@ -29,6 +29,14 @@
 //! own limit, `limit + systematic_scale · σ_last · z` with `σ_last` the latest estimate's standard deviation and
 //! `z ~ N(0, 1)`: the crossing of the estimated level is read with the uncertainty of what the estimate means.
 //!
+//! The same errors are smooth along the history: the estimate of a growing fault wanders around the truth as a slow
+//! function of the level (±0.02 over a few tenths of severity for the frictions), not as independent noise; on
+//! `eha evaluate-rul --trace` (seed 4), independent check-to-check scatter is 7–62 % of an estimate's error variance
+//! about its unit's mean, by fault. A fit that takes the errors as independent reads the slow wiggles as changes of
+//! rate. The errors' correlation is therefore `(1 − c)·δ_ij + c·exp(−|t_i − t_j| / ℓ)` (`error_correlation` c = 0.5,
+//! `error_correlation_length` ℓ = 0.5 of the span), and every model is fitted to the whitened history (`L⁻¹S⁻¹y`
+//! against `L⁻¹S⁻¹X`, `C = LLᵀ`), which keeps the posteriors and evidences exact.
+//!
 //! The estimates cannot exceed [`LEVEL_CAP`] (1, the top of the severity scale), so they approach a limit of 1 from
 //! below and a fitted trend of a fault already there stays a hair under it (some draws then never cross). A fault
 //! whose latest estimate is within [`AT_LIMIT_MARGIN`] of `min(limit, LEVEL_CAP)` is at its limit: every draw's
@@ -135,9 +143,17 @@ pub struct TrendConfig {
     /// Half-life of an observation's weight, as a fraction of the history's span: an observation that old counts
     /// half (its standard deviation times sqrt 2). The estimator's errors drift with the level, so recent checks
     /// say more about the path to the limit than old ones. +∞: all observations weigh by their intervals only.
-    /// Default 0.5: replayed on the estimates of `eha evaluate-rul --trace` (seed 4, `rul_replay`), weighing every
-    /// check alike (+∞) gives α-λ 0.63 / 0.77 at λ = 0.5 / 0.75 against 0.69 / 0.775.
+    /// Default 1.0, chosen with the error correlation below on `rul_replay` of three `eha evaluate-rul --trace`
+    /// runs (seeds 4, 5, 6): mean α-λ 0.785 / 0.870 at λ = 0.5 / 0.75, against 0.773 / 0.853 with the former
+    /// half-life 0.5 and independent errors.
     pub memory: f64,
+    /// Fraction of an observation's variance that is correlated from check to check (0: independent errors). The
+    /// estimator's error on one unit is mostly a smooth function of the level, not independent noise: a trend
+    /// that treats it as independent reads its slow wiggles as changes of rate. With `c` this fraction and `ℓ` the
+    /// correlation length, the errors' correlation is `(1 − c)·δ_ij + c·exp(−|t_i − t_j| / ℓ)`.
+    pub error_correlation: f64,
+    /// Correlation length `ℓ` of the correlated part of the errors, fraction of the history's span.
+    pub error_correlation_length: f64,
     /// Seed of the sampler.
     pub seed: u64,
 }
@@ -160,7 +176,9 @@ impl Default for TrendConfig {
             horizon_cycles: 100_000.0,
             models: ModelKind::ALL.to_vec(),
             systematic_scale: 1.0,
-            memory: 0.5,
+            memory: 1.0,
+            error_correlation: 0.5,
+            error_correlation_length: 0.5,
             seed: 0x5eed,
         }
     }
@@ -191,6 +209,13 @@ impl TrendConfig {
                 reason: format!("{} must be >= 0", self.systematic_scale),
             });
         }
+        if !(0.0..1.0).contains(&self.error_correlation) {
+            return Err(RulError::Config {
+                field: "error_correlation",
+                reason: format!("{} must be in [0, 1)", self.error_correlation),
+            });
+        }
+        pos("error_correlation_length", self.error_correlation_length)?;
         if self.memory.is_nan() || self.memory <= 0.0 {
             return Err(RulError::Config { field: "memory", reason: format!("{} must be > 0", self.memory) });
         }
@@ -443,6 +468,41 @@ impl Trend {
                 ((o.high - o.low) / 3.92).max(cfg.sigma_floor) * 2f64.powf(0.5 * age)
             })
             .collect();
+        // Whitening of the errors `s·S·C^{1/2}` (S = diag σ, C their correlation): with C = L Lᵀ, the models are
+        // fitted to L⁻¹ S⁻¹ y against L⁻¹ S⁻¹ X with unit noise, and the evidence takes log|S L| back.
+        let whiten = if cfg.error_correlation > 0.0 {
+            let ell = cfg.error_correlation_length * span;
+            let c = cfg.error_correlation;
+            let corr = DMatrix::<f64>::from_fn(n, n, |i, j| {
+                let r = c * (-(tau[i] - tau[j]).abs() / ell).exp();
+                if i == j {
+                    1.0
+                } else {
+                    r
+                }
+            });
+            let l = corr.cholesky().ok_or_else(|| RulError::Numerical("error correlation not positive".into()))?.l();
+            Some(l)
+        } else {
+            None
+        };
+        let log_det_half: f64 = sigma.iter().map(|s| s.ln()).sum::<f64>()
+            + whiten.as_ref().map_or(0.0, |l| (0..n).map(|i| l[(i, i)].ln()).sum());
+        let transform = |rows: Vec<Vec<f64>>| -> Vec<Vec<f64>> {
+            let Some(l) = &whiten else { return rows };
+            let p = rows.first().map_or(0, |r| r.len());
+            let x = DMatrix::<f64>::from_fn(n, p, |i, j| rows[i][j] / sigma[i]);
+            let w = l.solve_lower_triangular(&x).expect("a Cholesky factor has a non-zero diagonal");
+            (0..n).map(|i| (0..p).map(|j| w[(i, j)]).collect()).collect()
+        };
+        let (y_fit, sigma_fit): (Vec<f64>, Vec<f64>) = if whiten.is_some() {
+            let yv = transform(y.iter().map(|&v| vec![v]).collect());
+            (yv.into_iter().map(|r| r[0]).collect(), vec![1.0; n])
+        } else {
+            (y.clone(), sigma.clone())
+        };
+        // fit_nig takes log|S| from the σ it is given; the rest of log|S L| is added to every evidence.
+        let log_det_fix = log_det_half - sigma_fit.iter().map(|s| s.ln()).sum::<f64>();
         let (a0, b0) = (cfg.noise_shape, cfg.noise_scale);
         let lv = cfg.level_prior_sd.powi(2);
         let rv = cfg.rate_prior_sd.powi(2);
@@ -454,7 +514,8 @@ impl Trend {
                 if !on(kind) {
                     return;
                 }
-                if let Some(post) = fit_nig(&rows, &y, &sigma, m0, v0, a0, b0) {
+                if let Some(mut post) = fit_nig(&transform(rows), &y_fit, &sigma_fit, m0, v0, a0, b0) {
+                    post.log_evidence -= log_det_fix;
                     comps.push(Component { kind, beta, tc, log_weight: log_prior + post.log_evidence, post });
                 }
             };
@@ -601,6 +662,14 @@ pub(crate) fn stationary_log_evidence_for_tests(obs: &[Observation], cfg: &Trend
     fit_nig(&rows, &y, &sigma, &[cfg.level_prior_mean], &[cfg.level_prior_sd.powi(2)], cfg.noise_shape, cfg.noise_scale)
         .expect("fit")
         .log_evidence
+}
+
+#[cfg(test)]
+impl Trend {
+    /// Log evidence of the first fitted component of `kind` (the only one for `stationary` and `linear`).
+    pub(crate) fn log_evidence_for_tests(&self, kind: ModelKind) -> f64 {
+        self.components.iter().find(|c| c.kind == kind).expect("a fitted component").post.log_evidence
+    }
 }
 
 #[cfg(test)]

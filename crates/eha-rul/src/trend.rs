@@ -470,24 +470,23 @@ impl Trend {
             .collect();
         // Whitening of the errors `s·S·C^{1/2}` (S = diag σ, C their correlation): with C = L Lᵀ, the models are
         // fitted to L⁻¹ S⁻¹ y against L⁻¹ S⁻¹ X with unit noise, and the evidence takes log|S L| back.
-        let whiten = if cfg.error_correlation > 0.0 {
-            let ell = cfg.error_correlation_length * span;
-            let c = cfg.error_correlation;
-            let corr = DMatrix::<f64>::from_fn(n, n, |i, j| {
-                let r = c * (-(tau[i] - tau[j]).abs() / ell).exp();
-                if i == j {
-                    1.0
-                } else {
-                    r
-                }
-            });
-            let l = corr.cholesky().ok_or_else(|| RulError::Numerical("error correlation not positive".into()))?.l();
-            Some(l)
-        } else {
-            None
-        };
-        let log_det_half: f64 = sigma.iter().map(|s| s.ln()).sum::<f64>()
-            + whiten.as_ref().map_or(0.0, |l| (0..n).map(|i| l[(i, i)].ln()).sum());
+        let whiten =
+            if cfg.error_correlation > 0.0 {
+                let ell = cfg.error_correlation_length * span;
+                let c = cfg.error_correlation;
+                let corr = DMatrix::<f64>::from_fn(n, n, |i, j| {
+                    if i == j {
+                        1.0
+                    } else {
+                        c * (-(tau[i] - tau[j]).abs() / ell).exp()
+                    }
+                });
+                let l =
+                    corr.cholesky().ok_or_else(|| RulError::Numerical("error correlation not positive".into()))?.l();
+                Some(l)
+            } else {
+                None
+            };
         let transform = |rows: Vec<Vec<f64>>| -> Vec<Vec<f64>> {
             let Some(l) = &whiten else { return rows };
             let p = rows.first().map_or(0, |r| r.len());
@@ -501,8 +500,10 @@ impl Trend {
         } else {
             (y.clone(), sigma.clone())
         };
-        // fit_nig takes log|S| from the σ it is given; the rest of log|S L| is added to every evidence.
-        let log_det_fix = log_det_half - sigma_fit.iter().map(|s| s.ln()).sum::<f64>();
+        // fit_nig takes log|S| from the σ it is given (all 1 when whitened): log|S L| is then added to every evidence.
+        let log_det_fix = whiten
+            .as_ref()
+            .map_or(0.0, |l| sigma.iter().map(|s| s.ln()).sum::<f64>() + (0..n).map(|i| l[(i, i)].ln()).sum::<f64>());
         let (a0, b0) = (cfg.noise_shape, cfg.noise_scale);
         let lv = cfg.level_prior_sd.powi(2);
         let rv = cfg.rate_prior_sd.powi(2);

@@ -100,6 +100,11 @@ impl State {
         }
     }
 
+    /// Whether a check of `unit` is in flight.
+    fn checking(&self, unit: &str) -> bool {
+        self.pending.keys().any(|(u, _)| u == unit)
+    }
+
     fn baseline_policy(&self, unit: &str) -> BaselinePolicy {
         self.cfg.as_ref().map_or(BaselinePolicy::default(), |c| c.baseline_policy(unit))
     }
@@ -234,7 +239,7 @@ pub async fn run(
             _ = cycle.tick() => {
                 let units: Vec<String> = state.lock().unwrap().units.iter().cloned().collect();
                 for unit in units {
-                    let busy = state.lock().unwrap().pending.keys().any(|(u, _)| *u == unit);
+                    let busy = state.lock().unwrap().checking(&unit);
                     if !busy {
                         start_check(&session, &prefix, &state, &deps.store, &unit, None).await;
                     }
@@ -264,7 +269,7 @@ pub async fn run(
                         SampleKind::Put => st.units.insert(unit.to_owned()),
                         SampleKind::Delete => { st.units.remove(unit); false }
                     };
-                    (new, st.pending.keys().any(|(u, _)| u == unit))
+                    (new, st.checking(unit))
                 };
                 // A unit that appears is checked at once, not at the next cycle: a unit first seen new gets its
                 // first check (and its baseline) before it has flown.

@@ -393,6 +393,53 @@ async fn a_fleet_without_baselines_estimates_every_check_against_the_population(
     let _ = n.stop.send(true);
 }
 
+/// A unit already worn when first monitored (torque motor 0.6): under `first_healthy_check` no check of it looks
+/// healthy, so it never gets a baseline and its wear shows; under `first_check` (the operator's word that it was
+/// new) its first complete check is the baseline whatever it reads, is not dropped by the cross-check, and the
+/// wear it carried is hidden from later estimates, as the policy's documentation warns.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_unit_stated_new_takes_its_first_check_as_baseline_whatever_it_reads() {
+    use eha_nodes::config::BaselinePolicy;
+    let _serial = crate::util::serial();
+    for policy in [BaselinePolicy::FirstHealthyCheck, BaselinePolicy::FirstCheck] {
+        let mut cfg = fleet_cfg();
+        cfg.units[0].faults.insert("torque_motor".into(), 0.6);
+        cfg.units[0].baseline = Some(policy);
+        let n = start(cfg).await;
+        let p = n.cfg.prefix.clone();
+        let mut reports: Vec<HealthReport> = Vec::new();
+        for _ in 0..2 {
+            let r: HealthReport =
+                serde_json::from_str(&ztimeout!(query(&n.client, &keys::preflight(&p, "u1"), None)).unwrap()).unwrap();
+            assert!(r.complete, "{:?}", r.reason);
+            reports.push(r);
+        }
+        // The check the node ran when the unit appeared comes first in the history.
+        let history: Vec<HealthReport> =
+            serde_json::from_str(&ztimeout!(query(&n.client, &keys::health_history(&p, "u1"), None)).unwrap()).unwrap();
+        let first = history.iter().find(|r| r.complete).expect("a complete check");
+        let last = reports.last().unwrap();
+        assert!(last.check > first.check);
+        assert_eq!(first.reference, "population", "{policy:?}");
+        let tm = |r: &HealthReport| r.faults["torque_motor"];
+        match policy {
+            BaselinePolicy::FirstHealthyCheck => {
+                for r in &history {
+                    assert_eq!((r.baseline_check, r.reference.as_str()), (None, "population"), "check {}", r.check);
+                }
+                assert!(tm(last).low > 0.4, "the wear shows against the population: {:?}", tm(last));
+            }
+            _ => {
+                assert_eq!(first.baseline_check, Some(first.check), "the first complete check is the baseline");
+                assert_eq!((last.reference.as_str(), last.baseline_check), ("baseline", Some(first.check)));
+                assert!(tm(last).high < 0.3, "the wear the baseline carried is hidden: {:?}", tm(last));
+            }
+        }
+        let _ = n.stop.send(true);
+        let _ = n.prog_stop.send(true);
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_maintenance_starts_a_new_life_and_a_replacement_a_new_baseline() {
     let _serial = crate::util::serial();

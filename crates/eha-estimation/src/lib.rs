@@ -102,23 +102,37 @@ pub fn qualifies_as_baseline(est: &Estimator, id: &Identification) -> bool {
 /// Gap between a fault's population and baseline-relative 95 % intervals beyond which the two disagree, severity.
 pub const DISAGREEMENT_GAP: f64 = 0.05;
 
+/// How far a unit's baseline is trusted by [`identify_checked`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BaselineTrust {
+    /// Taken from a check that only *looked* healthy ([`qualifies_as_baseline`]): it may carry wear the population
+    /// estimate missed, so every identification relative to it is cross-checked against the population.
+    CrossChecked,
+    /// Known healthy: the unit's acceptance preflight, or its first check when the operator states that the unit
+    /// was new (or just overhauled) then. Not cross-checked: a unit whose own build reads as wear against the
+    /// population (a new unit's intervals reach about 0.28 there) would otherwise lose the very reference that
+    /// corrects that bias. Only a baseline the relative model cannot use at all is dropped.
+    Asserted,
+}
+
 /// The identification the prognostics chain reports: relative to the unit's `baseline` when there is one and it
-/// agrees with the population, else against the population.
+/// can be trusted, else against the population.
 ///
 /// A baseline that already carried wear lies outside the relative model's training (healthy baselines) and can
-/// explain a fault away; the population estimate cannot be fooled that way. So each baseline-relative
-/// identification is cross-checked: when, for a fault the checks resolve, the two 95 % intervals are more than
-/// [`DISAGREEMENT_GAP`] apart, the baseline is distrusted and the population identification is returned with
-/// `true` (the caller drops the baseline). A baseline the relative model cannot use at all (a precursor missing from
-/// it, a non-finite value) is distrusted the same way; only a failure of the population identification is an error.
+/// explain a fault away; the population estimate cannot be fooled that way. So each identification relative to a
+/// [`BaselineTrust::CrossChecked`] baseline is cross-checked: when, for a fault the checks resolve, the two 95 %
+/// intervals are more than [`DISAGREEMENT_GAP`] apart, the baseline is distrusted and the population identification
+/// is returned with `true` (the caller drops the baseline). A baseline the relative model cannot use at all (a
+/// precursor missing from it, a non-finite value) is distrusted the same way, whatever its trust; only a failure of
+/// the population identification is an error.
 pub fn identify_checked(
     est: &Estimator,
     thresholds: &AlertThresholds,
     p: &Precursors,
-    baseline: Option<&Precursors>,
+    baseline: Option<(&Precursors, BaselineTrust)>,
 ) -> Result<(Identification, bool), EstimationError> {
     let population = identify(est, thresholds, p, None)?;
-    let Some(b) = baseline.filter(|_| est.has_relative()) else { return Ok((population, false)) };
+    let Some((b, trust)) = baseline.filter(|_| est.has_relative()) else { return Ok((population, false)) };
     let relative = match identify(est, thresholds, p, Some(b)) {
         Ok(r) => r,
         Err(e) => {
@@ -126,10 +140,11 @@ pub fn identify_checked(
             return Ok((population, true));
         }
     };
-    let disagree = eha_model::Fault::ALL.iter().filter(|f| est.identifiable(**f)).any(|f| {
-        let (a, r) = (population.estimate[f.index()], relative.estimate[f.index()]);
-        a.low > r.high + DISAGREEMENT_GAP || r.low > a.high + DISAGREEMENT_GAP
-    });
+    let disagree = trust == BaselineTrust::CrossChecked
+        && eha_model::Fault::ALL.iter().filter(|f| est.identifiable(**f)).any(|f| {
+            let (a, r) = (population.estimate[f.index()], relative.estimate[f.index()]);
+            a.low > r.high + DISAGREEMENT_GAP || r.low > a.high + DISAGREEMENT_GAP
+        });
     if disagree {
         tracing::debug!("baseline-relative estimates disagree with the population's: baseline distrusted");
         Ok((population, true))

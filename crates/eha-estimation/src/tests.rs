@@ -3,7 +3,7 @@
 use crate::alerts::{Alert, AlertThresholds};
 use crate::estimator::{self, Estimator, Reference, Surrogate, TrainingSet};
 use crate::maps;
-use crate::{identify, precursors, preflight};
+use crate::{identify, precursors, preflight, BaselineTrust};
 use eha_model::{Fault, FaultLevels, Params, Preflight, Tolerances};
 
 fn precursors_of(unit: &Params, faults: FaultLevels) -> crate::Precursors {
@@ -264,7 +264,8 @@ fn a_units_own_baseline_narrows_its_estimates() {
         let unit = nominal.with_variability(&tol, 300 + seed);
         let healthy = run(&unit, FaultLevels::NONE, 1000 + seed);
         let p = run(&unit, FaultLevels::NONE.with(Fault::TorqueMotor, 0.5).unwrap(), 3000 + seed);
-        let (id, distrusted) = crate::identify_checked(&est, &th, &p, Some(&healthy)).unwrap();
+        let (id, distrusted) =
+            crate::identify_checked(&est, &th, &p, Some((&healthy, BaselineTrust::CrossChecked))).unwrap();
         assert_eq!(distrusted, id.reference == Reference::Population);
         kept += usize::from(!distrusted);
         // A repeat check of the healthy unit against its baseline raises nothing, the upper-bound rule included.
@@ -280,10 +281,24 @@ fn a_units_own_baseline_narrows_its_estimates() {
     other.names[1] = "something_else".into();
     let p = run(&unit, FaultLevels::NONE, 6);
     assert!(est.estimate_with(&p, Some(&other)).is_err());
-    // The prognostics chain does not fail on it: the baseline is distrusted, the population estimate reported.
-    let (id, distrusted) = crate::identify_checked(&est, &th, &p, Some(&other)).unwrap();
-    assert!(distrusted);
+    // The prognostics chain does not fail on it: the baseline is distrusted, the population estimate reported,
+    // however much it is trusted.
+    for trust in [BaselineTrust::CrossChecked, BaselineTrust::Asserted] {
+        let (id, distrusted) = crate::identify_checked(&est, &th, &p, Some((&other, trust))).unwrap();
+        assert!(distrusted, "{trust:?}");
+        assert_eq!(id.reference, Reference::Population);
+    }
+    // A baseline that already carried wear hides it: the cross-check sees the population's estimate disagree and
+    // drops it; one asserted healthy is kept, as it was asserted.
+    let unit = nominal.with_variability(&tol, 320);
+    let worn = run(&unit, FaultLevels::NONE.with(Fault::TorqueMotor, 0.5).unwrap(), 7);
+    let p = run(&unit, FaultLevels::NONE.with(Fault::TorqueMotor, 0.6).unwrap(), 8);
+    let (id, distrusted) = crate::identify_checked(&est, &th, &p, Some((&worn, BaselineTrust::CrossChecked))).unwrap();
+    assert!(distrusted, "a baseline worn 0.5 kept by the cross-check: {:?}", id.estimate);
     assert_eq!(id.reference, Reference::Population);
+    let (id, distrusted) = crate::identify_checked(&est, &th, &p, Some((&worn, BaselineTrust::Asserted))).unwrap();
+    assert!(!distrusted);
+    assert_eq!(id.reference, Reference::Baseline);
 }
 
 #[test]

@@ -20,7 +20,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use eha_estimation::alerts::{Alert, AlertThresholds};
 use eha_estimation::estimator::{Estimator, LevelEstimate, Reference};
-use eha_estimation::{precursors, preflight};
+use eha_estimation::{precursors, preflight, BaselineTrust};
 use eha_model::{Fault, FaultLevels, Params, Preflight, Tolerances};
 use eha_nodes::config::RulSettings;
 use eha_rul::metrics::{Prediction, Profile};
@@ -99,6 +99,11 @@ pub struct EvaluateRulArgs {
     /// worn) or `population` (no baseline).
     #[arg(long, value_enum, default_value = "acceptance")]
     reference: BaselineChoice,
+    /// With `--reference acceptance`: cross-check the acceptance baseline against the population at every check and
+    /// drop it on disagreement, as for a baseline that only looked healthy (node policy `first_healthy_check`),
+    /// instead of trusting it as known healthy (node policy `first_check`).
+    #[arg(long)]
+    cross_check_acceptance: bool,
     /// Output format.
     #[arg(long, value_enum, default_value = "text")]
     format: Format,
@@ -242,7 +247,7 @@ struct Run {
 #[allow(clippy::too_many_arguments)]
 fn run_one(
     oracle: Option<(f64, f64)>,
-    reference: BaselineChoice,
+    (reference, cross_check_acceptance): (BaselineChoice, bool),
     traj: Trajectory,
     nominal: &Params,
     pf: &Preflight,
@@ -268,6 +273,9 @@ fn run_one(
     };
     // Each fault's alert at the latest check (what gates a remaining life's alarm, as in the node).
     let mut alerts = [Alert::Nominal; 6];
+    // What this check's estimates are relative to (`oracle`, `baseline`, `population`), and whether it dropped the
+    // baseline (for the trace).
+    let (mut reference_now, mut dropped) = ("oracle", false);
     let mut k = 0u64;
     loop {
         let t = k as f64 * traj.step;
@@ -295,9 +303,18 @@ fn run_one(
             let traces = preflight::run_unit(&unit, &levels, noise, pf)?;
             let p = precursors::compute(&traces, expected)?;
             // As the prognostics node: relative to the baseline, cross-checked against the population.
-            let (id, distrusted) =
-                eha_estimation::identify_checked(est, &AlertThresholds::default(), &p, baseline.as_ref())?;
+            let trust = match reference {
+                BaselineChoice::Acceptance if !cross_check_acceptance => BaselineTrust::Asserted,
+                _ => BaselineTrust::CrossChecked,
+            };
+            let (id, distrusted) = eha_estimation::identify_checked(
+                est,
+                &AlertThresholds::default(),
+                &p,
+                baseline.as_ref().map(|b| (b, trust)),
+            )?;
             alerts = id.alerts;
+            (reference_now, dropped) = (id.reference.as_str(), distrusted);
             if distrusted {
                 baseline = None;
                 for s in &mut series {
@@ -342,6 +359,8 @@ fn run_one(
                 .collect::<std::collections::BTreeMap<_, _>>(),
             "rul": life.life.as_ref().map(|l| json!([fin(l.median), fin(l.low), fin(l.high), l.driver])),
             "true_rul": fin(traj.eol - t),
+            "reference": reference_now,
+            "baseline_dropped": dropped,
         }));
         if let Some(l) = &life.life {
             with_rul += 1;
@@ -467,7 +486,17 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
     let runs: Vec<Run> = trajs
         .into_par_iter()
         .map(|t| {
-            let r = run_one(oracle, args.reference, t, &nominal, &pf, &expected, &est, &ucfg, &settings);
+            let r = run_one(
+                oracle,
+                (args.reference, args.cross_check_acceptance),
+                t,
+                &nominal,
+                &pf,
+                &expected,
+                &est,
+                &ucfg,
+                &settings,
+            );
             pb.inc(1);
             r
         })
@@ -522,6 +551,7 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
         "beta": args.beta,
         "seed": args.seed,
         "reference": if oracle.is_some() { "oracle" } else { args.reference.name() },
+        "cross_check_acceptance": args.cross_check_acceptance,
         "all": score(&failing, args.alpha, args.beta),
         "by_law_of_the_first_fault": by_law,
         "by_first_failing_fault": by_fault,

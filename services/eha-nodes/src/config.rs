@@ -35,6 +35,11 @@ pub enum BaselinePolicy {
     /// first monitored new or just overhauled. A unit already slightly worn then would have that wear hidden.
     #[default]
     FirstHealthyCheck,
+    /// The unit's first complete check (of each life, and after a replacement), whatever it reads: for units the
+    /// operator knows were new or just overhauled when first monitored. The baseline is trusted, not cross-checked
+    /// against the population (`eha_estimation::BaselineTrust::Asserted`), so a new unit whose own build reads as a
+    /// little wear against the population keeps its reference. Wrong for a unit already worn then: its wear is hidden.
+    FirstCheck,
     /// Never: every estimate against the population of healthy units (units of unknown history).
     None,
 }
@@ -64,7 +69,7 @@ pub struct FleetConfig {
     /// Remaining-useful-life settings of the prognostics node.
     #[serde(default)]
     pub rul: RulSettings,
-    /// The prognostics node's baseline policy for every unit (`first_healthy_check` or `none`); a unit's own
+    /// The prognostics node's baseline policy for every unit (`first_healthy_check`, `first_check` or `none`); a unit's own
     /// `baseline` overrides it. Units not listed here (discovered on the bus) follow this one.
     #[serde(default)]
     pub baseline: BaselinePolicy,
@@ -250,18 +255,23 @@ mod tests {
 
     #[test]
     fn baseline_policy_per_unit_overrides_the_fleets() {
-        let text = FLEET_TOML.replace("baseline = \"first_healthy_check\"", "baseline = \"none\"").replacen(
-            "seed = 102",
-            "seed = 102\nbaseline = \"first_healthy_check\"",
-            1,
-        );
+        let text = FLEET_TOML
+            .replace("baseline = \"first_healthy_check\"", "baseline = \"none\"")
+            .replace("baseline = \"first_check\"\n", "")
+            .replacen("seed = 102", "seed = 102\nbaseline = \"first_healthy_check\"", 1)
+            .replacen("seed = 104", "seed = 104\nbaseline = \"first_check\"", 1);
         let c = FleetConfig::from_toml_str(&text).unwrap();
         assert_eq!(c.baseline_policy("u1"), BaselinePolicy::None);
         assert_eq!(c.baseline_policy("u2"), BaselinePolicy::FirstHealthyCheck);
+        assert_eq!(c.baseline_policy("u4"), BaselinePolicy::FirstCheck);
         assert_eq!(c.baseline_policy("not-listed"), BaselinePolicy::None);
-        assert_eq!(FleetConfig::default().baseline_policy("u1"), BaselinePolicy::FirstHealthyCheck);
-        // The built-in fleet's already-worn unit is estimated against the population.
-        assert_eq!(FleetConfig::default().baseline_policy("u3"), BaselinePolicy::None);
+        // The built-in fleet: its simulated units are new when first monitored, except the already-worn u3,
+        // estimated against the population; units discovered on the bus get the cross-checked policy.
+        let d = FleetConfig::default();
+        assert_eq!(d.baseline_policy("u1"), BaselinePolicy::FirstCheck);
+        assert_eq!(d.baseline_policy("u4"), BaselinePolicy::FirstCheck);
+        assert_eq!(d.baseline_policy("u3"), BaselinePolicy::None);
+        assert_eq!(d.baseline_policy("not-listed"), BaselinePolicy::FirstHealthyCheck);
     }
 
     #[test]
@@ -276,7 +286,7 @@ mod tests {
         assert!(FleetConfig::from_toml_str(&bad).unwrap_err().to_string().contains("min_reports"));
         let bad = FLEET_TOML.replace("baseline = \"first_healthy_check\"", "baseline = \"sometimes\"");
         assert!(FleetConfig::from_toml_str(&bad).unwrap_err().to_string().contains("baseline"));
-        let bad = FLEET_TOML.replacen("seed = 101", "seed = 101\nbaseline = \"always\"", 1);
+        let bad = FLEET_TOML.replacen("baseline = \"first_check\"", "baseline = \"always\"", 1);
         assert!(FleetConfig::from_toml_str(&bad).unwrap_err().to_string().contains("baseline"));
         let bad = format!("{FLEET_TOML}\nsurprise = 1\n");
         assert!(FleetConfig::from_toml_str(&bad).unwrap_err().to_string().contains("surprise"));

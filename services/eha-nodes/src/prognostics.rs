@@ -9,14 +9,18 @@
 //! `eha_estimation::qualifies_as_baseline`) becomes the unit's *baseline*: every later check is estimated relative to it (see
 //! `eha_estimation::estimator`), which removes the unit's own build from the estimates. The report says which
 //! (`reference`, `baseline_check`); the trend only uses reports on the unit's current baseline. The fleet file's
-//! `baseline` policy (per unit or for all) can turn this off (`none`) for units of unknown history. A unit whose cycle
+//! `baseline` policy (per unit or for all) can turn this off (`none`) for units of unknown history, or state that the
+//! unit is new when first monitored (`first_check`): then its first complete check is the baseline whatever it reads
+//! against the population (a new unit's own build can read as a little wear there), and that baseline is trusted
+//! (`eha_estimation::BaselineTrust::Asserted`) where a merely healthy-looking one is cross-checked against the
+//! population at every check and dropped on disagreement. A unit whose cycle
 //! counter goes back below its baseline's cycle is a replaced unit: it gets a new baseline. The baseline is the
 //! stored report of that check, so it survives restarts like the rest of the history.
 //!
 //! **Maintenance.** `<prefix>/<unit>/maintenance` records what the crew did ([`MaintenanceCommand`]: `repair` or
 //! `replace`): the unit's next checks start a new *life* (`life` in each report), and the trend and the remaining
-//! life use the reports of the current life only; a `replace` also drops the baseline, and the next healthy check
-//! becomes the new one. A check started before the maintenance still belongs to the old life (and never becomes
+//! life use the reports of the current life only; a `replace` also drops the baseline, and the next check the unit's
+//! policy takes becomes the new one. A check started before the maintenance still belongs to the old life (and never becomes
 //! the new baseline). The record is committed to the store before it is acknowledged; a query without payload
 //! replies with the unit's records.
 //!
@@ -35,7 +39,7 @@ use crate::telemetry::Side;
 use crate::{error_json, zerr, Counters};
 use eha_estimation::alerts::{Alert, AlertThresholds};
 use eha_estimation::estimator::{Estimator, Reference};
-use eha_estimation::precursors;
+use eha_estimation::{precursors, BaselineTrust};
 use eha_model::{Fault, Preflight};
 use eha_proto::{
     keys, CheckRequest, FaultEstimate, FaultRul, HealthReport, HistoryQuery, MaintenanceAction, MaintenanceCommand,
@@ -559,14 +563,28 @@ fn assess(
         Err(e) => return incomplete(state, unit, check, cycle, format!("precursors: {e}")),
     };
     // The unit's baseline, unless its cycle counter went back below it (a replaced unit) or its policy is none.
-    let (base, policy, (life, stale)) = {
+    let (base, policy, (life, stale), first) = {
         let st = state.lock().unwrap();
         let policy = st.baseline_policy(unit);
         let base = st.baselines.get(unit).cloned().filter(|b| cycle >= b.cycle && policy != BaselinePolicy::None);
-        (base, policy, st.life_of(unit, check))
+        let (life, stale) = st.life_of(unit, check);
+        // The unit's first complete check of this life (a cycle counter that went back starts a new one).
+        let first = !st
+            .history
+            .get(unit)
+            .is_some_and(|h| h.values().any(|r| r.complete && r.life == life && r.check < check && r.cycle <= cycle));
+        (base, policy, (life, stale), first)
     };
-    let checked =
-        eha_estimation::identify_checked(&deps.estimator, &deps.thresholds, &p, base.as_ref().map(|b| &b.precursors));
+    let trust = match policy {
+        BaselinePolicy::FirstCheck => BaselineTrust::Asserted,
+        _ => BaselineTrust::CrossChecked,
+    };
+    let checked = eha_estimation::identify_checked(
+        &deps.estimator,
+        &deps.thresholds,
+        &p,
+        base.as_ref().map(|b| (&b.precursors, trust)),
+    );
     let (id, distrusted) = match checked {
         Ok(c) => c,
         Err(e) => return incomplete(state, unit, check, cycle, format!("identification: {e}")),
@@ -582,8 +600,13 @@ fn assess(
     if baseline_check.is_none()
         && !distrusted
         && !stale
-        && policy == BaselinePolicy::FirstHealthyCheck
-        && eha_estimation::qualifies_as_baseline(&deps.estimator, &id)
+        && match policy {
+            BaselinePolicy::FirstHealthyCheck => eha_estimation::qualifies_as_baseline(&deps.estimator, &id),
+            BaselinePolicy::FirstCheck => {
+                first && deps.estimator.has_relative() && id.reference == Reference::Population
+            }
+            BaselinePolicy::None => false,
+        }
     {
         // This check becomes the unit's baseline (unless a concurrent one already did).
         let mut st = state.lock().unwrap();

@@ -56,7 +56,7 @@ fn main() {
         })
         .collect();
     for (d, f) in eha_model::Fault::ALL.iter().enumerate() {
-        let mut bins = vec![(0.0, 0usize); 10];
+        let mut bins = [(0.0, 0usize); 10];
         for (l, s, e) in &out {
             if s[d] {
                 let b = ((l[d] * 10.0) as usize).min(9);

@@ -139,6 +139,10 @@ fn evaluate_rul_scores_trajectories_with_the_saxena_metrics() {
     assert_eq!(all["trajectories"], 12);
     let al75 = all["lambda_0.75"]["alpha_lambda_median"].as_f64().unwrap();
     assert!(al75 >= 0.75, "α-λ at λ = 0.75 with near-perfect estimates: {al75}");
+    // With its 95 % Wilson interval, which holds it and is wide over 12 trajectories.
+    let ci = &all["lambda_0.75"]["alpha_lambda_median_wilson95"];
+    let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
+    assert!(lo < al75 && al75 <= hi && hi - lo > 0.2, "Wilson interval [{lo}, {hi}] of {al75} over 12");
     let ph = all["horizon_over_life_median"].as_f64().unwrap();
     assert!((0.5..=1.0).contains(&ph), "prognostic horizon / life {ph}");
     assert_eq!(v["healthy"]["checks_with_rul_caution_or_warning"], 0);

@@ -11,6 +11,10 @@
 //! - **Convergence** of the absolute error `M_i = |median_i − r*_i|`: the distance from `(t_P, 0)` to the centroid of
 //!   the area under `M(t)`; smaller is faster. Reported divided by the life `t_EoL`.
 //!
+//! - **Wilson score interval** of a pass fraction over `n` trajectories ([`wilson_interval`]): how far a
+//!   fraction measured on a finite set of trajectories can be from the chain's own; over 200 trajectories a
+//!   measured 0.80 is [0.74, 0.85] at 95 %.
+//!
 //! A check with no prediction (the model saw no trend) counts as a prediction at +∞: it fails every criterion, and
 //! its error counts as the whole life in the convergence.
 
@@ -154,4 +158,19 @@ impl Profile {
         let (xc, yc) = (sx / s, sy / s);
         Some(((xc - t_p).powi(2) + yc * yc).sqrt() / self.t_eol)
     }
+}
+
+/// Wilson score interval of a binomial proportion: `passed` successes in `n` trials, at the two-sided normal
+/// quantile `z` (1.96 for 95 %). Returns `(low, high)`, inside [0, 1]; `(0, 1)` when `n` is 0.
+pub fn wilson_interval(passed: usize, n: usize, z: f64) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let n_f = n as f64;
+    let p = passed.min(n) as f64 / n_f;
+    let z2 = z * z;
+    let denom = 1.0 + z2 / n_f;
+    let center = (p + z2 / (2.0 * n_f)) / denom;
+    let half = z / denom * (p * (1.0 - p) / n_f + z2 / (4.0 * n_f * n_f)).sqrt();
+    ((center - half).max(0.0), (center + half).min(1.0))
 }

@@ -1,6 +1,6 @@
 //! Behaviour of the trend models, the unit prediction and the metrics.
 
-use crate::metrics::{Prediction, Profile};
+use crate::metrics::{wilson_interval, Prediction, Profile};
 use crate::trend::{ln_gamma_for_tests, ModelKind, Observation, Trend, TrendConfig};
 use crate::unit::{assess, current_life_start, FaultSeries, UnitConfig};
 use crate::RulError;
@@ -381,4 +381,21 @@ fn a_smooth_error_of_the_estimates_is_not_read_as_a_change_of_rate() {
         err(&indep)
     );
     assert!(wc > wi, "within 20 %: correlated {wc} vs independent {wi}");
+}
+
+#[test]
+fn wilson_interval_matches_published_values() {
+    // Reference values: statsmodels `proportion_confint(k, n, method="wilson")`, and the closed form at k = 0.
+    let close = |(a, b): (f64, f64), (c, d): (f64, f64)| (a - c).abs() < 5e-5 && (b - d).abs() < 5e-5;
+    assert!(close(wilson_interval(8, 10, 1.96), (0.49016, 0.94332)), "{:?}", wilson_interval(8, 10, 1.96));
+    assert!(close(wilson_interval(161, 200, 1.96), (0.74456, 0.85394)), "{:?}", wilson_interval(161, 200, 1.96));
+    let (lo, hi) = wilson_interval(0, 10, 1.96);
+    assert_eq!(lo, 0.0);
+    assert!((hi - 1.96f64.powi(2) / (10.0 + 1.96f64.powi(2))).abs() < 1e-12);
+    assert_eq!(wilson_interval(0, 0, 1.96), (0.0, 1.0));
+    // Wider with fewer trials, symmetric in pass / fail.
+    let (a, b) = wilson_interval(80, 100, 1.96);
+    let (c, d) = wilson_interval(20, 100, 1.96);
+    assert!((a - (1.0 - d)).abs() < 1e-12 && (b - (1.0 - c)).abs() < 1e-12);
+    assert!(b - a > wilson_interval(800, 1000, 1.96).1 - wilson_interval(800, 1000, 1.96).0);
 }

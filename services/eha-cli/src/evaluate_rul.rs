@@ -23,13 +23,16 @@ use eha_estimation::estimator::{Estimator, LevelEstimate, Reference};
 use eha_estimation::{precursors, preflight, BaselineTrust};
 use eha_model::{Fault, FaultLevels, Params, Preflight, Tolerances};
 use eha_nodes::config::RulSettings;
-use eha_rul::metrics::{Prediction, Profile};
+use eha_rul::metrics::{wilson_interval, Prediction, Profile};
 use eha_rul::unit::assess;
 use eha_rul::{FaultSeries, Observation, UnitConfig};
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 use serde_json::{json, Value};
 use std::time::Instant;
+
+/// Two-sided 95 % normal quantile, for the Wilson interval of a pass fraction.
+const WILSON_Z95: f64 = 1.959_964;
 
 /// Which baseline the estimates of a trajectory are relative to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -414,6 +417,7 @@ fn score(runs: &[&Run], alpha: f64, beta: f64) -> Value {
             format!("lambda_{lambda}"),
             json!({
                 "alpha_lambda_median": pass_m as f64 / n.max(1) as f64,
+                "alpha_lambda_median_wilson95": wilson_interval(pass_m, n, WILSON_Z95),
                 "alpha_lambda_mass": pass_p as f64 / n.max(1) as f64,
                 "relative_accuracy_median": median(&mut ra),
             }),
@@ -644,6 +648,15 @@ fn print_text(r: &Value) {
     for (k, v) in r["by_number_of_growing_faults"].as_object().into_iter().flatten() {
         row(&k.replace('_', " "), v);
     }
+    let ci = |l: &str| {
+        let c = &r["all"][l]["alpha_lambda_median_wilson95"];
+        format!("[{}, {}]", f(&c[0]), f(&c[1]))
+    };
+    println!(
+        "α-λ (median) over all trajectories, 95 % Wilson interval (the scatter of a finite set): λ = 0.5 {}, λ = 0.75 {}",
+        ci("lambda_0.5"),
+        ci("lambda_0.75")
+    );
     println!(
         "median first prediction at {} of life; median convergence {} of life",
         f(&r["all"]["first_prediction_over_life_median"]),

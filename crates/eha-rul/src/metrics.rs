@@ -10,7 +10,6 @@
 //! - **Relative accuracy** at `t_λ`: `1 − |r* − median| / r*`.
 //! - **Convergence** of the absolute error `M_i = |median_i − r*_i|`: the distance from `(t_P, 0)` to the centroid of
 //!   the area under `M(t)`; smaller is faster. Reported divided by the life `t_EoL`.
-//!
 //! - **Wilson score interval** of a pass fraction over `n` trajectories ([`wilson_interval`]): how far a
 //!   fraction measured on a finite set of trajectories can be from the chain's own; over 200 trajectories a
 //!   measured 0.80 is [0.74, 0.85] at 95 %.

@@ -5,9 +5,12 @@
 //! `cargo run --release -p eha-rul --example rul_replay -- TRACE [FIELD=VALUE]...`
 //!
 //! FIELD is a `TrendConfig` field (`memory`, `systematic_scale`, `rate_prior_sd`, `level_prior_sd`, `sigma_floor`,
-//! `noise_shape`, `noise_scale`) or `min_reports`. With no FIELD it reproduces `evaluate-rul`'s figures from the
+//! `noise_shape`, `noise_scale`, `change_latest`, `change_min_obs`, `change_grid`, `exp_grid`, `exp_shape_max`,
+//! `rate_change_prior`, `error_correlation`, `error_correlation_length`), `models` (`+`-separated, e.g.
+//! `models=stationary+linear+rate_change`) or `min_reports`. With no FIELD it reproduces `evaluate-rul`'s figures from the
 //! trace, up to the checks where the chain dropped a distrusted baseline (the trace keeps each check's estimates,
-//! not the series the chain cleared). It also scores the trajectories by their first fault to fail.
+//! not the series the chain cleared). It also scores the trajectories by their first fault to fail and by its growth
+//! law, and counts the healthy checks whose remaining life comes within the caution threshold.
 use eha_rul::metrics::{Prediction, Profile};
 use eha_rul::unit::assess;
 use eha_rul::{FaultSeries, Observation, UnitConfig};
@@ -44,6 +47,8 @@ fn main() {
             "change_min_obs" => cfg.trend.change_min_obs = v as usize,
             "change_grid" => cfg.trend.change_grid = v as usize,
             "exp_grid" => cfg.trend.exp_grid = v as usize,
+            "exp_shape_max" => cfg.trend.exp_shape_max = v,
+            "rate_change_prior" => cfg.trend.rate_change_prior = v,
             "error_correlation" => cfg.trend.error_correlation = v,
             "error_correlation_length" => cfg.trend.error_correlation_length = v,
             "min_reports" => cfg.min_reports = v as usize,
@@ -55,9 +60,35 @@ fn main() {
     let lines: Vec<String> = std::io::BufReader::new(file).lines().map(|l| l.expect("reading the trace")).collect();
     let (mut n, mut pass5, mut pass75, mut ph) = (0usize, 0usize, 0usize, Vec::new());
     let mut by_fault: std::collections::BTreeMap<&str, (usize, usize, usize)> = Default::default();
+    let mut by_law: std::collections::BTreeMap<String, (usize, usize, usize)> = Default::default();
+    // Healthy trajectories: checks with a remaining life, and those whose 5 % quantile is within the default
+    // caution threshold (an upper bound on the RUL false alarms: the node also gates them by the fault's alert,
+    // which the trace does not keep).
+    let (mut healthy_checks, mut healthy_low) = (0usize, 0usize);
     for line in &lines {
         let r: serde_json::Value = serde_json::from_str(line).expect("a trace line");
-        let Some(eol) = r["eol"].as_f64() else { continue };
+        let Some(eol) = r["eol"].as_f64() else {
+            let mut series: std::collections::BTreeMap<String, Vec<Observation>> = Default::default();
+            for c in r["checks"].as_array().expect("checks") {
+                let t = c["cycle"].as_f64().expect("cycle");
+                for (k, v) in c["estimates"].as_object().expect("estimates") {
+                    let v: Vec<f64> =
+                        v.as_array().expect("estimate").iter().map(|x| x.as_f64().expect("number")).collect();
+                    series.entry(k.clone()).or_default().push(Observation {
+                        cycle: t,
+                        level: v[0],
+                        low: v[1],
+                        high: v[2],
+                    });
+                }
+                let s: Vec<FaultSeries> =
+                    series.iter().map(|(name, obs)| FaultSeries { name: name.clone(), obs: obs.clone() }).collect();
+                let life = assess(&s, &cfg).expect("assess");
+                healthy_checks += 1;
+                healthy_low += usize::from(life.life.is_some_and(|l| l.low <= CAUTION_CYCLES));
+            }
+            continue;
+        };
         let mut series: std::collections::BTreeMap<String, Vec<Observation>> = Default::default();
         let mut predictions = Vec::new();
         for c in r["checks"].as_array().expect("checks") {
@@ -88,6 +119,18 @@ fn main() {
         let first = (0..6).max_by(|&i, &j| last[i].as_f64().unwrap().total_cmp(&last[j].as_f64().unwrap()));
         let e = by_fault.entry(FAULTS[first.expect("six levels")]).or_insert((0, 0, 0));
         *e = (e.0 + 1, e.1 + a5, e.2 + a75);
+        // The law of the first fault to fail: the growing fault of shortest life (`Linear`, `Exponential { .. }`,
+        // `RateChange { .. }` in the trace).
+        let law = r["growing"]
+            .as_array()
+            .expect("growing")
+            .iter()
+            .min_by(|a, b| a["life"].as_f64().unwrap().total_cmp(&b["life"].as_f64().unwrap()))
+            .and_then(|g| g["law"].as_str())
+            .map_or("?", |l| l.split([' ', '{']).next().unwrap_or("?"))
+            .to_string();
+        let e = by_law.entry(law).or_insert((0, 0, 0));
+        *e = (e.0 + 1, e.1 + a5, e.2 + a75);
     }
     ph.sort_by(f64::total_cmp);
     println!(
@@ -99,7 +142,17 @@ fn main() {
     for (f, (k, a5, a75)) in by_fault {
         println!("  first to fail {f} ({k}): {:.3} / {:.3}", a5 as f64 / k as f64, a75 as f64 / k as f64);
     }
+    for (law, (k, a5, a75)) in by_law {
+        println!("  law {law} ({k}): {:.3} / {:.3}", a5 as f64 / k as f64, a75 as f64 / k as f64);
+    }
+    println!(
+        "healthy: {healthy_low} of {healthy_checks} checks with a 5 % remaining life within {CAUTION_CYCLES} cycles \
+         (ungated by the alerts)"
+    );
 }
+
+/// The prognostics node's default `rul.caution_cycles` (flight cycles).
+const CAUTION_CYCLES: f64 = 30.0;
 
 /// The six faults in the order of the trace's `truth` arrays.
 const FAULTS: [&str; 6] =

@@ -288,6 +288,16 @@ fn bad_inputs_are_rejected_naming_what() {
         let e = Trend::fit(&series(|t| 0.01 * t, 10, 1.0, 0.03, 6), &cfg).unwrap_err();
         assert!(e.to_string().contains("change_latest"), "{e}");
     }
+    for exp_shape_max in [0.3, 0.1, f64::INFINITY, f64::NAN] {
+        let cfg = TrendConfig { exp_shape_max, ..TrendConfig::default() };
+        let e = Trend::fit(&series(|t| 0.01 * t, 10, 1.0, 0.03, 6), &cfg).unwrap_err();
+        assert!(e.to_string().contains("exp_shape_max"), "{e}");
+    }
+    for rate_change_prior in [0.0, -1.0, f64::INFINITY, f64::NAN] {
+        let cfg = TrendConfig { rate_change_prior, ..TrendConfig::default() };
+        let e = Trend::fit(&series(|t| 0.01 * t, 10, 1.0, 0.03, 6), &cfg).unwrap_err();
+        assert!(e.to_string().contains("rate_change_prior"), "{e}");
+    }
     let u = UnitConfig { min_reports: 1, ..UnitConfig::default() };
     assert!(assess(&[], &u).unwrap_err().to_string().contains("min_reports"));
 }

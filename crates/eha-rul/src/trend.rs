@@ -8,7 +8,7 @@
 //! |---|---|---|
 //! | `stationary` | `a` | — |
 //! | `linear` | `a + b·τ` | — |
-//! | `exponential` | `a + b·(e^{βτ} − 1)/β` | `β·span` in [0.3, 8], log-spaced |
+//! | `exponential` | `a + b·(e^{βτ} − 1)/β` | `β·span` in [0.3, `exp_shape_max` = 8], log-spaced |
 //! | `rate_change` | `a + b·τ + d·min(0, τ − τc)` (slope `b + d` before `τc`, `b` after) | `τc` in [15 %, 90 %] of the span, with at least 6 observations after its latest point (`change_latest`, `change_min_obs`) |
 //!
 //! The exponential basis tends to the linear one as β → 0, so the two nest smoothly; its `a` is MATLAB's φ + θ and
@@ -17,7 +17,7 @@
 //! weights, the data the absolute noise. With the conjugate normal-inverse-gamma prior
 //! (`w | s² ~ N(m0, s²·V0)`), each model's posterior is a Student-t in closed form and its evidence (marginal
 //! likelihood) is exact; models and grid points are weighted by evidence (equal prior mass per model, shared
-//! uniformly over its grid).
+//! uniformly over its grid; `rate_change_prior` scales that of `rate_change`).
 //!
 //! The remaining life is sampled: a model by its weight, `s²`, the parameters, then the first `τ > 0` where the mean
 //! level reaches the limit (the future of `rate_change` continues at the latest rate `b`). Draws that never reach it
@@ -52,6 +52,9 @@ use serde::{Deserialize, Serialize};
 /// Earliest change time of `rate_change`, fraction of the history's span from its first check (the first point
 /// of the change-time grid).
 pub const CHANGE_EARLIEST: f64 = 0.15;
+
+/// Smallest `β·span` of the exponential-rate grid (the grid's first point).
+pub const EXP_SHAPE_MIN: f64 = 0.3;
 
 /// Highest level an estimate can take (the top of the severity scale).
 pub const LEVEL_CAP: f64 = 1.0;
@@ -122,6 +125,11 @@ pub struct TrendConfig {
     pub sigma_floor: f64,
     /// Points of the exponential-rate grid.
     pub exp_grid: usize,
+    /// Largest `β·span` of the exponential-rate grid (the grid is log-spaced from [`EXP_SHAPE_MIN`] to this).
+    /// Default 8. Lower bounds shorten the exponential's reach, not its hold after a rate increase: `rul_replay` of
+    /// `eha evaluate-rul --trace` (seed 4) gives α-λ at λ = 0.5 / 0.75 of 0.790 / 0.860 at 4 and 0.800 / 0.865
+    /// at 3, against 0.805 / 0.860 at 8.
+    pub exp_shape_max: f64,
     /// Points of the change-time grid.
     pub change_grid: usize,
     /// Latest change time of `rate_change`, fraction of the history's span from its first check (the grid runs
@@ -129,6 +137,12 @@ pub struct TrendConfig {
     /// `eha evaluate-rul` with its latest rate on only the last 10–15 % of the span. With near-perfect estimates
     /// (`--oracle-noise 0.01`, seed 4) 0.9 against 0.7 raises α-λ at λ = 0.75 from 0.94 to 0.97.
     pub change_latest: f64,
+    /// Prior mass of `rate_change` relative to each other model's (1: all four models equally likely a priori).
+    /// After a rate increase the exponential fits nearly as well as a change of rate, and the mixture's median
+    /// falls between their extrapolations; favouring either one moves it within the scatter of 200 trajectories
+    /// (`rul_replay`, α-λ at λ = 0.5 / 0.75: at 2, seed 4 0.810 / 0.870 and seed 5 0.795 / 0.875, against
+    /// 0.805 / 0.860 and 0.805 / 0.875 at 1), so the default stays 1.
+    pub rate_change_prior: f64,
     /// Fewest observations after the latest change time of `rate_change` (the grid ends earlier when the span's
     /// last `1 − change_latest` holds fewer): a rate fitted on fewer follows the noise.
     pub change_min_obs: usize,
@@ -169,9 +183,11 @@ impl Default for TrendConfig {
             noise_scale: 2.0,
             sigma_floor: 0.02,
             exp_grid: 12,
+            exp_shape_max: 8.0,
             change_grid: 10,
             change_latest: 0.9,
             change_min_obs: 6,
+            rate_change_prior: 1.0,
             draws: 1000,
             horizon_cycles: 100_000.0,
             models: ModelKind::ALL.to_vec(),
@@ -200,6 +216,7 @@ impl TrendConfig {
         pos("noise_scale", self.noise_scale)?;
         pos("sigma_floor", self.sigma_floor)?;
         pos("horizon_cycles", self.horizon_cycles)?;
+        pos("rate_change_prior", self.rate_change_prior)?;
         if !(self.noise_shape > 1.0 && self.noise_shape.is_finite()) {
             return Err(RulError::Config { field: "noise_shape", reason: format!("{} must be > 1", self.noise_shape) });
         }
@@ -218,6 +235,12 @@ impl TrendConfig {
         pos("error_correlation_length", self.error_correlation_length)?;
         if self.memory.is_nan() || self.memory <= 0.0 {
             return Err(RulError::Config { field: "memory", reason: format!("{} must be > 0", self.memory) });
+        }
+        if !(self.exp_shape_max > EXP_SHAPE_MIN && self.exp_shape_max.is_finite()) {
+            return Err(RulError::Config {
+                field: "exp_shape_max",
+                reason: format!("{} must be finite and > {EXP_SHAPE_MIN}", self.exp_shape_max),
+            });
         }
         if !(self.change_latest > CHANGE_EARLIEST && self.change_latest < 1.0) {
             return Err(RulError::Config {
@@ -525,7 +548,7 @@ impl Trend {
         let ne = cfg.exp_grid;
         for k in 0..ne {
             let f = if ne == 1 { 0.5 } else { k as f64 / (ne - 1) as f64 };
-            let beta = (0.3f64.ln() + f * (8.0f64 / 0.3).ln()).exp() / span;
+            let beta = (EXP_SHAPE_MIN.ln() + f * (cfg.exp_shape_max / EXP_SHAPE_MIN).ln()).exp() / span;
             let rows = tau.iter().map(|&t| vec![1.0, g_exp(beta, t)]).collect();
             push(ModelKind::Exponential, (beta, 0.0), -(ne as f64).ln(), rows, &[m, 0.0], &[lv, rv]);
         }
@@ -540,7 +563,14 @@ impl Trend {
                 if nc == 1 { 0.5 } else { CHANGE_EARLIEST + (latest - CHANGE_EARLIEST) * k as f64 / (nc - 1) as f64 };
             let tc = -span * (1.0 - f);
             let rows = tau.iter().map(|&t| vec![1.0, t, (t - tc).min(0.0)]).collect();
-            push(ModelKind::RateChange, (0.0, tc), -(nc as f64).ln(), rows, &[m, 0.0, 0.0], &[lv, rv, rv]);
+            push(
+                ModelKind::RateChange,
+                (0.0, tc),
+                cfg.rate_change_prior.ln() - (nc as f64).ln(),
+                rows,
+                &[m, 0.0, 0.0],
+                &[lv, rv, rv],
+            );
         }
         if comps.is_empty() {
             return Err(RulError::Numerical("no model could be fitted".into()));

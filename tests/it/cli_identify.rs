@@ -143,6 +143,9 @@ fn evaluate_rul_scores_trajectories_with_the_saxena_metrics() {
     let ci = &all["lambda_0.75"]["alpha_lambda_median_wilson95"];
     let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
     assert!(lo < al75 && al75 <= hi && hi - lo > 0.2, "Wilson interval [{lo}, {hi}] of {al75} over 12");
+    // The clairvoyant predictor's fraction, at the same prediction times: a fraction.
+    let clair = all["lambda_0.5"]["alpha_lambda_clairvoyant"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&clair), "clairvoyant α-λ {clair}");
     let ph = all["horizon_over_life_median"].as_f64().unwrap();
     assert!((0.5..=1.0).contains(&ph), "prognostic horizon / life {ph}");
     assert_eq!(v["healthy"]["checks_with_rul_caution_or_warning"], 0);

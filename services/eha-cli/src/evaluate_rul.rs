@@ -12,6 +12,10 @@
 //! the checks do not resolve up to 0.3, the others up to 0.15 or 0). A preflight runs every `life/50` cycles, so
 //! about 50 per trajectory. Healthy trajectories (nothing grows) measure RUL false alarms.
 //!
+//! Beside the chain's α-λ, each group gives a clairvoyant predictor's (`alpha_lambda_clairvoyant`), at the same
+//! prediction times: it knows every growing fault's law and parameters but not a change of rate still to come, so
+//! it bounds what any method can reach on these trajectories.
+//!
 //! Seeds: the estimator is trained on seed 1 and calibrated on seed 2; the trajectories use `--seed` (default 4).
 
 use crate::artifacts::{self, ArtifactArgs};
@@ -164,6 +168,19 @@ struct Growth {
     life: f64,
 }
 
+impl Growth {
+    /// The cycle where the fault would reach 1 if the law as it stands at cycle `t` went on: its true life, except
+    /// for a change of rate still to come, which is unknowable at `t` (the rate before it continues).
+    fn foreseeable_life(&self, t: f64) -> f64 {
+        match self.law {
+            // The rate before the change, r1 = (1 − l0) / (at + factor·(1 − at)) per life, reaches 1 after
+            // (at + factor·(1 − at)) lives.
+            Law::RateChange { at, factor } if at * self.life > t => self.life * (at + factor * (1.0 - at)),
+            _ => self.life,
+        }
+    }
+}
+
 #[derive(Debug, Clone)]
 struct Trajectory {
     unit_seed: u64,
@@ -181,6 +198,12 @@ impl Trajectory {
             l[g.fault.index()] = g.law.level(g.l0, g.life, t);
         }
         l
+    }
+
+    /// The end of life a clairvoyant predictor would give at cycle `t`: it knows every growing fault's law and
+    /// parameters, but not a change of rate still to come ([`Growth::foreseeable_life`]).
+    fn foreseeable_eol(&self, t: f64) -> f64 {
+        self.growing.iter().map(|g| g.foreseeable_life(t)).fold(f64::INFINITY, f64::min)
     }
 
     /// The growing fault that reaches its limit first (it sets the end of life); None when nothing grows.
@@ -412,6 +435,13 @@ fn score(runs: &[&Run], alpha: f64, beta: f64) -> Value {
         let tests: Vec<_> = runs.iter().map(|r| r.profile.alpha_lambda(lambda, alpha, beta)).collect();
         let pass_m = tests.iter().filter(|t| t.is_some_and(|t| t.pass_median)).count();
         let pass_p = tests.iter().filter(|t| t.is_some_and(|t| t.pass_mass)).count();
+        // The clairvoyant predictor at the same prediction time: what no method can foresee (changes of rate still
+        // to come) bounds the fraction from above. A trajectory without a test counts as failed, as for the chain.
+        let pass_c = runs
+            .iter()
+            .zip(&tests)
+            .filter(|(r, t)| t.is_some_and(|t| (r.traj.foreseeable_eol(t.t) - r.traj.eol).abs() <= alpha * t.true_rul))
+            .count();
         let mut ra: Vec<f64> = tests.iter().map(|t| t.map_or(f64::NEG_INFINITY, |t| t.relative_accuracy)).collect();
         out.insert(
             format!("lambda_{lambda}"),
@@ -419,6 +449,7 @@ fn score(runs: &[&Run], alpha: f64, beta: f64) -> Value {
                 "alpha_lambda_median": pass_m as f64 / n.max(1) as f64,
                 "alpha_lambda_median_wilson95": wilson_interval(pass_m, n, WILSON_Z95),
                 "alpha_lambda_mass": pass_p as f64 / n.max(1) as f64,
+                "alpha_lambda_clairvoyant": pass_c as f64 / n.max(1) as f64,
                 "relative_accuracy_median": median(&mut ra),
             }),
         );
@@ -658,6 +689,12 @@ fn print_text(r: &Value) {
         ci("lambda_0.75")
     );
     println!(
+        "α-λ (median) of a clairvoyant predictor that knows every law up to the prediction but not a change of rate \
+         still to come (the most any method can reach here): λ = 0.5 {}, λ = 0.75 {}",
+        f(&r["all"]["lambda_0.5"]["alpha_lambda_clairvoyant"]),
+        f(&r["all"]["lambda_0.75"]["alpha_lambda_clairvoyant"])
+    );
+    println!(
         "median first prediction at {} of life; median convergence {} of life",
         f(&r["all"]["first_prediction_over_life_median"]),
         f(&r["all"]["convergence_over_life_median"])
@@ -687,5 +724,34 @@ fn print_text(r: &Value) {
             })
             .collect();
         println!("  {k:18} {}", cells.join(" "));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A law seen before its change of rate, extrapolated from two of its levels, reaches 1 at the foreseeable
+    /// life; after the change, or for a law without one, that is the true life.
+    #[test]
+    fn the_foreseeable_life_extrapolates_the_rate_before_a_change_still_to_come() {
+        let law = Law::RateChange { at: 0.4, factor: 2.0 };
+        let g = Growth { fault: Fault::JackFriction, law, l0: 0.1, life: 200.0 };
+        // Before the change (at 80 cycles): the rate from two levels before it.
+        let (t1, t2) = (20.0, 60.0);
+        let rate = (law.level(g.l0, g.life, t2) - law.level(g.l0, g.life, t1)) / (t2 - t1);
+        let reach = t2 + (1.0 - law.level(g.l0, g.life, t2)) / rate;
+        assert!((g.foreseeable_life(t2) - reach).abs() < 1e-9, "{} vs {reach}", g.foreseeable_life(t2));
+        // A rate doubling later: the old rate alone takes longer than the life.
+        assert!(g.foreseeable_life(t2) > g.life);
+        // Past the change the law is known whole.
+        assert_eq!(g.foreseeable_life(100.0), g.life);
+        for law in [Law::Linear, Law::Exponential { k: 2.0 }] {
+            assert_eq!(Growth { law, ..g.clone() }.foreseeable_life(10.0), g.life);
+        }
+        // The unit's is the earliest over its faults.
+        let slow = Growth { fault: Fault::SpoolFriction, law: Law::Linear, l0: 0.0, life: 300.0 };
+        let traj = Trajectory { unit_seed: 0, base: [0.0; 6], growing: vec![g.clone(), slow], eol: 200.0, step: 4.0 };
+        assert!((traj.foreseeable_eol(t2) - g.foreseeable_life(t2).min(300.0)).abs() < 1e-12);
     }
 }

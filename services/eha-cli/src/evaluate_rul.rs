@@ -14,7 +14,7 @@
 //!
 //! Beside the chain's α-λ, each group gives a clairvoyant predictor's (`alpha_lambda_clairvoyant`), at the same
 //! prediction times: it knows every growing fault's law and parameters but not a change of rate still to come, so
-//! it bounds what any method can reach on these trajectories.
+//! it is the ceiling that what the past can tell sets on these trajectories (beyond it, only by luck).
 //!
 //! Seeds: the estimator is trained on seed 1 and calibrated on seed 2; the trajectories use `--seed` (default 4).
 
@@ -436,7 +436,7 @@ fn score(runs: &[&Run], alpha: f64, beta: f64) -> Value {
         let pass_m = tests.iter().filter(|t| t.is_some_and(|t| t.pass_median)).count();
         let pass_p = tests.iter().filter(|t| t.is_some_and(|t| t.pass_mass)).count();
         // The clairvoyant predictor at the same prediction time: what no method can foresee (changes of rate still
-        // to come) bounds the fraction from above. A trajectory without a test counts as failed, as for the chain.
+        // to come) sets the ceiling. A trajectory without a test counts as failed, as for the chain.
         let pass_c = runs
             .iter()
             .zip(&tests)
@@ -690,7 +690,7 @@ fn print_text(r: &Value) {
     );
     println!(
         "α-λ (median) of a clairvoyant predictor that knows every law up to the prediction but not a change of rate \
-         still to come (the most any method can reach here): λ = 0.5 {}, λ = 0.75 {}",
+         still to come (the ceiling the past sets): λ = 0.5 {}, λ = 0.75 {}",
         f(&r["all"]["lambda_0.5"]["alpha_lambda_clairvoyant"]),
         f(&r["all"]["lambda_0.75"]["alpha_lambda_clairvoyant"])
     );

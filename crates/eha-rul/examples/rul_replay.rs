@@ -7,9 +7,9 @@
 //! FIELD is a `TrendConfig` field (`memory`, `systematic_scale`, `rate_prior_sd`, `level_prior_sd`, `sigma_floor`,
 //! `noise_shape`, `noise_scale`, `change_latest`, `change_min_obs`, `change_grid`, `exp_grid`, `exp_shape_max`,
 //! `rate_change_prior`, `error_correlation`, `error_correlation_length`), `models` (`+`-separated, e.g.
-//! `models=stationary+linear+rate_change`) or `min_reports`. With no FIELD it reproduces `evaluate-rul`'s figures from the
-//! trace, up to the checks where the chain dropped a distrusted baseline (the trace keeps each check's estimates,
-//! not the series the chain cleared). It also scores the trajectories by their first fault to fail and by its growth
+//! `models=stationary+linear+rate_change`) or `min_reports`. With no FIELD it reproduces `evaluate-rul`'s figures
+//! from the trace, up to the checks where the chain dropped a distrusted baseline (the trace keeps each check's
+//! estimates, not the series the chain cleared). It also scores the trajectories by their first fault to fail and by its growth
 //! law, and counts the healthy checks whose remaining life comes within the caution threshold.
 use eha_rul::metrics::{Prediction, Profile};
 use eha_rul::unit::assess;
@@ -61,34 +61,13 @@ fn main() {
     let (mut n, mut pass5, mut pass75, mut ph) = (0usize, 0usize, 0usize, Vec::new());
     let mut by_fault: std::collections::BTreeMap<&str, (usize, usize, usize)> = Default::default();
     let mut by_law: std::collections::BTreeMap<String, (usize, usize, usize)> = Default::default();
-    // Healthy trajectories: checks with a remaining life, and those whose 5 % quantile is within the default
-    // caution threshold (an upper bound on the RUL false alarms: the node also gates them by the fault's alert,
-    // which the trace does not keep).
+    // Healthy trajectories (no end of life): their checks, and those whose remaining life's 5 % quantile is within
+    // the default caution threshold (an upper bound on the RUL false alarms: the node also gates them by the
+    // fault's alert, which the trace does not keep).
     let (mut healthy_checks, mut healthy_low) = (0usize, 0usize);
     for line in &lines {
         let r: serde_json::Value = serde_json::from_str(line).expect("a trace line");
-        let Some(eol) = r["eol"].as_f64() else {
-            let mut series: std::collections::BTreeMap<String, Vec<Observation>> = Default::default();
-            for c in r["checks"].as_array().expect("checks") {
-                let t = c["cycle"].as_f64().expect("cycle");
-                for (k, v) in c["estimates"].as_object().expect("estimates") {
-                    let v: Vec<f64> =
-                        v.as_array().expect("estimate").iter().map(|x| x.as_f64().expect("number")).collect();
-                    series.entry(k.clone()).or_default().push(Observation {
-                        cycle: t,
-                        level: v[0],
-                        low: v[1],
-                        high: v[2],
-                    });
-                }
-                let s: Vec<FaultSeries> =
-                    series.iter().map(|(name, obs)| FaultSeries { name: name.clone(), obs: obs.clone() }).collect();
-                let life = assess(&s, &cfg).expect("assess");
-                healthy_checks += 1;
-                healthy_low += usize::from(life.life.is_some_and(|l| l.low <= CAUTION_CYCLES));
-            }
-            continue;
-        };
+        let eol = r["eol"].as_f64();
         let mut series: std::collections::BTreeMap<String, Vec<Observation>> = Default::default();
         let mut predictions = Vec::new();
         for c in r["checks"].as_array().expect("checks") {
@@ -100,11 +79,17 @@ fn main() {
             let s: Vec<FaultSeries> =
                 series.iter().map(|(name, obs)| FaultSeries { name: name.clone(), obs: obs.clone() }).collect();
             let life = assess(&s, &cfg).expect("assess");
+            if eol.is_none() {
+                healthy_checks += 1;
+                healthy_low += usize::from(life.life.is_some_and(|l| l.low <= CAUTION_CYCLES));
+                continue;
+            }
             let started = s.first().is_some_and(|f| f.obs.len() >= cfg.min_reports);
             if started && (life.life.is_some() || !predictions.is_empty()) {
                 predictions.push(Prediction { t, draws: if life.life.is_some() { life.draws } else { Vec::new() } });
             }
         }
+        let Some(eol) = eol else { continue };
         let p = Profile { t_eol: eol, predictions };
         n += 1;
         let (a5, a75) = (

@@ -10,7 +10,9 @@
 //! `models=stationary+linear+rate_change`) or `min_reports`. With no FIELD it reproduces `evaluate-rul`'s figures
 //! from the trace, up to the checks where the chain dropped a distrusted baseline (the trace keeps each check's
 //! estimates, not the series the chain cleared). It also scores the trajectories by their first fault to fail and by its growth
-//! law, and counts the healthy checks whose remaining life comes within the caution threshold.
+//! law, and counts the healthy checks whose remaining life comes within the caution threshold. With
+//! `RUL_REPLAY_DETAIL=FILE` it also writes one JSON line per failing trajectory: its growth laws and, at λ = 0.5 and
+//! 0.75, the prediction tested with every fault's median remaining life, model weights and fitted level now.
 use eha_rul::metrics::{Prediction, Profile};
 use eha_rul::unit::assess;
 use eha_rul::{FaultSeries, Observation, UnitConfig};
@@ -65,11 +67,17 @@ fn main() {
     // the default caution threshold (an upper bound on the RUL false alarms: the node also gates them by the
     // fault's alert, which the trace does not keep).
     let (mut healthy_checks, mut healthy_low) = (0usize, 0usize);
-    for line in &lines {
+    // With `RUL_REPLAY_DETAIL=FILE`: one JSON line per failing trajectory, its laws and, at each λ, the prediction
+    // tested with every fault's remaining life and model weights (what a miss is made of).
+    let mut detail = std::env::var_os("RUL_REPLAY_DETAIL")
+        .map(|p| std::io::BufWriter::new(std::fs::File::create(&p).expect("creating the detail file")));
+    for (index, line) in lines.iter().enumerate() {
         let r: serde_json::Value = serde_json::from_str(line).expect("a trace line");
         let eol = r["eol"].as_f64();
         let mut series: std::collections::BTreeMap<String, Vec<Observation>> = Default::default();
         let mut predictions = Vec::new();
+        // Each prediction's faults: name, median remaining life, model weights.
+        let mut fault_lives: Vec<serde_json::Value> = Vec::new();
         for c in r["checks"].as_array().expect("checks") {
             let t = c["cycle"].as_f64().expect("cycle");
             for (k, v) in c["estimates"].as_object().expect("estimates") {
@@ -86,6 +94,16 @@ fn main() {
             }
             let started = s.first().is_some_and(|f| f.obs.len() >= cfg.min_reports);
             if started && (life.life.is_some() || !predictions.is_empty()) {
+                fault_lives.push(serde_json::json!(life
+                    .faults
+                    .iter()
+                    .map(|f| serde_json::json!({
+                        "fault": f.name,
+                        "median": f.life.median.is_finite().then_some(f.life.median),
+                        "models": f.life.models.iter().map(|(k, w)| (k.as_str(), *w)).collect::<std::collections::BTreeMap<_, _>>(),
+                        "level_now": f.trend.mean_level(0.0),
+                    }))
+                    .collect::<Vec<_>>()));
                 predictions.push(Prediction { t, draws: if life.life.is_some() { life.draws } else { Vec::new() } });
             }
         }
@@ -96,6 +114,19 @@ fn main() {
             usize::from(p.alpha_lambda(0.5, 0.2, 0.5).is_some_and(|a| a.pass_median)),
             usize::from(p.alpha_lambda(0.75, 0.2, 0.5).is_some_and(|a| a.pass_median)),
         );
+        if let Some(w) = detail.as_mut() {
+            use std::io::Write;
+            let at = |lambda: f64| {
+                p.alpha_lambda(lambda, 0.2, 0.5).map(|a| {
+                    let i = p.predictions.iter().position(|q| q.t == a.t).expect("the tested prediction");
+                    serde_json::json!({"t": a.t, "true_rul": a.true_rul, "median": a.median.is_finite().then_some(a.median),
+                        "pass": a.pass_median, "faults": fault_lives[i]})
+                })
+            };
+            let row = serde_json::json!({"index": index, "eol": eol, "growing": r["growing"], "lambda_0.5": at(0.5),
+                "lambda_0.75": at(0.75)});
+            writeln!(w, "{row}").expect("writing the detail file");
+        }
         pass5 += a5;
         pass75 += a75;
         ph.push(p.horizon(0.2).first / eol);

@@ -13,7 +13,7 @@ mod tests;
 pub mod trend;
 pub mod unit;
 
-pub use trend::{FaultLife, ModelKind, Observation, Trend, TrendConfig};
+pub use trend::{ComponentSummary, FaultLife, ModelKind, Observation, Trend, TrendConfig};
 pub use unit::{FaultSeries, UnitConfig, UnitLife};
 
 use thiserror::Error;

@@ -212,6 +212,28 @@ fn a_change_of_rate_is_followed() {
 }
 
 #[test]
+fn the_components_add_up_to_the_model_weights_and_locate_the_change() {
+    // The same change of rate as above (0.002/cycle, then 0.02/cycle from cycle 40): the components' weights sum to
+    // each model's weight, every change time lies inside the history, and the heaviest `rate_change` component
+    // puts the change within one grid step of cycle 40 with the later rate near 0.02/cycle.
+    let f = |t: f64| if t < 40.0 { 0.002 * t } else { 0.08 + 0.02 * (t - 40.0) };
+    let trend = Trend::fit(&series(f, 61, 1.0, 0.02, 4), &TrendConfig::default()).unwrap();
+    let comps = trend.components();
+    for (kind, w) in trend.model_weights() {
+        let sum: f64 = comps.iter().filter(|c| c.kind == kind).map(|c| c.weight).sum();
+        assert!((sum - w).abs() < 1e-12, "{kind:?}: components {sum} vs model {w}");
+    }
+    let changes: Vec<_> = comps.iter().filter(|c| c.kind == ModelKind::RateChange).collect();
+    assert_eq!(changes.len(), TrendConfig::default().change_grid);
+    assert!(changes.iter().all(|c| c.change_cycle > 0.0 && c.change_cycle < 60.0), "{changes:?}");
+    assert!(comps.iter().filter(|c| c.kind != ModelKind::RateChange).all(|c| c.change_cycle.is_nan()));
+    let best = changes.iter().max_by(|a, b| a.weight.total_cmp(&b.weight)).unwrap();
+    let step = changes[1].change_cycle - changes[0].change_cycle;
+    assert!((best.change_cycle - 40.0).abs() <= step, "change at {} (grid step {step})", best.change_cycle);
+    assert!((best.mean[1] - 0.02).abs() < 0.004, "later rate {}", best.mean[1]);
+}
+
+#[test]
 fn a_recent_change_of_rate_is_followed() {
     // 0.005/cycle for 51 cycles, then 0.015/cycle for the last 9 (the change at 85 % of the span, as a rate change
     // at 70 % of a fault's life is seen at λ = 0.75 of `eha evaluate-rul`): at t = 60 the level is 0.39, 40.7

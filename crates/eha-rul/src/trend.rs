@@ -406,6 +406,24 @@ struct Component {
     post: Posterior,
 }
 
+/// One fitted component of a trend, for diagnostics ([`Trend::components`]).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ComponentSummary {
+    /// The model.
+    pub kind: ModelKind,
+    /// Exponential rate β, per flight cycle (0 for the other models).
+    pub beta_per_cycle: f64,
+    /// Flight cycle of the change of rate (`rate_change`; NaN for the other models).
+    pub change_cycle: f64,
+    /// Normalised posterior weight.
+    pub weight: f64,
+    /// Log marginal likelihood (evidence), before the prior mass.
+    pub log_evidence: f64,
+    /// Posterior mean of the parameters at the last observation: level (severity), rate (severity per cycle) and,
+    /// for `rate_change`, the change of rate before the change time (severity per cycle).
+    pub mean: Vec<f64>,
+}
+
 /// A fault's fitted trend.
 #[derive(Debug, Clone)]
 pub struct Trend {
@@ -616,6 +634,23 @@ impl Trend {
             }
         }
         draws
+    }
+
+    /// Every fitted component (a model at one grid point) with its posterior weight and log evidence, in fit order:
+    /// what the model weights are made of.
+    pub fn components(&self) -> Vec<ComponentSummary> {
+        self.components
+            .iter()
+            .zip(&self.weights)
+            .map(|(c, &weight)| ComponentSummary {
+                kind: c.kind,
+                beta_per_cycle: c.beta,
+                change_cycle: if c.kind == ModelKind::RateChange { self.last_cycle + c.tc } else { f64::NAN },
+                weight,
+                log_evidence: c.post.log_evidence,
+                mean: c.post.mean.iter().copied().collect(),
+            })
+            .collect()
     }
 
     /// Posterior weight of each model.

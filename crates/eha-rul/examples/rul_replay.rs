@@ -7,7 +7,10 @@
 //! FIELD is a `TrendConfig` field (`memory`, `systematic_scale`, `rate_prior_sd`, `level_prior_sd`, `sigma_floor`,
 //! `noise_shape`, `noise_scale`, `change_latest`, `change_min_obs`, `change_grid`, `exp_grid`, `exp_shape_max`,
 //! `rate_change_prior`, `error_correlation`, `error_correlation_length`), `models` (`+`-separated, e.g.
-//! `models=stationary+linear+rate_change`) or `min_reports`. With no FIELD it reproduces `evaluate-rul`'s figures
+//! `models=stationary+linear+rate_change`) or `min_reports`. `debias=REPORT` subtracts the mean error by level of
+//! another run's `--format json` report (`estimate_error_by_level`, linear between the tenths' centres) from the
+//! estimates first, of the faults `debias_faults=a+b` names (default all): what correcting the estimator's
+//! fleet-wide bias would do. With no FIELD it reproduces `evaluate-rul`'s figures
 //! from the trace, up to the checks where the chain dropped a distrusted baseline (the trace keeps each check's
 //! estimates, not the series the chain cleared). It also scores the trajectories by their first fault to fail and by its growth
 //! law, and counts the healthy checks whose remaining life comes within the caution threshold. With
@@ -22,8 +25,17 @@ fn main() {
     let usage = "usage: rul_replay TRACE [FIELD=VALUE]...";
     let path = std::env::args().nth(1).expect(usage);
     let mut cfg = UnitConfig::default();
+    let (mut debias_report, mut debias_faults): (Option<String>, Vec<String>) = (None, Vec::new());
     for kv in std::env::args().skip(2) {
         let (k, v) = kv.split_once('=').expect(usage);
+        if k == "debias" {
+            debias_report = Some(v.to_string());
+            continue;
+        }
+        if k == "debias_faults" {
+            debias_faults = v.split('+').map(str::to_string).collect();
+            continue;
+        }
         if k == "models" {
             cfg.trend.models = v
                 .split('+')
@@ -58,6 +70,7 @@ fn main() {
         }
     }
     cfg.validate().expect("settings");
+    let debias = debias_report.map(|p| Debias::from_report(&p, &debias_faults));
     let file = std::fs::File::open(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
     let lines: Vec<String> = std::io::BufReader::new(file).lines().map(|l| l.expect("reading the trace")).collect();
     let (mut n, mut pass5, mut pass75, mut ph) = (0usize, 0usize, 0usize, Vec::new());
@@ -81,7 +94,11 @@ fn main() {
         for c in r["checks"].as_array().expect("checks") {
             let t = c["cycle"].as_f64().expect("cycle");
             for (k, v) in c["estimates"].as_object().expect("estimates") {
-                let v: Vec<f64> = v.as_array().expect("estimate").iter().map(|x| x.as_f64().expect("number")).collect();
+                let mut v: Vec<f64> =
+                    v.as_array().expect("estimate").iter().map(|x| x.as_f64().expect("number")).collect();
+                if let Some(d) = &debias {
+                    d.apply(k, &mut v);
+                }
                 series.entry(k.clone()).or_default().push(Observation { cycle: t, level: v[0], low: v[1], high: v[2] });
             }
             let s: Vec<FaultSeries> =
@@ -165,6 +182,57 @@ fn main() {
         "healthy: {healthy_low} of {healthy_checks} checks with a 5 % remaining life within {CAUTION_CYCLES} cycles \
          (ungated by the alerts)"
     );
+}
+
+/// A mean error by level to subtract from some faults' estimates, read from another `eha evaluate-rul --format
+/// json` report (`estimate_error_by_level`): what a correction of the estimator's fleet-wide bias would do.
+struct Debias {
+    /// Per fault: (bin centre, mean error), severity, in level order.
+    curves: std::collections::BTreeMap<String, Vec<(f64, f64)>>,
+}
+
+impl Debias {
+    fn from_report(path: &str, faults: &[String]) -> Debias {
+        let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path}: {e}"));
+        let report: serde_json::Value = serde_json::from_str(&text).unwrap_or_else(|e| panic!("{path}: {e}"));
+        let table = report["estimate_error_by_level"].as_object().expect("estimate_error_by_level in the report");
+        let curves = table
+            .iter()
+            .filter(|(f, _)| faults.is_empty() || faults.iter().any(|g| g == *f))
+            .map(|(f, bins)| {
+                let c = bins
+                    .as_array()
+                    .expect("bins")
+                    .iter()
+                    .filter(|b| b["n"].as_u64().unwrap_or(0) > 0)
+                    .map(|b| {
+                        let (lo, hi) = (b["level"][0].as_f64().expect("level"), b["level"][1].as_f64().expect("level"));
+                        (0.5 * (lo + hi), b["mean"].as_f64().expect("mean"))
+                    })
+                    .collect();
+                (f.clone(), c)
+            })
+            .collect();
+        Debias { curves }
+    }
+
+    /// Subtracts the mean error at the estimate's level (linear between bin centres, flat beyond) from
+    /// `[level, low, high]`, clamped to [0, 1].
+    fn apply(&self, fault: &str, v: &mut [f64]) {
+        let Some(c) = self.curves.get(fault).filter(|c| !c.is_empty()) else { return };
+        let x = v[0];
+        let b = match c.iter().position(|&(cx, _)| cx >= x) {
+            Some(0) => c[0].1,
+            None => c[c.len() - 1].1,
+            Some(i) => {
+                let ((x0, y0), (x1, y1)) = (c[i - 1], c[i]);
+                y0 + (y1 - y0) * (x - x0) / (x1 - x0)
+            }
+        };
+        for e in v.iter_mut().take(3) {
+            *e = (*e - b).clamp(0.0, 1.0);
+        }
+    }
 }
 
 /// The prognostics node's default `rul.caution_cycles` (flight cycles).

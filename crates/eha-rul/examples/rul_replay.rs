@@ -10,16 +10,18 @@
 //! `models=stationary+linear+rate_change`) or `min_reports`. `debias=REPORT` subtracts the mean error by level of
 //! another run's `--format json` report (`estimate_error_by_level`, linear between the tenths' centres) from the
 //! estimates first, of the faults `debias_faults=a+b` names (default all): what correcting the estimator's
-//! fleet-wide bias would do. With no FIELD it reproduces `evaluate-rul`'s figures
-//! from the trace, up to the checks where the chain dropped a distrusted baseline (the trace keeps each check's
-//! estimates, not the series the chain cleared). It also scores the trajectories by their first fault to fail and by its growth
-//! law, and counts the healthy checks whose remaining life comes within the caution threshold. With
-//! `RUL_REPLAY_DETAIL=FILE` it also writes one JSON line per failing trajectory: its growth laws and, at λ = 0.5 and
-//! 0.75, the prediction tested with every fault's median remaining life, model weights and fitted level now.
+//! fleet-wide bias would do. With no FIELD it reproduces `evaluate-rul`'s figures from the trace, up to the checks
+//! where the chain dropped a distrusted baseline (the trace keeps each check's estimates, not the series the chain
+//! cleared). It also scores the trajectories by their first fault to fail and by its growth law, and counts the
+//! healthy checks whose remaining life comes within the caution threshold. With `RUL_REPLAY_DETAIL=FILE` it also
+//! writes one JSON line per failing trajectory: its growth laws and, at λ = 0.5 and 0.75, the prediction tested with
+//! every fault's median remaining life, model weights and fitted level now.
 use eha_rul::metrics::{Prediction, Profile};
 use eha_rul::unit::assess;
 use eha_rul::{FaultSeries, Observation, UnitConfig};
 use std::io::BufRead;
+
+mod common;
 
 fn main() {
     let usage = "usage: rul_replay TRACE [FIELD=VALUE]...";
@@ -36,38 +38,11 @@ fn main() {
             debias_faults = v.split('+').map(str::to_string).collect();
             continue;
         }
-        if k == "models" {
-            cfg.trend.models = v
-                .split('+')
-                .map(|m| {
-                    eha_rul::ModelKind::ALL
-                        .into_iter()
-                        .find(|k| k.as_str() == m)
-                        .unwrap_or_else(|| panic!("unknown model `{m}`"))
-                })
-                .collect();
+        if k == "min_reports" {
+            cfg.min_reports = v.parse().unwrap_or_else(|_| panic!("min_reports: `{v}` is not a count"));
             continue;
         }
-        let v: f64 = v.parse().unwrap_or_else(|_| panic!("{k}: `{v}` is not a number"));
-        match k {
-            "memory" => cfg.trend.memory = v,
-            "systematic_scale" => cfg.trend.systematic_scale = v,
-            "rate_prior_sd" => cfg.trend.rate_prior_sd = v,
-            "level_prior_sd" => cfg.trend.level_prior_sd = v,
-            "sigma_floor" => cfg.trend.sigma_floor = v,
-            "noise_shape" => cfg.trend.noise_shape = v,
-            "noise_scale" => cfg.trend.noise_scale = v,
-            "change_latest" => cfg.trend.change_latest = v,
-            "change_min_obs" => cfg.trend.change_min_obs = v as usize,
-            "change_grid" => cfg.trend.change_grid = v as usize,
-            "exp_grid" => cfg.trend.exp_grid = v as usize,
-            "exp_shape_max" => cfg.trend.exp_shape_max = v,
-            "rate_change_prior" => cfg.trend.rate_change_prior = v,
-            "error_correlation" => cfg.trend.error_correlation = v,
-            "error_correlation_length" => cfg.trend.error_correlation_length = v,
-            "min_reports" => cfg.min_reports = v as usize,
-            _ => panic!("unknown field `{k}`"),
-        }
+        common::set_trend_field(&mut cfg.trend, k, v).unwrap_or_else(|e| panic!("{e}"));
     }
     cfg.validate().expect("settings");
     let debias = debias_report.map(|p| Debias::from_report(&p, &debias_faults));
@@ -89,7 +64,7 @@ fn main() {
         let eol = r["eol"].as_f64();
         let mut series: std::collections::BTreeMap<String, Vec<Observation>> = Default::default();
         let mut predictions = Vec::new();
-        // Each prediction's faults: name, median remaining life, model weights.
+        // Each prediction's faults (name, median remaining life, model weights), for the detail file only.
         let mut fault_lives: Vec<serde_json::Value> = Vec::new();
         for c in r["checks"].as_array().expect("checks") {
             let t = c["cycle"].as_f64().expect("cycle");
@@ -111,7 +86,8 @@ fn main() {
             }
             let started = s.first().is_some_and(|f| f.obs.len() >= cfg.min_reports);
             if started && (life.life.is_some() || !predictions.is_empty()) {
-                fault_lives.push(serde_json::json!(life
+                if detail.is_some() {
+                    fault_lives.push(serde_json::json!(life
                     .faults
                     .iter()
                     .map(|f| serde_json::json!({
@@ -121,6 +97,7 @@ fn main() {
                         "level_now": f.trend.mean_level(0.0),
                     }))
                     .collect::<Vec<_>>()));
+                }
                 predictions.push(Prediction { t, draws: if life.life.is_some() { life.draws } else { Vec::new() } });
             }
         }

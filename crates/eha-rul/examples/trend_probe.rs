@@ -5,10 +5,11 @@
 //! `cargo run --release -p eha-rul --example trend_probe -- TRACE INDEX CYCLE FAULT [FIELD=VALUE]...`
 //!
 //! INDEX is the trajectory's line in the trace (from 0), CYCLE the check's flight cycle (the history up to it is
-//! fitted), FAULT the fault's name; FIELD is one of `error_correlation`, `error_correlation_length`, `memory`,
-//! `rate_prior_sd`, `rate_change_prior`, `exp_shape_max`, `change_min_obs`.
+//! fitted), FAULT the fault's name; FIELD is a `TrendConfig` field, as for `rul_replay` (`models` included).
 use eha_rul::{Observation, Trend, TrendConfig};
 use std::io::BufRead;
+
+mod common;
 
 fn main() {
     let usage = "usage: trend_probe TRACE INDEX CYCLE FAULT [FIELD=VALUE]...";
@@ -20,17 +21,7 @@ fn main() {
     let mut cfg = TrendConfig::default();
     for kv in &args[5..] {
         let (k, v) = kv.split_once('=').expect(usage);
-        let v: f64 = v.parse().unwrap_or_else(|_| panic!("{k}: `{v}` is not a number"));
-        match k {
-            "error_correlation" => cfg.error_correlation = v,
-            "error_correlation_length" => cfg.error_correlation_length = v,
-            "memory" => cfg.memory = v,
-            "rate_prior_sd" => cfg.rate_prior_sd = v,
-            "rate_change_prior" => cfg.rate_change_prior = v,
-            "exp_shape_max" => cfg.exp_shape_max = v,
-            "change_min_obs" => cfg.change_min_obs = v as usize,
-            _ => panic!("unknown field `{k}`"),
-        }
+        common::set_trend_field(&mut cfg, k, v).unwrap_or_else(|e| panic!("{e}"));
     }
     let file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{path}: {e}"));
     let line = std::io::BufReader::new(file).lines().nth(index).expect("no such trajectory").expect("reading");

@@ -10,25 +10,11 @@ const FAULTS: [&str; 6] =
 fn small(name: &str) -> Vec<String> {
     let dir: PathBuf = std::env::temp_dir().join(format!("eha-it-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    [
-        "--cache-dir",
-        dir.to_str().unwrap(),
-        "--resolution",
-        "3",
-        "--healthy-scatter",
-        "20",
-        "--training",
-        "240",
-        "--calibration",
-        "40",
-        // The default (degree 4) needs thousands of training preflights; degree 3 keeps the tests' estimator small.
-        "--surrogate-degree",
-        "3",
-        "--quiet",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect()
+    ["--resolution", "3", "--healthy-scatter", "20"]
+        .into_iter()
+        .chain(crate::util::small_estimator_args(dir.to_str().unwrap(), "240"))
+        .map(str::to_string)
+        .collect()
 }
 
 fn with<'a>(base: &[&'a str], extra: &'a [String]) -> Vec<&'a str> {
@@ -150,6 +136,7 @@ fn evaluate_rul_scores_trajectories_with_the_saxena_metrics() {
     assert!((0.5..=1.0).contains(&ph), "prognostic horizon / life {ph}");
     assert_eq!(v["healthy"]["checks_with_rul_caution_or_warning"], 0);
     assert!(v["healthy"]["checks"].as_u64().unwrap() >= 3 * 40);
+    assert_eq!(v["bias_corrected"], serde_json::json!([]), "the oracle's estimates are not the estimator's");
     // Grouped by the first fault to fail: every failing trajectory in exactly one group.
     let groups = v["by_first_failing_fault"].as_object().unwrap();
     assert_eq!(groups.values().map(|g| g["trajectories"].as_u64().unwrap()).sum::<u64>(), 12);
@@ -172,6 +159,8 @@ fn evaluate_rul_scores_trajectories_with_the_saxena_metrics() {
         let args: Vec<&str> = with(&real, &opts600).into_iter().chain(["--reference", reference]).collect();
         let v: serde_json::Value = serde_json::from_str(&eha_ok(&args)).unwrap();
         assert_eq!(v["reference"], reference.replace('-', "_"));
+        assert_eq!(v["bias_corrected"], serde_json::json!(["spool_friction"]), "the prognostics node's default");
+        assert_eq!(v["level_bias_reference"], "baseline", "measured on estimates against each unit's baseline");
         assert_eq!(v["preflights"].as_u64().map(|n| n >= 2 * 11), Some(true), "{}", v["preflights"]);
         let ra = v["all"]["lambda_0.5"]["relative_accuracy_median"].as_f64().unwrap_or(f64::NAN);
         assert!(ra <= 1.0, "relative accuracy {ra}");
@@ -181,4 +170,13 @@ fn evaluate_rul_scores_trajectories_with_the_saxena_metrics() {
     assert!(err.contains("--reference") && err.contains("training"), "{err}");
     let err = eha_err(&["evaluate-rul", "--alpha", "1.5"]);
     assert!(err.contains("--alpha"), "{err}");
+    let err = eha_err(&["evaluate-rul", "--bias-corrected", "spool_friction,spool_frcition"]);
+    assert!(err.contains("--bias-corrected") && err.contains("spool_frcition"), "{err}");
+    let err = eha_err(&["evaluate-rul", "--bias-cases", "5"]);
+    assert!(err.contains("--bias-cases"), "{err}");
+    // Without the correction, through the real chain: the report says so.
+    let real = ["evaluate-rul", "--trajectories", "1", "--healthy", "0", "--checks", "10", "--format", "json"];
+    let args: Vec<&str> = with(&real, &opts600).into_iter().chain(["--bias-corrected", "none"]).collect();
+    let v: serde_json::Value = serde_json::from_str(&eha_ok(&args)).unwrap();
+    assert_eq!(v["bias_corrected"], serde_json::json!([]));
 }

@@ -5,9 +5,9 @@
 #![allow(clippy::await_holding_lock)]
 
 use eha_estimation::alerts::AlertThresholds;
-use eha_estimation::estimator::{self, Estimator, Surrogate, TrainingSet};
+use eha_estimation::estimator::{self, Estimator, LevelBias, Reference, Surrogate, TrainingSet};
 use eha_estimation::preflight;
-use eha_model::{Params, Preflight, Tolerances};
+use eha_model::{Fault, Params, Preflight, Tolerances};
 use eha_nodes::config::{FleetConfig, UnitConfig};
 use eha_nodes::{monitor, plant, prognostics, Counters};
 use eha_proto::{keys, FaultState, HealthReport, MaintenanceAction, MaintenanceRecord};
@@ -33,8 +33,9 @@ fn small_estimator() -> Arc<Estimator> {
         // with 60 the healthy unit u1 (seed 5) sat at their edge: one of its first ten checks was refused.
         let calib = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 120, 22, 0.4, &|| {}).unwrap();
         let healthy = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 60, 23, 1.0, &|| {}).unwrap();
+        let monitored = estimator::simulate_monitored_cases(&nominal, &tol, &pf, &expected, 40, 24, &|| {}).unwrap();
         let s = Surrogate::fit(&TrainingSet::from_cases(&cases), 3, "it".into()).unwrap();
-        Arc::new(Estimator::new(s).unwrap().calibrate(&calib, &healthy).unwrap())
+        Arc::new(Estimator::new(s).unwrap().calibrate(&calib, &healthy).unwrap().calibrate_bias(&monitored).unwrap())
     })
     .clone()
 }
@@ -484,7 +485,7 @@ async fn a_maintenance_starts_a_new_life_and_a_replacement_a_new_baseline() {
     let history: Vec<HealthReport> =
         serde_json::from_str(&ztimeout!(query(&n.client, &keys::health_history(&p, "u1"), None)).unwrap()).unwrap();
     let refs: Vec<&HealthReport> = history.iter().collect();
-    let series = prognostics::trend_series(&refs, &small_estimator());
+    let series = prognostics::trend_series(&refs, &small_estimator(), &[]);
     assert!(series.iter().all(|s| s.obs.len() == 1), "only the repaired check is in the trend: {series:?}");
 
     // A replacement: life 2, and a new baseline at its first healthy check.
@@ -507,4 +508,61 @@ async fn a_maintenance_starts_a_new_life_and_a_replacement_a_new_baseline() {
     assert_ne!(first.check, base);
     assert_eq!(new.baseline_check, Some(first.check));
     let _ = n.stop.send(true);
+}
+
+/// A complete report of unit `u` at `check` against `reference`, every fault estimated at 0.5 [0.4, 0.6].
+fn report_at(check: u64, reference: &str) -> HealthReport {
+    let faults: serde_json::Map<String, serde_json::Value> = Fault::ALL
+        .iter()
+        .map(|f| (f.as_str().to_owned(), serde_json::json!({"level": 0.5, "low": 0.4, "high": 0.6})))
+        .collect();
+    serde_json::from_value(serde_json::json!({
+        "unit": "u", "check": check, "cycle": 10 * check, "time": "2026-12-17T00:00:00Z", "complete": true,
+        "faults": faults, "alerts": {}, "health_index": 1.0, "alert": "nominal", "rul": null, "precursors": {},
+        "reference": reference, "baseline_check": 0, "life": 0
+    }))
+    .unwrap()
+}
+
+#[test]
+fn the_trend_takes_the_named_faults_estimates_less_the_estimators_mean_error_at_their_level() {
+    // The small estimator with a made-up table against baselines: +0.05 under 0.45, +0.15 from 0.55 (linear between
+    // the bins' centres 0.45 and 0.55), and a bin of too few cases that must be skipped.
+    let mut s = small_estimator().surrogate().clone();
+    let row: Vec<f64> = (0..10).map(|b| if b < 5 { 0.05 } else { 0.15 }).collect();
+    let mut count = vec![vec![100usize; 10]; 6];
+    let mut mean = vec![row; 6];
+    mean[0][4] = 9.0;
+    count[0][4] = estimator::BIAS_MIN_CASES - 1;
+    s.level_bias = Some(LevelBias { reference: Reference::Baseline, mean, rms: vec![vec![0.1; 10]; 6], count });
+    let est = Estimator::new(s).unwrap();
+    let resolvable: Vec<Fault> =
+        Fault::ALL.into_iter().filter(|f| est.identifiable_with(*f, Reference::Baseline)).collect();
+    assert!(resolvable.len() >= 2, "{resolvable:?}");
+    let reports: Vec<HealthReport> = (1..=3).map(|c| report_at(c, "baseline")).collect();
+    let refs: Vec<&HealthReport> = reports.iter().collect();
+    for corrected in [resolvable[0], resolvable[1]] {
+        let series = prognostics::trend_series(&refs, &est, &[corrected]);
+        // At 0.5: halfway between 0.05 and 0.15, except where bin 4 is skipped (spool friction: flat 0.15 from 0.55
+        // down to the last counted centre below, 0.35, so 0.05 + (0.15 - 0.05) * (0.5 - 0.35) / 0.2 = 0.125).
+        let b = if corrected == Fault::SpoolFriction { 0.125 } else { 0.10 };
+        for s in &series {
+            let shift = if s.name == corrected.as_str() { b } else { 0.0 };
+            for o in &s.obs {
+                let got = [o.level, o.low, o.high];
+                let want = [0.5 - shift, 0.4 - shift, 0.6 - shift];
+                assert!(got.iter().zip(want).all(|(g, w)| (g - w).abs() < 1e-12), "{}: {got:?} {want:?}", s.name);
+            }
+        }
+    }
+    // Estimates against the population are not those the table was measured on: left alone.
+    let reports: Vec<HealthReport> = (1..=3).map(|c| report_at(c, "population")).collect();
+    let refs: Vec<&HealthReport> = reports.iter().collect();
+    let series = prognostics::trend_series(&refs, &est, &Fault::ALL);
+    assert!(series.iter().flat_map(|s| &s.obs).all(|o| o.level == 0.5), "{series:?}");
+    // And the small estimator's own table was measured against baselines on its 40 monitored units.
+    let own = small_estimator();
+    let table = own.level_bias().expect("calibrated");
+    assert_eq!(table.reference, Reference::Baseline);
+    assert!(table.count.iter().flatten().sum::<usize>() >= 40, "every unit scores at least one growing fault");
 }

@@ -47,8 +47,7 @@ fn nodes_as_processes_inject_then_preflight() {
     let fleet = fleet.to_str().unwrap();
     let cache = dir.join("cache");
     let cache = cache.to_str().unwrap();
-    let small =
-        ["--cache-dir", cache, "--training", "240", "--calibration", "40", "--surrogate-degree", "3", "--quiet"];
+    let small = crate::util::small_estimator_args(cache, "240");
     let _nodes = Killed(vec![
         spawn(&["plant", "--config", fleet, "-l", &ep, "--no-multicast-scouting"]),
         spawn(&["monitor", "--config", fleet, "-e", &ep, "--no-multicast-scouting"]),
@@ -105,25 +104,12 @@ fn demo_serves_outside_clients() {
     let cache = dir.join("cache");
     let out = dir.join("report");
     let (cache, out) = (cache.to_str().unwrap(), out.to_str().unwrap());
-    let _demo = Killed(vec![spawn(&[
-        "demo",
-        "--cycles",
-        "2",
-        "--listen",
-        &ep,
-        "--serve",
-        "--out",
-        out,
-        "--cache-dir",
-        cache,
-        "--training",
-        "240",
-        "--calibration",
-        "40",
-        "--surrogate-degree",
-        "3",
-        "--quiet",
-    ])]);
+    let _demo = Killed(vec![spawn(
+        &["demo", "--cycles", "2", "--listen", &ep, "--serve", "--out", out]
+            .into_iter()
+            .chain(crate::util::small_estimator_args(cache, "240"))
+            .collect::<Vec<_>>(),
+    )]);
     let client = ["-e", ep.as_str(), "--no-multicast-scouting"];
     // Wait for the scripted cycles to end (the report folder appears), then act as an outside client.
     let start = Instant::now();
@@ -170,8 +156,7 @@ fn history_survives_kill_9() {
     let cache = dir.join("cache");
     let cache = cache.to_str().unwrap();
     // 600 training preflights: enough for the estimator's baseline-relative model, whose resume is checked too.
-    let small =
-        ["--cache-dir", cache, "--training", "600", "--calibration", "40", "--surrogate-degree", "3", "--quiet"];
+    let small = crate::util::small_estimator_args(cache, "600");
     let prognostics =
         || spawn(&[&["prognostics", "--config", fleet, "-e", &ep, "--no-multicast-scouting"][..], &small[..]].concat());
     let _nodes = Killed(vec![

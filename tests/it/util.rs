@@ -38,3 +38,23 @@ pub fn serial() -> std::sync::MutexGuard<'static, ()> {
     static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
     SERIAL.lock().unwrap_or_else(|e| e.into_inner())
 }
+
+/// The artefact options that keep a test's estimator small (seconds to build): `training` training preflights (240,
+/// or 600 for the baseline-relative model), 40 calibration and 40 bias-table units, degree 3, in the cache folder
+/// `cache`, no progress bars.
+pub fn small_estimator_args<'a>(cache: &'a str, training: &'a str) -> [&'a str; 11] {
+    [
+        "--cache-dir",
+        cache,
+        "--training",
+        training,
+        "--calibration",
+        "40",
+        "--bias-cases",
+        "40",
+        // The default (degree 4) needs thousands of training preflights.
+        "--surrogate-degree",
+        "3",
+        "--quiet",
+    ]
+}

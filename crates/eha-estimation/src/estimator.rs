@@ -36,7 +36,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Current [`Surrogate::format`].
-pub const SURROGATE_FORMAT: u32 = 19;
+pub const SURROGATE_FORMAT: u32 = 20;
 
 /// Smooth, bounded scale on which precursor `name` is modelled.
 ///
@@ -130,6 +130,9 @@ pub struct Surrogate {
     pub healthy_high: [f64; 6],
     /// The baseline-relative model, when the training set was large enough to fit it.
     pub relative: Option<RelativeModel>,
+    /// The estimates' mean error by true level on monitored units ([`Estimator::calibrate_bias`]); None until
+    /// measured.
+    pub level_bias: Option<LevelBias>,
 }
 
 /// The model of the change of the precursors from the unit's healthy baseline (module docs, point 3).
@@ -455,6 +458,7 @@ impl Surrogate {
             median_width: [1.0; 6],
             healthy_high: [1.0; 6],
             relative,
+            level_bias: None,
         })
     }
 }
@@ -648,6 +652,151 @@ impl RelativeModel {
             healthy_high: [1.0; 6],
         }))
     }
+}
+
+/// Bins of [`LevelBias`]: tenths of the true level.
+pub const BIAS_BINS: usize = 10;
+
+/// Fewest scored cases for a bin of [`LevelBias`] to count: a bin with fewer is skipped by [`LevelBias::at`].
+pub const BIAS_MIN_CASES: usize = 10;
+
+/// The estimator's mean error (estimate minus truth) by true level, per fault, on simulated monitored units
+/// ([`simulate_monitored_cases`]), against the reference a monitored unit is estimated against (its baseline when
+/// the surrogate has a relative model). A trend over successive checks reads this curve as a change of the growth's
+/// shape: a fault growing linearly, read through a curve that bends down by 0.03 near the limit, looks like it
+/// accelerates. The curve is the fleet's, not the unit's: where a fault's error depends on the unit's build, as jack
+/// friction's does, subtracting the fleet's mean does not remove it (see `rul.bias_corrected` in the prognostics
+/// node's settings for which faults the trend corrects).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LevelBias {
+    /// What the estimates were relative to.
+    pub reference: Reference,
+    /// Per fault (canonical order), per bin ([`BIAS_BINS`] over [0, 1] of the true level): mean error, severity.
+    pub mean: Vec<Vec<f64>>,
+    /// Per fault, per bin: root-mean-square error, severity.
+    pub rms: Vec<Vec<f64>>,
+    /// Per fault, per bin: scored cases.
+    pub count: Vec<Vec<usize>>,
+}
+
+impl LevelBias {
+    /// Measures the mean error of `est` on `cases`, each estimated against its baseline when `est` has a relative
+    /// model (else against the population); only each case's growing faults are scored.
+    pub fn measure(est: &Estimator, cases: &[MonitoredCase]) -> Result<Self, EstimationError> {
+        let with_baseline = est.has_relative();
+        let out: Vec<[LevelEstimate; 6]> = cases
+            .par_iter()
+            .map(|m| Ok(est.estimate_with(&m.case.precursors, with_baseline.then_some(&m.case.baseline))?.0))
+            .collect::<Result<_, EstimationError>>()?;
+        let (mut sum, mut sq, mut count) =
+            (vec![vec![0.0; BIAS_BINS]; 6], vec![vec![0.0; BIAS_BINS]; 6], vec![vec![0usize; BIAS_BINS]; 6]);
+        for (m, e) in cases.iter().zip(&out) {
+            for d in (0..6).filter(|d| m.growing[*d]) {
+                let b = ((m.case.levels[d] * BIAS_BINS as f64) as usize).min(BIAS_BINS - 1);
+                let err = e[d].level - m.case.levels[d];
+                sum[d][b] += err;
+                sq[d][b] += err * err;
+                count[d][b] += 1;
+            }
+        }
+        let per = |v: &[Vec<f64>], f: fn(f64) -> f64| -> Vec<Vec<f64>> {
+            v.iter()
+                .zip(&count)
+                .map(|(r, c)| r.iter().zip(c).map(|(x, n)| f(x / (*n).max(1) as f64)).collect())
+                .collect()
+        };
+        let reference = if with_baseline { Reference::Baseline } else { Reference::Population };
+        Ok(LevelBias { reference, mean: per(&sum, |x| x), rms: per(&sq, f64::sqrt), count })
+    }
+
+    /// The mean error of `fault` at level `level`, severity: linear between the centres of the bins with at least
+    /// [`BIAS_MIN_CASES`] cases, flat beyond the first and the last; 0 when no bin has enough.
+    pub fn at(&self, fault: Fault, level: f64) -> f64 {
+        let pts = self.curve(fault);
+        match pts.iter().position(|&(x, _)| x >= level) {
+            _ if pts.is_empty() => 0.0,
+            Some(0) => pts[0].1,
+            None => pts[pts.len() - 1].1,
+            Some(i) => {
+                let ((x0, y0), (x1, y1)) = (pts[i - 1], pts[i]);
+                y0 + (y1 - y0) * (level - x0) / (x1 - x0)
+            }
+        }
+    }
+
+    /// The points [`LevelBias::at`] interpolates: (bin centre, mean error) of each bin of `fault` with at least
+    /// [`BIAS_MIN_CASES`] cases, severity.
+    pub fn curve(&self, fault: Fault) -> Vec<(f64, f64)> {
+        let d = fault.index();
+        let (Some(mean), Some(count)) = (self.mean.get(d), self.count.get(d)) else { return Vec::new() };
+        mean.iter()
+            .zip(count)
+            .enumerate()
+            .filter(|(_, (_, n))| **n >= BIAS_MIN_CASES)
+            .map(|(b, (m, _))| ((b as f64 + 0.5) / mean.len() as f64, *m))
+            .collect()
+    }
+
+    /// `e` with the mean error at its level subtracted from its median and both ends, clipped to [0, 1].
+    pub fn correct(&self, fault: Fault, e: LevelEstimate) -> LevelEstimate {
+        let b = self.at(fault, e.level);
+        let c = |v: f64| (v - b).clamp(0.0, 1.0);
+        LevelEstimate { level: c(e.level), low: c(e.low), high: c(e.high) }
+    }
+}
+
+/// One simulated preflight of a monitored unit ([`simulate_monitored_cases`]): the case and which faults grow.
+#[derive(Debug, Clone)]
+pub struct MonitoredCase {
+    /// The preflight, its levels and the unit's healthy baseline.
+    pub case: Case,
+    /// The faults drawn over their whole range (the others are absent or small).
+    pub growing: [bool; 6],
+}
+
+/// Simulates `n` preflights of monitored units on all cores, with the levels a unit goes through in its life (as in
+/// `eha evaluate-rul`): one to three faults growing (uniform on [0, 1]; one with probability 1/2, two 1/3, three
+/// 1/6), each other fault absent or, with probability 1/2, uniform under 0.15. Unit variability and noise are drawn
+/// from `seed`; each unit's healthy baseline is its own noise draw. `progress` is called once per case.
+#[allow(clippy::too_many_arguments)]
+pub fn simulate_monitored_cases(
+    nominal: &Params,
+    tol: &Tolerances,
+    preflight: &Preflight,
+    expected: &PreflightTraces,
+    n: usize,
+    seed: u64,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Vec<MonitoredCase>, EstimationError> {
+    (0..n as u64)
+        .into_par_iter()
+        .map(|i| {
+            let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed.wrapping_mul(7_000_003).wrapping_add(i));
+            let mut levels = [0.0; 6];
+            for v in &mut levels {
+                if rng.gen_bool(0.5) {
+                    *v = rng.gen_range(0.0..0.15);
+                }
+            }
+            let k = [1, 1, 1, 2, 2, 3][rng.gen_range(0..6)];
+            let mut pool: Vec<usize> = (0..6).collect();
+            let mut growing = [false; 6];
+            for _ in 0..k {
+                let d = pool.remove(rng.gen_range(0..pool.len()));
+                levels[d] = rng.gen();
+                growing[d] = true;
+            }
+            // The baseline's noise is drawn before the check's (the other order from `simulate_cases`: the stored
+            // tables were measured so).
+            let unit = nominal.with_variability(tol, rng.gen());
+            let base = preflight::run_unit(&unit, &FaultLevels::default(), rng.gen(), preflight)?;
+            let baseline = precursors::compute(&base, expected)?;
+            let tr = preflight::run_unit(&unit, &FaultLevels::from_array(levels)?, rng.gen(), preflight)?;
+            let precursors = precursors::compute(&tr, expected)?;
+            progress();
+            Ok(MonitoredCase { case: Case { levels, precursors, baseline }, growing })
+        })
+        .collect()
 }
 
 /// One fault's estimate.
@@ -1036,6 +1185,28 @@ impl Estimator {
             o.high = hi.clamp(0.0, 1.0);
         }
         out
+    }
+
+    /// Measures the estimates' mean error by level on monitored units ([`LevelBias::measure`]) and keeps it in the
+    /// surrogate ([`Surrogate::level_bias`]). Call it after [`Estimator::calibrate`]: the table is of the calibrated
+    /// estimator's medians. At least 20 cases.
+    pub fn calibrate_bias(self, cases: &[MonitoredCase]) -> Result<Self, EstimationError> {
+        if cases.len() < 20 {
+            return Err(EstimationError::OutOfRange {
+                field: "bias cases".into(),
+                value: cases.len() as f64,
+                reason: "at least 20".into(),
+            });
+        }
+        let bias = LevelBias::measure(&self, cases)?;
+        let mut me = self;
+        me.s.level_bias = Some(bias);
+        Ok(me)
+    }
+
+    /// The estimates' mean error table, when measured.
+    pub fn level_bias(&self) -> Option<&LevelBias> {
+        self.s.level_bias.as_ref()
     }
 
     /// Split-conformal calibration of the intervals on held-out cases, for both references: for each fault the

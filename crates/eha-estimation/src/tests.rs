@@ -1,7 +1,7 @@
 //! Behaviour of the precursors, maps, estimator and alerts on real detailed-model preflights.
 
 use crate::alerts::{Alert, AlertThresholds};
-use crate::estimator::{self, Estimator, Reference, Surrogate, TrainingSet};
+use crate::estimator::{self, Estimator, LevelBias, LevelEstimate, Reference, Surrogate, TrainingSet};
 use crate::maps;
 use crate::{identify, precursors, preflight, BaselineTrust};
 use eha_model::{Fault, FaultLevels, Params, Preflight, Tolerances};
@@ -210,6 +210,22 @@ fn a_units_own_baseline_narrows_its_estimates() {
     assert!(s.relative.as_ref().is_some_and(|r| r.components > 0), "500 cases fit a relative model");
     let healthy = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 40, 15, 1.0, &|| {}).unwrap();
     let est = Estimator::new(s).unwrap().calibrate(&calib, &healthy).unwrap();
+    // The mean error by level on monitored units, against their baselines: every growing fault of every case is
+    // scored once, in the bin of its true level; the other faults are not.
+    let monitored = estimator::simulate_monitored_cases(&nominal, &tol, &pf, &expected, 30, 16, &|| {}).unwrap();
+    assert!(est.level_bias().is_none());
+    let est = est.calibrate_bias(&monitored).unwrap();
+    let table = est.level_bias().unwrap();
+    assert_eq!(table.reference, Reference::Baseline);
+    for f in Fault::ALL {
+        let d = f.index();
+        let mut want = [0usize; estimator::BIAS_BINS];
+        for m in monitored.iter().filter(|m| m.growing[d]) {
+            want[((m.case.levels[d] * 10.0) as usize).min(9)] += 1;
+        }
+        assert_eq!(table.count[d], want, "{f:?}");
+        assert!(table.mean[d].iter().zip(&table.rms[d]).all(|(m, r)| m.abs() <= r + 1e-12), "{f:?}: |mean| <= rms");
+    }
     // How high healthy units' intervals reach, per reference: the highest of the healthy calibration checks, and
     // for jack friction, which the checks resolve worst, higher than for the torque motor; a unit's own baseline
     // resolves the torque motor better than the population does.
@@ -456,4 +472,52 @@ fn the_noise_model_follows_a_spread_that_one_fault_moves() {
     let (a, b) = (level.estimate(&p).unwrap()[0], pooled.estimate(&p).unwrap()[0]);
     assert!((a.level - fitted[0]).abs() < 0.03, "{a:?}");
     assert!(a.high - a.low < b.high - b.low, "level-dependent {a:?} vs pooled {b:?}");
+}
+
+#[test]
+fn monitored_cases_grow_one_to_three_faults_and_keep_the_others_small() {
+    let (nominal, tol, pf) = (Params::nominal(), Tolerances::default(), Preflight::default());
+    let expected = preflight::run_monitor(&nominal, &pf).unwrap();
+    let cases = estimator::simulate_monitored_cases(&nominal, &tol, &pf, &expected, 24, 3, &|| {}).unwrap();
+    let mut large = 0;
+    for m in &cases {
+        let k = m.growing.iter().filter(|g| **g).count();
+        assert!((1..=3).contains(&k), "{:?}", m.growing);
+        for d in 0..6 {
+            assert!(m.growing[d] || m.case.levels[d] < 0.15, "{:?} {:?}", m.case.levels, m.growing);
+            large += usize::from(m.growing[d] && m.case.levels[d] >= 0.15);
+        }
+    }
+    assert!(large > 12, "growing faults span [0, 1]: {large} of the growing levels over 0.15");
+    // Too few cases for a table: refused, naming them.
+    let s = kinked_surrogate();
+    let e = Estimator::new(s).unwrap().calibrate_bias(&cases[..10]).err().unwrap();
+    assert!(e.to_string().contains("bias cases"), "{e}");
+}
+
+#[test]
+fn a_bias_table_is_subtracted_at_the_estimates_level_between_its_counted_bins() {
+    // Spool friction: +0.02 up to 0.5, -0.04 from 0.6 up, bin 7 counted too few times; jack friction: no bin counted.
+    let mut mean = vec![vec![0.0; 10]; 6];
+    let mut count = vec![vec![0usize; 10]; 6];
+    for b in 0..10 {
+        mean[0][b] = if b < 5 { 0.02 } else { -0.04 };
+        count[0][b] = if b == 7 { estimator::BIAS_MIN_CASES - 1 } else { estimator::BIAS_MIN_CASES };
+    }
+    mean[0][7] = 5.0;
+    mean[1] = vec![0.3; 10];
+    let t = LevelBias { reference: Reference::Baseline, mean, rms: vec![vec![0.1; 10]; 6], count };
+    let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
+    assert!(close(t.at(Fault::SpoolFriction, 0.0), 0.02), "flat below the first centre");
+    assert!(close(t.at(Fault::SpoolFriction, 0.45), 0.02));
+    assert!(close(t.at(Fault::SpoolFriction, 0.50), -0.01), "halfway between 0.45 and 0.55");
+    assert!(close(t.at(Fault::SpoolFriction, 0.75), -0.04), "bin 7 skipped");
+    assert!(close(t.at(Fault::SpoolFriction, 1.0), -0.04), "flat beyond the last centre");
+    assert_eq!(t.at(Fault::JackFriction, 0.5), 0.0, "no counted bin: no correction");
+    assert_eq!(t.curve(Fault::SpoolFriction).len(), 9);
+    // The whole estimate moves by the error at its median, clipped to [0, 1].
+    let e = t.correct(Fault::SpoolFriction, LevelEstimate { level: 0.98, low: 0.9, high: 0.99 });
+    assert!(close(e.level, 1.0) && close(e.low, 0.94) && close(e.high, 1.0), "{e:?}");
+    let e = t.correct(Fault::SpoolFriction, LevelEstimate { level: 0.01, low: 0.0, high: 0.05 });
+    assert!(close(e.level, 0.0) && e.low == 0.0 && close(e.high, 0.03), "{e:?}");
 }

@@ -7,10 +7,12 @@
 //! FIELD is a `TrendConfig` field (`memory`, `systematic_scale`, `rate_prior_sd`, `level_prior_sd`, `sigma_floor`,
 //! `noise_shape`, `noise_scale`, `change_latest`, `change_min_obs`, `change_grid`, `exp_grid`, `exp_shape_max`,
 //! `rate_change_prior`, `error_correlation`, `error_correlation_length`), `models` (`+`-separated, e.g.
-//! `models=stationary+linear+rate_change`) or `min_reports`. `debias=REPORT` subtracts the mean error by level of
-//! another run's `--format json` report (`estimate_error_by_level`, linear between the tenths' centres) from the
-//! estimates first, of the faults `debias_faults=a+b` names (default all): what correcting the estimator's
-//! fleet-wide bias would do. With no FIELD it reproduces `evaluate-rul`'s figures from the trace, up to the checks
+//! `models=stationary+linear+rate_change`) or `min_reports`. The trace keeps the estimator's own estimates and the
+//! mean-error table the chain corrected some of them by before the trend (each line's `level_bias` and
+//! `bias_corrected`); the replay applies it as the chain did. `debias_faults=a+b` corrects those faults instead
+//! (`none`: none, the chain without correction). `debias=REPORT` takes the table from another run's `--format json`
+//! report instead (`estimate_error_by_level`, linear between the tenths' centres; with it the faults default to
+//! all). With no FIELD it reproduces `evaluate-rul`'s figures from the trace, up to the checks
 //! where the chain dropped a distrusted baseline (the trace keeps each check's estimates, not the series the chain
 //! cleared). It also scores the trajectories by their first fault to fail and by its growth law, and counts the
 //! healthy checks whose remaining life comes within the caution threshold. With `RUL_REPLAY_DETAIL=FILE` it also
@@ -27,7 +29,7 @@ fn main() {
     let usage = "usage: rul_replay TRACE [FIELD=VALUE]...";
     let path = std::env::args().nth(1).expect(usage);
     let mut cfg = UnitConfig::default();
-    let (mut debias_report, mut debias_faults): (Option<String>, Vec<String>) = (None, Vec::new());
+    let (mut debias_report, mut debias_faults): (Option<String>, Option<Vec<String>>) = (None, None);
     for kv in std::env::args().skip(2) {
         let (k, v) = kv.split_once('=').expect(usage);
         if k == "debias" {
@@ -35,7 +37,7 @@ fn main() {
             continue;
         }
         if k == "debias_faults" {
-            debias_faults = v.split('+').map(str::to_string).collect();
+            debias_faults = Some(if v == "none" { Vec::new() } else { v.split('+').map(str::to_string).collect() });
             continue;
         }
         if k == "min_reports" {
@@ -45,7 +47,7 @@ fn main() {
         common::set_trend_field(&mut cfg.trend, k, v).unwrap_or_else(|e| panic!("{e}"));
     }
     cfg.validate().expect("settings");
-    let debias = debias_report.map(|p| Debias::from_report(&p, &debias_faults));
+    let report_table = debias_report.map(|p| Debias::from_report(&p));
     let file = std::fs::File::open(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
     let lines: Vec<String> = std::io::BufReader::new(file).lines().map(|l| l.expect("reading the trace")).collect();
     let (mut n, mut pass5, mut pass75, mut ph) = (0usize, 0usize, 0usize, Vec::new());
@@ -62,6 +64,19 @@ fn main() {
     for (index, line) in lines.iter().enumerate() {
         let r: serde_json::Value = serde_json::from_str(line).expect("a trace line");
         let eol = r["eol"].as_f64();
+        // This trajectory's correction: the table (the report's, else the trace's) and the faults it applies to.
+        let debias = report_table.clone().or_else(|| Debias::from_trace(&r)).map(|mut d| {
+            let faults = match (&debias_faults, report_table.is_some()) {
+                (Some(f), _) => f.clone(),
+                (None, true) => d.curves.keys().cloned().collect(),
+                (None, false) => r["bias_corrected"]
+                    .as_array()
+                    .map(|a| a.iter().filter_map(|f| f.as_str().map(str::to_string)).collect())
+                    .unwrap_or_default(),
+            };
+            d.curves.retain(|f, _| faults.contains(f));
+            d
+        });
         let mut series: std::collections::BTreeMap<String, Vec<Observation>> = Default::default();
         let mut predictions = Vec::new();
         // Each prediction's faults (name, median remaining life, model weights), for the detail file only.
@@ -72,7 +87,7 @@ fn main() {
                 let mut v: Vec<f64> =
                     v.as_array().expect("estimate").iter().map(|x| x.as_f64().expect("number")).collect();
                 if let Some(d) = &debias {
-                    d.apply(k, &mut v);
+                    d.apply(k, c["reference"].as_str(), &mut v);
                 }
                 series.entry(k.clone()).or_default().push(Observation { cycle: t, level: v[0], low: v[1], high: v[2] });
             }
@@ -161,21 +176,44 @@ fn main() {
     );
 }
 
-/// A mean error by level to subtract from some faults' estimates, read from another `eha evaluate-rul --format
-/// json` report (`estimate_error_by_level`): what a correction of the estimator's fleet-wide bias would do.
+/// A mean error by level to subtract from some faults' estimates: the trace's own table, or one read from another
+/// `eha evaluate-rul --format json` report (`estimate_error_by_level`).
+#[derive(Clone)]
 struct Debias {
     /// Per fault: (bin centre, mean error), severity, in level order.
     curves: std::collections::BTreeMap<String, Vec<(f64, f64)>>,
+    /// The reference of the estimates the table was measured on (`baseline`, `population`); a check's estimates
+    /// against another are left alone. None: every check's.
+    reference: Option<String>,
 }
 
 impl Debias {
-    fn from_report(path: &str, faults: &[String]) -> Debias {
+    /// The table a trace line carries (`level_bias`), when it has one.
+    fn from_trace(line: &serde_json::Value) -> Option<Debias> {
+        let t = line["level_bias"].as_object()?;
+        let curves = t["faults"]
+            .as_object()
+            .expect("level_bias.faults")
+            .iter()
+            .map(|(f, pts)| {
+                let c = pts
+                    .as_array()
+                    .expect("points")
+                    .iter()
+                    .map(|p| (p[0].as_f64().expect("centre"), p[1].as_f64().expect("mean")))
+                    .collect();
+                (f.clone(), c)
+            })
+            .collect();
+        Some(Debias { curves, reference: t["reference"].as_str().map(str::to_string) })
+    }
+
+    fn from_report(path: &str) -> Debias {
         let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path}: {e}"));
         let report: serde_json::Value = serde_json::from_str(&text).unwrap_or_else(|e| panic!("{path}: {e}"));
         let table = report["estimate_error_by_level"].as_object().expect("estimate_error_by_level in the report");
         let curves = table
             .iter()
-            .filter(|(f, _)| faults.is_empty() || faults.iter().any(|g| g == *f))
             .map(|(f, bins)| {
                 let c = bins
                     .as_array()
@@ -190,12 +228,15 @@ impl Debias {
                 (f.clone(), c)
             })
             .collect();
-        Debias { curves }
+        Debias { curves, reference: None }
     }
 
     /// Subtracts the mean error at the estimate's level (linear between bin centres, flat beyond) from
-    /// `[level, low, high]`, clamped to [0, 1].
-    fn apply(&self, fault: &str, v: &mut [f64]) {
+    /// `[level, low, high]`, clamped to [0, 1], for a check whose estimates are against `reference`.
+    fn apply(&self, fault: &str, reference: Option<&str>, v: &mut [f64]) {
+        if self.reference.is_some() && self.reference.as_deref() != reference {
+            return;
+        }
         let Some(c) = self.curves.get(fault).filter(|c| !c.is_empty()) else { return };
         let x = v[0];
         let b = match c.iter().position(|&(cx, _)| cx >= x) {

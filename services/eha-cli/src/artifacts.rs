@@ -37,6 +37,10 @@ pub struct ArtifactArgs {
     /// that measure how high healthy units' intervals reach, for the alerts).
     #[arg(long, default_value_t = 400)]
     pub calibration: usize,
+    /// Simulated monitored units (one to three faults growing) on which the estimator's mean error by level is
+    /// measured and stored beside it, for the remaining-life trend's bias correction (`rul.bias_corrected`).
+    #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(20..))]
+    pub bias_cases: u64,
     /// Healthy units that measure the precursors' scatter for the maps.
     #[arg(long, default_value_t = 200)]
     pub healthy_scatter: usize,
@@ -142,9 +146,10 @@ pub fn estimator(a: &ArtifactArgs) -> Result<Estimator> {
     let k = key(
         "estimator",
         &format!(
-            "train={} calib={} degree={} format={}",
+            "train={} calib={} bias={} degree={} format={}",
             a.training,
             a.calibration,
+            a.bias_cases,
             a.surrogate_degree,
             estimator::SURROGATE_FORMAT
         ),
@@ -159,7 +164,7 @@ pub fn estimator(a: &ArtifactArgs) -> Result<Estimator> {
     let pf = Preflight::default();
     let expected = preflight::run_monitor(&nominal, &pf).context("monitoring-model preflight")?;
     let n_healthy = a.calibration / 2;
-    let pb = bar((a.training + a.calibration + n_healthy) as u64, "estimator", a.quiet);
+    let pb = bar((a.training + a.calibration + n_healthy + a.bias_cases as usize) as u64, "estimator", a.quiet);
     let cases = estimator::simulate_cases(&nominal, &tol, &pf, &expected, a.training, 1, 0.4, &|| pb.inc(1))
         .context("simulating the training set")?;
     let calib = estimator::simulate_cases(&nominal, &tol, &pf, &expected, a.calibration, 2, 0.4, &|| pb.inc(1))
@@ -167,11 +172,17 @@ pub fn estimator(a: &ArtifactArgs) -> Result<Estimator> {
     // Healthy units checked twice (check and baseline): how high healthy intervals reach, for the alerts.
     let healthy = estimator::simulate_cases(&nominal, &tol, &pf, &expected, n_healthy, 3, 1.0, &|| pb.inc(1))
         .context("simulating the healthy calibration units")?;
+    let monitored =
+        estimator::simulate_monitored_cases(&nominal, &tol, &pf, &expected, a.bias_cases as usize, 4, &|| pb.inc(1))
+            .context("simulating the monitored units of the bias table")?;
     pb.finish_and_clear();
     let s = Surrogate::fit(&estimator::TrainingSet::from_cases(&cases), a.surrogate_degree, k)
         .context("fitting the surrogate")?;
-    let est =
-        Estimator::new(s)?.calibrate(&calib, &healthy).context("calibrating the intervals and the healthy reach")?;
+    let est = Estimator::new(s)?
+        .calibrate(&calib, &healthy)
+        .context("calibrating the intervals and the healthy reach")?
+        .calibrate_bias(&monitored)
+        .context("measuring the estimates' mean error by level")?;
     write_cached(&a.cache_dir, &path, est.surrogate())?;
     Ok(est)
 }

@@ -209,7 +209,7 @@ async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::e
             rs.clone()
         });
         let refs: Vec<&HealthReport> = stored.iter().collect();
-        let series = eha_nodes::prognostics::trend_series(&refs, &estimator_ref);
+        let series = eha_nodes::prognostics::trend_series(&refs, &estimator_ref, &cfg.rul.bias_corrected_faults());
         let outcome = eha_rul::unit::assess(&series, &cfg.rul.unit_config()).ok();
         let hist: Vec<plot::FaultPanel> = Fault::ALL
             .iter()

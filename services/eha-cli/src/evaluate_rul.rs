@@ -111,6 +111,10 @@ pub struct EvaluateRulArgs {
     /// instead of trusting it as known healthy (node policy `first_check`).
     #[arg(long)]
     cross_check_acceptance: bool,
+    /// Faults whose estimates the trend takes with the estimator's mean error by level subtracted, comma-separated
+    /// fault names or `none` (the prognostics node's `rul.bias_corrected`; default: the node's default).
+    #[arg(long, value_delimiter = ',', value_parser = parse_corrected)]
+    bias_corrected: Option<Vec<Option<Fault>>>,
     /// Output format.
     #[arg(long, value_enum, default_value = "text")]
     format: Format,
@@ -119,6 +123,13 @@ pub struct EvaluateRulArgs {
     trace: Option<std::path::PathBuf>,
     #[command(flatten)]
     artifacts: ArtifactArgs,
+}
+
+fn parse_corrected(s: &str) -> Result<Option<Fault>, String> {
+    if s == "none" {
+        return Ok(None);
+    }
+    s.parse::<Fault>().map(Some).map_err(|e| format!("{e} (or `none`)"))
 }
 
 fn parse_model(s: &str) -> Result<eha_rul::ModelKind, String> {
@@ -302,12 +313,17 @@ fn run_one(
     // What this check's estimates are relative to (`oracle`, `baseline`, `population`), and whether it dropped the
     // baseline (for the trace).
     let (mut reference_now, mut dropped) = ("oracle", false);
+    // The mean-error table the trend's estimates of `corrected` are corrected by (as in the prognostics node).
+    let corrected = settings.bias_corrected_faults();
+    let bias = est.level_bias();
     let mut k = 0u64;
     loop {
         let t = k as f64 * traj.step;
         if t >= end {
             break;
         }
+        // The estimator's own estimates at this check (before any correction), for the trace and the error table.
+        let mut raw: Vec<(Fault, [f64; 3])> = Vec::new();
         let noise = traj.unit_seed.wrapping_mul(1_000_003).wrapping_add(k);
         let truth = traj.levels(t);
         if let Some((sd, bias_sd)) = oracle {
@@ -322,6 +338,7 @@ fn run_one(
                 let (low, high) = ((level - half).max(0.0), (level + half).min(1.0));
                 alerts[f.index()] = AlertThresholds::default()
                     .classify(&LevelEstimate { level, low, high }, est.healthy_reach(*f, Reference::Baseline));
+                raw.push((*f, [level, low, high]));
                 s.obs.push(Observation { cycle: t, level, low, high });
             }
         } else {
@@ -359,16 +376,20 @@ fn run_one(
                     s.obs.clear();
                 }
             } else {
+                let bias = bias.filter(|b| b.reference == id.reference);
                 for (s, f) in series.iter_mut().zip(&resolvable) {
-                    let e = id.estimate[f.index()];
+                    let mut e = id.estimate[f.index()];
+                    raw.push((*f, [e.level, e.low, e.high]));
+                    if let Some(b) = bias.filter(|_| corrected.contains(f)) {
+                        e = b.correct(*f, e);
+                    }
                     s.obs.push(Observation { cycle: t, level: e.level, low: e.low, high: e.high });
                 }
             }
         }
         for g in &traj.growing {
-            let this_check = series.iter().find(|s| s.name == g.fault.as_str()).and_then(|s| s.obs.last());
-            if let Some(o) = this_check.filter(|o| o.cycle == t) {
-                errors.push((g.fault, truth[g.fault.index()], o.level));
+            if let Some((_, e)) = raw.iter().find(|(f, _)| *f == g.fault) {
+                errors.push((g.fault, truth[g.fault.index()], e[0]));
             }
         }
         checks += 1;
@@ -380,9 +401,10 @@ fn run_one(
         log.push(json!({
             "cycle": t,
             "truth": truth,
-            // Empty at the check that became the baseline (its estimates are not part of the trend).
-            "estimates": series.iter().filter_map(|s| { let o = s.obs.last()?; Some((s.name.clone(), [o.level, o.low, o.high])) })
-                .collect::<std::collections::BTreeMap<_, _>>(),
+            // The estimator's, before the trend's bias correction (the trajectory's `bias_corrected` and
+            // `level_bias` say what the trend was fed). Empty at the check that became the baseline (its estimates
+            // are not part of the trend).
+            "estimates": raw.iter().map(|(f, e)| (f.as_str(), *e)).collect::<std::collections::BTreeMap<_, _>>(),
             "rul": life.life.as_ref().map(|l| json!([fin(l.median), fin(l.low), fin(l.high), l.driver])),
             "true_rul": fin(traj.eol - t),
             "reference": reference_now,
@@ -486,7 +508,10 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
     let nominal = Params::nominal();
     let pf = Preflight::default();
     let expected = preflight::run_monitor(&nominal, &pf).context("monitoring-model preflight")?;
-    let settings = RulSettings::default();
+    let mut settings = RulSettings::default();
+    if let Some(v) = &args.bias_corrected {
+        settings.bias_corrected = v.iter().flatten().map(|f| f.as_str().to_owned()).collect();
+    }
     let mut ucfg = settings.unit_config();
     if !args.models.is_empty() {
         ucfg.trend.models = args.models.clone();
@@ -538,11 +563,23 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
         .collect::<Result<_>>()?;
     pb.finish_and_clear();
     let wall = t0.elapsed().as_secs_f64();
+    // The faults whose estimates the trend took corrected (none for the oracle, or without a table).
+    let bias_corrected: Vec<&str> = if oracle.is_some() || est.level_bias().is_none() {
+        Vec::new()
+    } else {
+        settings.bias_corrected_faults().iter().map(|f| f.as_str()).collect()
+    };
     if let Some(path) = &args.trace {
         use std::io::Write;
         let mut f = std::io::BufWriter::new(
             std::fs::File::create(path).with_context(|| format!("creating --trace {}", path.display()))?,
         );
+        // What the trend's estimates were corrected by: the faults, and the table's reference and curves (bin
+        // centre, mean error), so that `rul_replay` replays the chain as it ran.
+        let level_bias = est.level_bias().map(|b| {
+            json!({"reference": b.reference.as_str(), "faults": Fault::ALL.iter().map(|f| (f.as_str(), b.curve(*f)))
+                .collect::<std::collections::BTreeMap<_, _>>()})
+        });
         for r in &runs {
             let growing: Vec<Value> = r
                 .traj
@@ -555,7 +592,8 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
                 f,
                 "{}",
                 json!({"eol": if r.traj.eol.is_finite() { json!(r.traj.eol) } else { Value::Null },
-                "growing": growing, "alpha_lambda_0.5": t(0.5), "alpha_lambda_0.75": t(0.75), "checks": r.log})
+                "growing": growing, "alpha_lambda_0.5": t(0.5), "alpha_lambda_0.75": t(0.75),
+                "bias_corrected": &bias_corrected, "level_bias": &level_bias, "checks": r.log})
             )?;
         }
     }
@@ -585,6 +623,9 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
         "alpha": args.alpha,
         "beta": args.beta,
         "seed": args.seed,
+        "bias_corrected": &bias_corrected,
+        // The estimates the table was measured on, and the only ones it corrects.
+        "level_bias_reference": est.level_bias().map(|b| b.reference.as_str()),
         "reference": if oracle.is_some() { "oracle" } else { args.reference.name() },
         "cross_check_acceptance": args.cross_check_acceptance,
         "all": score(&failing, args.alpha, args.beta),
@@ -649,6 +690,20 @@ fn print_text(r: &Value) {
         r["alpha"],
         r["beta"],
         r["reference"]
+    );
+    let corrected: Vec<&str> =
+        r["bias_corrected"].as_array().map(|a| a.iter().filter_map(Value::as_str).collect()).unwrap_or_default();
+    println!(
+        "trend fed with the estimator's mean error by level subtracted for: {}",
+        if corrected.is_empty() {
+            "no fault".to_owned()
+        } else {
+            format!(
+                "{} (estimates against the {})",
+                corrected.join(", "),
+                r["level_bias_reference"].as_str().unwrap_or("-")
+            )
+        }
     );
     println!(
         "{:28} {:>6} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8}",

@@ -91,6 +91,12 @@ pub struct RulSettings {
     pub warning_cycles: f64,
     /// Remaining lives beyond this many flight cycles are "not within the horizon".
     pub horizon_cycles: f64,
+    /// Faults whose estimates the trend takes with the estimator's fleet-wide mean error at their level subtracted
+    /// (the table measured beside the estimator, `eha_estimation::estimator::LevelBias`); fault names. The
+    /// reports keep the estimator's own estimates. Default: spool friction, whose error curve is the same from
+    /// unit to unit; subtracting it raised α-λ at λ = 0.5 by 0.015-0.055 on three `eha evaluate-rul` seeds, while
+    /// subtracting every fault's curve lost λ = 0.75 (jack friction's error depends on the unit's build).
+    pub bias_corrected: Vec<String>,
 }
 
 impl Default for RulSettings {
@@ -102,6 +108,7 @@ impl Default for RulSettings {
             caution_cycles: 30.0,
             warning_cycles: 10.0,
             horizon_cycles: u.trend.horizon_cycles,
+            bias_corrected: vec![Fault::SpoolFriction.as_str().to_owned()],
         }
     }
 }
@@ -116,6 +123,11 @@ impl RulSettings {
         };
         u.trend.horizon_cycles = self.horizon_cycles;
         u
+    }
+
+    /// The faults of `bias_corrected` (names that are no fault are skipped: [`FleetConfig`] validation rejects them).
+    pub fn bias_corrected_faults(&self) -> Vec<Fault> {
+        self.bias_corrected.iter().filter_map(|n| n.parse().ok()).collect()
     }
 
     /// The alert a remaining life with a 90 % interval down to `low_cycles` raises for a fault whose own estimate
@@ -141,6 +153,15 @@ impl RulSettings {
         for (name, v) in [("rul.caution_cycles", self.caution_cycles), ("rul.warning_cycles", self.warning_cycles)] {
             if !(v >= 0.0 && v.is_finite()) {
                 return Err(ConfigError(format!("{name} = {v} must be >= 0")));
+            }
+        }
+        for (i, name) in self.bias_corrected.iter().enumerate() {
+            if name.parse::<Fault>().is_err() {
+                let names: Vec<&str> = Fault::ALL.iter().map(|f| f.as_str()).collect();
+                return Err(ConfigError(format!(
+                    "rul.bias_corrected[{i}] = `{name}` is not a fault (one of {})",
+                    names.join(", ")
+                )));
             }
         }
         if self.warning_cycles > self.caution_cycles {
@@ -246,6 +267,7 @@ mod tests {
     fn a_short_remaining_life_alarms_only_for_a_fault_that_shows_wear() {
         let r = RulSettings::default();
         assert_eq!((r.caution_cycles, r.warning_cycles), (30.0, 10.0));
+        assert_eq!(r.bias_corrected_faults(), vec![Fault::SpoolFriction]);
         assert_eq!(r.alert(5.0, Alert::Nominal), None, "the trend of nominal estimates extrapolates their scatter");
         assert_eq!(r.alert(5.0, Alert::Advisory), Some(Alert::Warning));
         assert_eq!(r.alert(10.0, Alert::Advisory), Some(Alert::Warning));
@@ -288,6 +310,11 @@ mod tests {
         assert!(FleetConfig::from_toml_str(&bad).unwrap_err().to_string().contains("baseline"));
         let bad = FLEET_TOML.replacen("baseline = \"first_check\"", "baseline = \"always\"", 1);
         assert!(FleetConfig::from_toml_str(&bad).unwrap_err().to_string().contains("baseline"));
+        let bad = FLEET_TOML.replace("bias_corrected = [\"spool_friction\"]", "bias_corrected = [\"spool_frcition\"]");
+        let e = FleetConfig::from_toml_str(&bad).unwrap_err().to_string();
+        assert!(e.contains("rul.bias_corrected[0]") && e.contains("spool_frcition"), "{e}");
+        let none = FLEET_TOML.replace("bias_corrected = [\"spool_friction\"]", "bias_corrected = []");
+        assert!(FleetConfig::from_toml_str(&none).unwrap().rul.bias_corrected_faults().is_empty());
         let bad = format!("{FLEET_TOML}\nsurprise = 1\n");
         assert!(FleetConfig::from_toml_str(&bad).unwrap_err().to_string().contains("surprise"));
     }

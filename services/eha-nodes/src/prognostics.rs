@@ -38,7 +38,7 @@ use crate::store::{Store, StoreError};
 use crate::telemetry::Side;
 use crate::{error_json, zerr, Counters};
 use eha_estimation::alerts::{Alert, AlertThresholds};
-use eha_estimation::estimator::{Estimator, Reference};
+use eha_estimation::estimator::{Estimator, LevelEstimate, Reference};
 use eha_estimation::{precursors, BaselineTrust};
 use eha_model::{Fault, Preflight};
 use eha_proto::{
@@ -661,7 +661,7 @@ fn assess(
 fn remaining_life(report: &mut HealthReport, history: &[Arc<HealthReport>], deps: &Deps) {
     let mut reports: Vec<&HealthReport> = history.iter().map(|r| &**r).filter(|r| r.check < report.check).collect();
     reports.push(report);
-    let series = trend_series(&reports, &deps.estimator);
+    let series = trend_series(&reports, &deps.estimator, &deps.rul.bias_corrected_faults());
     let outcome = match assess_life(&series, &deps.rul.unit_config()) {
         Ok(o) => o,
         Err(e) => {
@@ -703,8 +703,10 @@ fn remaining_life(report: &mut HealthReport, history: &[Arc<HealthReport>], deps
 
 /// The series a unit's trend is fitted to: for each fault the checks resolve, its estimates over the complete
 /// reports of the unit's current life (`reports` in check order; the latest report's `life`, and after the last
-/// decrease of the flight-cycle counter, which marks a replaced or reset unit, whose trend starts afresh).
-pub fn trend_series(reports: &[&HealthReport], estimator: &Estimator) -> Vec<FaultSeries> {
+/// decrease of the flight-cycle counter, which marks a replaced or reset unit, whose trend starts afresh). The
+/// estimates of the faults in `bias_corrected` have the estimator's mean error at their level subtracted
+/// ([`eha_estimation::estimator::LevelBias::correct`]) when its table was measured against the series' reference.
+pub fn trend_series(reports: &[&HealthReport], estimator: &Estimator, bias_corrected: &[Fault]) -> Vec<FaultSeries> {
     let complete: Vec<&HealthReport> = reports.iter().copied().filter(|r| r.complete).collect();
     let cycles: Vec<u64> = complete.iter().map(|r| r.cycle).collect();
     let life = &complete[current_life_start(&cycles)..];
@@ -722,18 +724,26 @@ pub fn trend_series(reports: &[&HealthReport], estimator: &Estimator) -> Vec<Fau
         .collect();
     let reference =
         if reference == eha_proto::REFERENCE_BASELINE { Reference::Baseline } else { Reference::Population };
+    let bias = estimator.level_bias().filter(|b| b.reference == reference);
     Fault::ALL
         .iter()
         .filter(|f| estimator.identifiable_with(**f, reference))
-        .map(|f| FaultSeries {
-            name: f.as_str().to_owned(),
-            obs: life
-                .iter()
-                .filter_map(|r| {
-                    let e = r.faults.get(f.as_str())?;
-                    Some(Observation { cycle: r.cycle as f64, level: e.level, low: e.low, high: e.high })
-                })
-                .collect(),
+        .map(|f| {
+            let bias = bias.filter(|_| bias_corrected.contains(f));
+            FaultSeries {
+                name: f.as_str().to_owned(),
+                obs: life
+                    .iter()
+                    .filter_map(|r| {
+                        let e = r.faults.get(f.as_str())?;
+                        let mut e = LevelEstimate { level: e.level, low: e.low, high: e.high };
+                        if let Some(b) = bias {
+                            e = b.correct(*f, e);
+                        }
+                        Some(Observation { cycle: r.cycle as f64, level: e.level, low: e.low, high: e.high })
+                    })
+                    .collect(),
+            }
         })
         .collect()
 }

@@ -247,7 +247,15 @@ async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::e
                         )),
                     }
                 });
-                (f.as_str().to_owned(), h, trend)
+                // The points are the reports' estimates; a corrected fault's trend is fitted to them less the
+                // estimator's mean error at their level, which the title says.
+                let corrected = estimator_ref.level_bias().is_some() && cfg.rul.bias_corrected_faults().contains(f);
+                let title = if corrected && trend.is_some() {
+                    format!("{} (trend: bias-corrected)", f.as_str())
+                } else {
+                    f.as_str().to_owned()
+                };
+                (title, h, trend)
             })
             .collect();
         plot::unit_history_svg(&u.id, &hist, &args.out.join(format!("unit_{}.svg", u.id)))?;

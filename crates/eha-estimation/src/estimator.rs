@@ -754,9 +754,10 @@ pub struct MonitoredCase {
     pub growing: [bool; 6],
 }
 
-/// Simulates `n` preflights of monitored units on all cores, with the levels a unit goes through in its life (as in
-/// `eha evaluate-rul`): one to three faults growing (uniform on [0, 1]; one with probability 1/2, two 1/3, three
-/// 1/6), each other fault absent or, with probability 1/2, uniform under 0.15. Unit variability and noise are drawn
+/// Simulates `n` preflights of monitored units on all cores, with the levels a unit goes through in its life (close
+/// to `eha evaluate-rul`'s trajectories, which grow one, two or three faults with probabilities 0.5 / 0.3 / 0.2): one
+/// to three faults growing (uniform on [0, 1]; one with probability 1/2, two 1/3, three 1/6), each other fault absent
+/// or, with probability 1/2, uniform under 0.15. Unit variability and noise are drawn
 /// from `seed`; each unit's healthy baseline is its own noise draw. `progress` is called once per case.
 #[allow(clippy::too_many_arguments)]
 pub fn simulate_monitored_cases(

@@ -712,16 +712,7 @@ impl LevelBias {
     /// The mean error of `fault` at level `level`, severity: linear between the centres of the bins with at least
     /// [`BIAS_MIN_CASES`] cases, flat beyond the first and the last; 0 when no bin has enough.
     pub fn at(&self, fault: Fault, level: f64) -> f64 {
-        let pts = self.curve(fault);
-        match pts.iter().position(|&(x, _)| x >= level) {
-            _ if pts.is_empty() => 0.0,
-            Some(0) => pts[0].1,
-            None => pts[pts.len() - 1].1,
-            Some(i) => {
-                let ((x0, y0), (x1, y1)) = (pts[i - 1], pts[i]);
-                y0 + (y1 - y0) * (level - x0) / (x1 - x0)
-            }
-        }
+        curve_at(&self.curve(fault), level)
     }
 
     /// The points [`LevelBias::at`] interpolates: (bin centre, mean error) of each bin of `fault` with at least
@@ -739,10 +730,31 @@ impl LevelBias {
 
     /// `e` with the mean error at its level subtracted from its median and both ends, clipped to [0, 1].
     pub fn correct(&self, fault: Fault, e: LevelEstimate) -> LevelEstimate {
-        let b = self.at(fault, e.level);
-        let c = |v: f64| (v - b).clamp(0.0, 1.0);
-        LevelEstimate { level: c(e.level), low: c(e.low), high: c(e.high) }
+        correct_by_curve(&self.curve(fault), e)
     }
+}
+
+/// A mean-error curve's value at `level`: linear between its points (bin centre, mean error; in level order), flat
+/// beyond the first and the last, 0 for no point. What [`LevelBias::at`] reads, and what a replay of a stored
+/// curve must read.
+pub fn curve_at(curve: &[(f64, f64)], level: f64) -> f64 {
+    match curve.iter().position(|&(x, _)| x >= level) {
+        _ if curve.is_empty() => 0.0,
+        Some(0) => curve[0].1,
+        None => curve[curve.len() - 1].1,
+        Some(i) => {
+            let ((x0, y0), (x1, y1)) = (curve[i - 1], curve[i]);
+            y0 + (y1 - y0) * (level - x0) / (x1 - x0)
+        }
+    }
+}
+
+/// `e` with `curve` at its level ([`curve_at`]) subtracted from its median and both ends, clipped to [0, 1]: what
+/// [`LevelBias::correct`] does with the fault's curve.
+pub fn correct_by_curve(curve: &[(f64, f64)], e: LevelEstimate) -> LevelEstimate {
+    let b = curve_at(curve, e.level);
+    let c = |v: f64| (v - b).clamp(0.0, 1.0);
+    LevelEstimate { level: c(e.level), low: c(e.low), high: c(e.high) }
 }
 
 /// One simulated preflight of a monitored unit ([`simulate_monitored_cases`]): the case and which faults grow.

@@ -18,6 +18,7 @@
 //! healthy checks whose remaining life comes within the caution threshold. With `RUL_REPLAY_DETAIL=FILE` it also
 //! writes one JSON line per failing trajectory: its growth laws and, at λ = 0.5 and 0.75, the prediction tested with
 //! every fault's median remaining life, model weights and fitted level now.
+use eha_estimation::estimator::{correct_by_curve, LevelEstimate};
 use eha_rul::metrics::{Prediction, Profile};
 use eha_rul::unit::assess;
 use eha_rul::{FaultSeries, Observation, UnitConfig};
@@ -231,25 +232,15 @@ impl Debias {
         Debias { curves, reference: None }
     }
 
-    /// Subtracts the mean error at the estimate's level (linear between bin centres, flat beyond) from
-    /// `[level, low, high]`, clamped to [0, 1], for a check whose estimates are against `reference`.
+    /// Subtracts the mean error at the estimate's level from `[level, low, high]` as the chain does
+    /// (`eha_estimation::estimator::correct_by_curve`), for a check whose estimates are against `reference`.
     fn apply(&self, fault: &str, reference: Option<&str>, v: &mut [f64]) {
         if self.reference.is_some() && self.reference.as_deref() != reference {
             return;
         }
-        let Some(c) = self.curves.get(fault).filter(|c| !c.is_empty()) else { return };
-        let x = v[0];
-        let b = match c.iter().position(|&(cx, _)| cx >= x) {
-            Some(0) => c[0].1,
-            None => c[c.len() - 1].1,
-            Some(i) => {
-                let ((x0, y0), (x1, y1)) = (c[i - 1], c[i]);
-                y0 + (y1 - y0) * (x - x0) / (x1 - x0)
-            }
-        };
-        for e in v.iter_mut().take(3) {
-            *e = (*e - b).clamp(0.0, 1.0);
-        }
+        let Some(c) = self.curves.get(fault) else { return };
+        let e = correct_by_curve(c, LevelEstimate { level: v[0], low: v[1], high: v[2] });
+        v[..3].copy_from_slice(&[e.level, e.low, e.high]);
     }
 }
 

@@ -209,7 +209,9 @@ async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::e
             rs.clone()
         });
         let refs: Vec<&HealthReport> = stored.iter().collect();
-        let series = eha_nodes::prognostics::trend_series(&refs, &estimator_ref, &cfg.rul.bias_corrected_faults());
+        let corrected_faults = cfg.rul.bias_corrected_faults();
+        let series = eha_nodes::prognostics::trend_series(&refs, &estimator_ref, &corrected_faults);
+        let bias = eha_nodes::prognostics::trend_bias(&refs, &estimator_ref);
         let outcome = eha_rul::unit::assess(&series, &cfg.rul.unit_config()).ok();
         let hist: Vec<plot::FaultPanel> = Fault::ALL
             .iter()
@@ -249,7 +251,7 @@ async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::e
                 });
                 // The points are the reports' estimates; a corrected fault's trend is fitted to them less the
                 // estimator's mean error at their level, which the title says.
-                let corrected = estimator_ref.level_bias().is_some() && cfg.rul.bias_corrected_faults().contains(f);
+                let corrected = bias.is_some() && corrected_faults.contains(f);
                 let title = if corrected && trend.is_some() {
                     format!("{} (trend: bias-corrected)", f.as_str())
                 } else {

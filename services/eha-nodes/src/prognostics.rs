@@ -38,7 +38,7 @@ use crate::store::{Store, StoreError};
 use crate::telemetry::Side;
 use crate::{error_json, zerr, Counters};
 use eha_estimation::alerts::{Alert, AlertThresholds};
-use eha_estimation::estimator::{Estimator, LevelEstimate, Reference};
+use eha_estimation::estimator::{Estimator, LevelBias, LevelEstimate, Reference};
 use eha_estimation::{precursors, BaselineTrust};
 use eha_model::{Fault, Preflight};
 use eha_proto::{
@@ -701,6 +701,21 @@ fn remaining_life(report: &mut HealthReport, history: &[Arc<HealthReport>], deps
     }
 }
 
+fn reference_of(name: &str) -> Reference {
+    if name == eha_proto::REFERENCE_BASELINE {
+        Reference::Baseline
+    } else {
+        Reference::Population
+    }
+}
+
+/// The mean-error table [`trend_series`] corrects the trend of `reports` by: the estimator's, when it was measured
+/// against the reference of the latest complete report (the series' reference); None otherwise.
+pub fn trend_bias<'a>(reports: &[&HealthReport], estimator: &'a Estimator) -> Option<&'a LevelBias> {
+    let latest = reports.iter().rev().find(|r| r.complete)?;
+    estimator.level_bias().filter(|b| b.reference == reference_of(&latest.reference))
+}
+
 /// The series a unit's trend is fitted to: for each fault the checks resolve, its estimates over the complete
 /// reports of the unit's current life (`reports` in check order; the latest report's `life`, and after the last
 /// decrease of the flight-cycle counter, which marks a replaced or reset unit, whose trend starts afresh). The
@@ -722,9 +737,8 @@ pub fn trend_series(reports: &[&HealthReport], estimator: &Estimator, bias_corre
                 && (reference != eha_proto::REFERENCE_BASELINE || r.baseline_check == baseline)
         })
         .collect();
-    let reference =
-        if reference == eha_proto::REFERENCE_BASELINE { Reference::Baseline } else { Reference::Population };
-    let bias = estimator.level_bias().filter(|b| b.reference == reference);
+    let reference = reference_of(reference);
+    let bias = trend_bias(reports, estimator);
     Fault::ALL
         .iter()
         .filter(|f| estimator.identifiable_with(**f, reference))

@@ -1,0 +1,60 @@
+//! How jack friction is read beside a little land-corner rounding: over `N` units (seeds 300...), a grid of
+//! corner-radius by jack-friction levels (other faults absent), each unit estimated against its own acceptance
+//! baseline as the prognostics node does. Prints, per cell, the mean error of the jack-friction and corner-radius
+//! medians, then the precursors whose residual at the truth (in their noise model's standard deviations) is
+//! furthest from 0 on average: where the surrogate misses the physics, the estimate moves to make up for it.
+//!
+//! `cargo run --release -p eha-estimation --example corner_jack_probe -- .eha-cache/estimator-KEY.json 12`
+//!
+//! On the default estimator (format 20, 12 units) jack friction reads +0.003 to +0.018 at a sharp corner and
+//! 0.03-0.12 low with any rounding from 0.03 to 0.25 (-0.07 to -0.12 at jack 0.6-0.9), the corner itself a little
+//! low too (0.036 at 0.06 with jack 0.9). The likelihood prefers the low reading: `posterior_probe` on units
+//! 300-303 at jack 0.9 and corner 0.06 gives a log-likelihood 0.6-4.7 higher at the estimate than at the truth, so
+//! it is the surrogate's misfit of these units' change from their baselines, not the posterior's shape. Ridges in
+//! the jack level along the slow ramps' turn (`jack = 2.5 corner + 0.1` and `1.5 corner + 0.1`, alone and times each
+//! other level) did not mend it: mean jack error over the rounded cells -0.068 without, -0.065 with.
+use eha_estimation::estimator::{Estimator, Surrogate};
+use eha_estimation::{precursors, preflight};
+use eha_model::{FaultLevels, Params, Preflight, Tolerances};
+use rayon::prelude::*;
+
+fn main() {
+    let usage = "usage: corner_jack_probe ESTIMATOR_JSON UNITS";
+    let mut args = std::env::args().skip(1);
+    let path = args.next().expect(usage);
+    let units: u64 = args.next().expect(usage).parse().expect(usage);
+    let s: Surrogate = serde_json::from_slice(&std::fs::read(&path).expect("estimator file")).expect("estimator");
+    let names = s.precursors.clone();
+    let est = Estimator::new(s).expect("estimator");
+    let nominal = Params::nominal();
+    let pf = Preflight::default();
+    let expected = preflight::run_monitor(&nominal, &pf).unwrap();
+    let corners = [0.0, 0.03, 0.06, 0.1, 0.15, 0.25];
+    let jacks = [0.3, 0.6, 0.9];
+    println!("corner jack  jack_err  corner_est  (mean over {units} units)  largest mean residuals at the truth");
+    for c in corners {
+        for j in jacks {
+            let truth = [0.0, j, 0.0, c, 0.0, 0.0];
+            let rows: Vec<(f64, f64, Vec<f64>)> = (300..300 + units)
+                .into_par_iter()
+                .map(|seed| {
+                    let unit = nominal.with_variability(&Tolerances::default(), seed);
+                    let tr = preflight::run_unit(&unit, &FaultLevels::from_array(truth).unwrap(), seed, &pf).unwrap();
+                    let p = precursors::compute(&tr, &expected).unwrap();
+                    let base = eha_estimation::acceptance_precursors(&unit, seed, &pf, &expected).unwrap();
+                    let (e, _) = est.estimate_with(&p, Some(&base)).unwrap();
+                    let (r, _, _) = est.residuals_at(&p, Some(&base), &truth).unwrap();
+                    (e[1].level - j, e[3].level, r)
+                })
+                .collect();
+            let n = rows.len() as f64;
+            let je = rows.iter().map(|r| r.0).sum::<f64>() / n;
+            let ce = rows.iter().map(|r| r.1).sum::<f64>() / n;
+            let mut mean: Vec<(usize, f64)> =
+                (0..names.len()).map(|k| (k, rows.iter().map(|r| r.2[k]).sum::<f64>() / n)).collect();
+            mean.sort_by(|a, b| b.1.abs().total_cmp(&a.1.abs()));
+            let top: Vec<String> = mean.iter().take(4).map(|(k, v)| format!("{} {v:+.2}", names[*k])).collect();
+            println!("{c:.2}   {j:.1}  {je:+.3}    {ce:.3}       {}", top.join(", "));
+        }
+    }
+}

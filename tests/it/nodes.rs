@@ -295,8 +295,10 @@ async fn a_plant_restarted_mid_check_gives_an_incomplete_check_then_a_complete_o
     let _hub = eha_nodes::open(eha_nodes::zenoh_config(&hub_ep, &[], false).unwrap()).await.unwrap();
     let connect = |_: ()| eha_nodes::zenoh_config(&[], &hub_ep, false).unwrap();
     let mut cfg = fleet_cfg();
+    // The check timeout stays fleet_cfg's 10 s: the interrupted check is reported when it expires, and the complete
+    // one must fit in it on a loaded machine (with 3 s, a debug monitor on 2 cores shared with two release
+    // evaluations streamed 85 of 401 batches in time).
     cfg.batch_samples = 5; // ~1700 batches per check: the check takes long enough to be interrupted.
-    cfg.check_timeout_s = 3.0;
     let p = cfg.prefix.clone();
     let (stop, rx) = tokio::sync::watch::channel(false);
     let until = |mut rx: tokio::sync::watch::Receiver<bool>| async move {

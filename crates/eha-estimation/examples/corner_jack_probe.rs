@@ -12,8 +12,11 @@
 //! 300-303 at jack 0.9 and corner 0.06 gives a log-likelihood 0.6-4.7 higher at the estimate than at the truth, so
 //! it is the surrogate's misfit of these units' change from their baselines, not the posterior's shape. Ridges in
 //! the jack level along the slow ramps' turn (`jack = 2.5 corner + 0.1` and `1.5 corner + 0.1`, alone and times each
-//! other level) did not mend it: mean jack error over the rounded cells -0.068 without, -0.065 with.
-use eha_estimation::estimator::{Estimator, Surrogate};
+//! other level) did not mend it: mean jack error over the rounded cells -0.068 without, -0.065 with. The plane
+//! correction (`PlaneCorrection`, format 21) takes the error measured on a grid of other units out of the model:
+//! the column `plain` is the same estimator without it. `PLANE_UNITS=N` measures a correction anew on the loaded
+//! estimator (N units per node, the training's seed) instead of the one it carries.
+use eha_estimation::estimator::{self, Estimator, Surrogate};
 use eha_estimation::{precursors, preflight};
 use eha_model::{FaultLevels, Params, Preflight, Tolerances};
 use rayon::prelude::*;
@@ -25,17 +28,41 @@ fn main() {
     let units: u64 = args.next().expect(usage).parse().expect(usage);
     let s: Surrogate = serde_json::from_slice(&std::fs::read(&path).expect("estimator file")).expect("estimator");
     let names = s.precursors.clone();
-    let est = Estimator::new(s).expect("estimator");
+    // The same estimator without its plane correction, if it has one: the column `plain`.
+    let mut bare = s.clone();
+    let planed = bare.relative.as_mut().and_then(|r| r.plane.take()).is_some();
     let nominal = Params::nominal();
     let pf = Preflight::default();
     let expected = preflight::run_monitor(&nominal, &pf).unwrap();
+    let mut est = Estimator::new(s).expect("estimator");
+    let plain = Estimator::new(bare).expect("estimator");
+    // PLANE_UNITS=N: measure the plane correction anew on N units per node (seed 5, as the training does), replacing
+    // the estimator's (its intervals stay as calibrated).
+    if let Ok(n) = std::env::var("PLANE_UNITS") {
+        let n: usize = n.parse().expect("PLANE_UNITS: units per node");
+        let grid = estimator::simulate_plane_cases(&nominal, &Tolerances::default(), &pf, &expected, n, 5, &|| ())
+            .expect("plane cases");
+        est = Estimator::new(plain.surrogate().clone()).unwrap().correct_plane(&grid).expect("plane correction");
+        let shift = &est.surrogate().relative.as_ref().unwrap().plane.as_ref().unwrap().shift;
+        let n1 = estimator::PLANE_AXES.1.len();
+        for (i, j) in estimator::PLANE_AXES.0.iter().enumerate() {
+            let row: Vec<String> = shift[i * n1..(i + 1) * n1].iter().map(|v| format!("{v:+.3}")).collect();
+            println!("shift at jack {j:.2} over corner {:?}: {}", estimator::PLANE_AXES.1, row.join(" "));
+        }
+    }
+    let planed = planed || std::env::var("PLANE_UNITS").is_ok();
     let corners = [0.0, 0.03, 0.06, 0.1, 0.15, 0.25];
     let jacks = [0.3, 0.6, 0.9];
-    println!("corner jack  jack_err  corner_est  (mean over {units} units)  largest mean residuals at the truth");
+    println!(
+        "corner jack  jack_err  corner_est  plain_jack_err  (mean over {units} units; plain: without the plane \
+         correction{})  largest mean residuals at the truth",
+        if planed { "" } else { ", which this estimator has not" }
+    );
+    let mut all = Vec::new();
     for c in corners {
         for j in jacks {
             let truth = [0.0, j, 0.0, c, 0.0, 0.0];
-            let rows: Vec<(f64, f64, Vec<f64>)> = (300..300 + units)
+            let rows: Vec<(f64, f64, Vec<f64>, f64)> = (300..300 + units)
                 .into_par_iter()
                 .map(|seed| {
                     let unit = nominal.with_variability(&Tolerances::default(), seed);
@@ -44,17 +71,25 @@ fn main() {
                     let base = eha_estimation::acceptance_precursors(&unit, seed, &pf, &expected).unwrap();
                     let (e, _) = est.estimate_with(&p, Some(&base)).unwrap();
                     let (r, _, _) = est.residuals_at(&p, Some(&base), &truth).unwrap();
-                    (e[1].level - j, e[3].level, r)
+                    let (q, _) = plain.estimate_with(&p, Some(&base)).unwrap();
+                    (e[1].level - j, e[3].level, r, q[1].level - j)
                 })
                 .collect();
             let n = rows.len() as f64;
             let je = rows.iter().map(|r| r.0).sum::<f64>() / n;
             let ce = rows.iter().map(|r| r.1).sum::<f64>() / n;
+            let pe = rows.iter().map(|r| r.3).sum::<f64>() / n;
+            if c > 0.0 {
+                all.push((je, pe));
+            }
             let mut mean: Vec<(usize, f64)> =
                 (0..names.len()).map(|k| (k, rows.iter().map(|r| r.2[k]).sum::<f64>() / n)).collect();
             mean.sort_by(|a, b| b.1.abs().total_cmp(&a.1.abs()));
             let top: Vec<String> = mean.iter().take(4).map(|(k, v)| format!("{} {v:+.2}", names[*k])).collect();
-            println!("{c:.2}   {j:.1}  {je:+.3}    {ce:.3}       {}", top.join(", "));
+            println!("{c:.2}   {j:.1}  {je:+.3}    {ce:.3}       {pe:+.3}          {}", top.join(", "));
         }
     }
+    let m = all.len() as f64;
+    let (je, pe) = (all.iter().map(|r| r.0).sum::<f64>() / m, all.iter().map(|r| r.1).sum::<f64>() / m);
+    println!("mean jack error over the rounded cells: {je:+.3} (plain {pe:+.3})");
 }

@@ -23,7 +23,9 @@
 //!    whitened principal components of the baseline (how this unit differs from the fleet) and `H_k` quadratic
 //!    polynomials: the same fault moves a precursor more or less depending on the unit. Its residual covariance
 //!    is that of the changes, far tighter at small levels, so small faults are seen earlier and the unit-specific
-//!    bias of the population estimate goes away.
+//!    bias of the population estimate goes away. Where the seals' friction meets a little rounding of the valve's
+//!    corners, the model's mean misses a kink along a moving line and reads the seals low; a grid of simulated units
+//!    in that plane measures the reading's error, and the model is evaluated at the level it reads ([`PlaneCorrection`]).
 
 use crate::error::EstimationError;
 use crate::precursors::{self, Precursors};
@@ -36,7 +38,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Current [`Surrogate::format`].
-pub const SURROGATE_FORMAT: u32 = 20;
+pub const SURROGATE_FORMAT: u32 = 21;
 
 /// Smooth, bounded scale on which precursor `name` is modelled.
 ///
@@ -165,6 +167,125 @@ pub struct RelativeModel {
     /// As [`Surrogate::healthy_high`], for estimates relative to a baseline: the highest upper bound over healthy
     /// units' checks estimated against their own baselines (1 until calibrated with healthy checks).
     pub healthy_high: [f64; 6],
+    /// The warp of jack friction's level in the jack-friction / corner-rounding plane ([`Estimator::correct_plane`]);
+    /// None until measured.
+    #[serde(default)]
+    pub plane: Option<PlaneCorrection>,
+}
+
+/// The fault pair of [`PlaneCorrection`]: the seals' friction beside the land corners' rounding.
+pub const PLANE_FAULTS: [Fault; 2] = [Fault::JackFriction, Fault::CornerRadius];
+
+/// The grid of [`PlaneCorrection`], severity: jack-friction levels, then corner-rounding levels, the latter dense
+/// near 0 where the slow ramps' response to the seals turns fastest with the rounding.
+/// The jack axis stops at 0.9: nearer the box's edge ([`LEVEL_BOX_HIGH`]) the posterior's median is pulled down by
+/// the edge, not by the model (-0.04 at 1.0 beside a sharp corner, where 0.9 reads right); past 0.9 the shift stays
+/// 0.9's.
+pub const PLANE_AXES: ([f64; 7], [f64; 9]) =
+    ([0.0, 0.15, 0.3, 0.45, 0.6, 0.75, 0.9], [0.0, 0.03, 0.06, 0.1, 0.15, 0.25, 0.4, 0.6, 1.0]);
+
+/// Levels of the faults outside the plane under which [`PlaneCorrection`] applies in full and over which it is gone,
+/// severity (linear between): the grid's units have them absent or under the first, as a monitored unit whose seals
+/// wear has.
+pub const PLANE_FADE: [f64; 2] = [0.15, 0.3];
+
+/// A warp of the first fault's level in the relative model, on a grid in the plane of two faults (the others absent
+/// or small): at each node, the mean error of the uncorrected estimator's median of the first fault over simulated
+/// units (each against its own baseline), interpolated bilinearly between the nodes (flat past the grid's edges) and
+/// faded out as the other faults exceed [`PLANE_FADE`]. The likelihood evaluates the model at the first fault's level
+/// plus that shift: where the model's precursors at `t + shift(t)` are what a unit at `t` shows, the warped model reads
+/// `t`. The errors are of the posterior's unclipped median (on the box to [`LEVEL_BOX_HIGH`]; a report's stops at 1),
+/// and the nodes where the first fault is at its grid's lowest level (0) keep no shift: the estimates there are above
+/// 0 because a posterior cannot reach below it, which is not the model's error.
+///
+/// Why: the seals' friction moves the slow ramps' openings at a reduced rate, then at the full rate, and the turn
+/// moves with the corners' rounding (`jack_probe 300 hyst_lag_0.8mmps`: near jack 0.2 at corner 0.05, past 0.9 at
+/// 0.35). Neither the polynomials nor hinges in one level follow a kink along a moving line, and the likelihood's
+/// maximum, not only the posterior median, lies at a lower seal friction than the truth wherever the corners are a
+/// little rounded (`corner_jack_probe`: -0.07 to -0.12 at jack 0.6-0.9 beside any rounding from 0.03 to 0.25, right at
+/// a sharp corner), which a trend reads as a slowing wear. The misfit is small in the precursors' space (the mean
+/// residual at the truth over 24 units is within twice its noise) but along the direction jack friction moves them
+/// with the corners rounded, where the precursors resolve the seals least; so it is measured where it is sharp, on
+/// the estimates (sd ~0.03 from unit to unit), not on the residuals. A grid in this one plane is the regime of a unit
+/// whose seals wear with the rest nearly new; elsewhere the model is as fitted.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlaneCorrection {
+    /// The two faults' indices (canonical order): the first is warped.
+    pub faults: [usize; 2],
+    /// The grid's levels on each fault, increasing, severity.
+    pub axes: [Vec<f64>; 2],
+    /// As [`PLANE_FADE`], severity.
+    pub fade: [f64; 2],
+    /// Units simulated per node.
+    pub units: usize,
+    /// The first fault's shift at each node, severity, node-major: node `(i, j)` is `shift[i * axes[1].len() + j]`.
+    pub shift: Vec<f64>,
+}
+
+impl PlaneCorrection {
+    /// The nodes and weights of the correction at levels `l`: the bilinear weights of the cell holding the plane's
+    /// levels (clamped to the grid), times the fade of the other faults; None where it is faded out.
+    fn weights(&self, l: &[f64; 6]) -> Option<[(usize, f64); 4]> {
+        let mut fade = 1.0;
+        for (d, v) in l.iter().enumerate() {
+            if d != self.faults[0] && d != self.faults[1] && *v > self.fade[0] {
+                fade *= ((self.fade[1] - v) / (self.fade[1] - self.fade[0])).clamp(0.0, 1.0);
+            }
+        }
+        if fade == 0.0 {
+            return None;
+        }
+        let cell = |axis: &[f64], x: f64| -> (usize, f64) {
+            let x = x.clamp(axis[0], axis[axis.len() - 1]);
+            let i = axis.partition_point(|a| *a <= x).clamp(1, axis.len() - 1) - 1;
+            (i, (x - axis[i]) / (axis[i + 1] - axis[i]))
+        };
+        let (i, u) = cell(&self.axes[0], l[self.faults[0]]);
+        let (j, v) = cell(&self.axes[1], l[self.faults[1]]);
+        let n1 = self.axes[1].len();
+        Some([
+            (i * n1 + j, fade * (1.0 - u) * (1.0 - v)),
+            (i * n1 + j + 1, fade * (1.0 - u) * v),
+            ((i + 1) * n1 + j, fade * u * (1.0 - v)),
+            ((i + 1) * n1 + j + 1, fade * u * v),
+        ])
+    }
+
+    /// The first fault's shift at levels `l`, severity.
+    pub fn shift_at(&self, l: &[f64; 6]) -> f64 {
+        self.weights(l).map_or(0.0, |w| w.iter().map(|(node, wt)| wt * self.shift[*node]).sum())
+    }
+
+    /// The levels at which the model is evaluated for levels `l`: the first fault shifted, kept in the posterior's box.
+    pub fn warp(&self, l: &[f64; 6]) -> [f64; 6] {
+        let mut w = *l;
+        let d = self.faults[0];
+        w[d] = (l[d] + self.shift_at(l)).clamp(0.0, LEVEL_BOX_HIGH);
+        w
+    }
+
+    /// Checks the grid's shape.
+    fn check(&self) -> Result<(), EstimationError> {
+        let bad = |reason: String| Err(EstimationError::Incompatible { what: "surrogate's plane correction", reason });
+        let nodes = self.axes[0].len() * self.axes[1].len();
+        if self.faults[0] == self.faults[1] || self.faults.iter().any(|d| *d >= 6) {
+            return bad(format!("faults {:?} are not two distinct fault indices", self.faults));
+        }
+        if self
+            .axes
+            .iter()
+            .any(|a| a.len() < 2 || a.windows(2).any(|w| w[0].partial_cmp(&w[1]) != Some(std::cmp::Ordering::Less)))
+        {
+            return bad("each axis needs at least two increasing levels".into());
+        }
+        if self.fade[0].partial_cmp(&self.fade[1]) != Some(std::cmp::Ordering::Less) {
+            return bad(format!("fade {:?} does not increase", self.fade));
+        }
+        if self.shift.len() != nodes || self.shift.iter().any(|v| !v.is_finite() || v.abs() > 0.5) {
+            return bad(format!("{nodes} finite shifts within 0.5 expected, {} given", self.shift.len()));
+        }
+        Ok(())
+    }
 }
 
 /// Largest number of baseline components of the relative model: 24, more than the 21 that carry the build (at least
@@ -180,7 +301,7 @@ pub struct RelativeModel {
 /// with the posterior's box ending at 1).
 pub const MAX_COMPONENTS: usize = 24;
 
-/// Degree of the monomials multiplied by the baseline components.
+/// Degree of the monomials multiplied by the baseline components (at most the surrogate's own degree).
 pub const INTERACTION_DEGREE: u32 = 2;
 
 /// What an estimate is relative to.
@@ -592,7 +713,9 @@ impl RelativeModel {
         degree: u32,
     ) -> Result<Option<Self>, EstimationError> {
         let (n, k, t) = (set.levels.len(), set.names.len(), terms.len());
-        let inter = monomials(INTERACTION_DEGREE);
+        // Interaction terms must be terms of the surrogate (the estimator folds them into its columns): a surrogate
+        // of degree 1 gets linear ones.
+        let inter = monomials(INTERACTION_DEGREE.min(degree));
         // At least four cases per coefficient: the interactions must not overfit a small training set.
         let budget = (n / 4).saturating_sub(t) / inter.len();
         let kmax = budget.min(max_components).min(k);
@@ -650,6 +773,7 @@ impl RelativeModel {
             interval_scale: [1.0; 6],
             median_width: [1.0; 6],
             healthy_high: [1.0; 6],
+            plane: None,
         }))
     }
 }
@@ -799,15 +923,71 @@ pub fn simulate_monitored_cases(
                 levels[d] = rng.gen();
                 growing[d] = true;
             }
-            // The baseline's noise is drawn before the check's (the other order from `simulate_cases`: the stored
-            // tables were measured so).
-            let unit = nominal.with_variability(tol, rng.gen());
-            let base = preflight::run_unit(&unit, &FaultLevels::default(), rng.gen(), preflight)?;
-            let baseline = precursors::compute(&base, expected)?;
-            let tr = preflight::run_unit(&unit, &FaultLevels::from_array(levels)?, rng.gen(), preflight)?;
-            let precursors = precursors::compute(&tr, expected)?;
+            let case = baseline_then_check(nominal, tol, preflight, expected, levels, &mut rng)?;
             progress();
-            Ok(MonitoredCase { case: Case { levels, precursors, baseline }, growing })
+            Ok(MonitoredCase { case, growing })
+        })
+        .collect()
+}
+
+/// A unit drawn from `rng` (its variability), its healthy baseline preflight, then its check at `levels`, each with
+/// its own noise from `rng`. The baseline's noise is drawn before the check's (the other order from
+/// [`simulate_cases`]: the stored tables were measured so).
+fn baseline_then_check(
+    nominal: &Params,
+    tol: &Tolerances,
+    preflight: &Preflight,
+    expected: &PreflightTraces,
+    levels: [f64; 6],
+    rng: &mut impl Rng,
+) -> Result<Case, EstimationError> {
+    let unit = nominal.with_variability(tol, rng.gen());
+    let base = preflight::run_unit(&unit, &FaultLevels::default(), rng.gen(), preflight)?;
+    let baseline = precursors::compute(&base, expected)?;
+    let tr = preflight::run_unit(&unit, &FaultLevels::from_array(levels)?, rng.gen(), preflight)?;
+    let precursors = precursors::compute(&tr, expected)?;
+    Ok(Case { levels, precursors, baseline })
+}
+
+/// The grid of [`PLANE_AXES`] as vectors, and its number of nodes.
+fn plane_axes() -> ([Vec<f64>; 2], usize) {
+    let axes = [PLANE_AXES.0.to_vec(), PLANE_AXES.1.to_vec()];
+    let nodes = axes[0].len() * axes[1].len();
+    (axes, nodes)
+}
+
+/// Simulates `units` units at each node of the plane grid ([`PLANE_AXES`] on [`PLANE_FAULTS`]) on all cores, for
+/// [`Estimator::correct_plane`]: node index and case, the other faults each absent or, with probability 1/2, uniform
+/// under `PLANE_FADE[0]`; unit variability and noise drawn from `seed`, each unit's healthy baseline its own noise
+/// draw (before the check's, as in [`simulate_monitored_cases`]). `progress` is called once per case.
+#[allow(clippy::too_many_arguments)]
+pub fn simulate_plane_cases(
+    nominal: &Params,
+    tol: &Tolerances,
+    preflight: &Preflight,
+    expected: &PreflightTraces,
+    units: usize,
+    seed: u64,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Vec<(usize, Case)>, EstimationError> {
+    let (axes, nodes) = plane_axes();
+    let n1 = axes[1].len();
+    (0..(nodes * units) as u64)
+        .into_par_iter()
+        .map(|i| {
+            let node = i as usize / units;
+            let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed.wrapping_mul(9_000_011).wrapping_add(i));
+            let mut levels = [0.0; 6];
+            for v in &mut levels {
+                if rng.gen_bool(0.5) {
+                    *v = rng.gen_range(0.0..PLANE_FADE[0]);
+                }
+            }
+            levels[PLANE_FAULTS[0].index()] = axes[0][node / n1];
+            levels[PLANE_FAULTS[1].index()] = axes[1][node % n1];
+            let case = baseline_then_check(nominal, tol, preflight, expected, levels, &mut rng)?;
+            progress();
+            Ok((node, case))
         })
         .collect()
 }
@@ -920,11 +1100,27 @@ struct Likelihood<'a> {
     a: Vec<f64>,
     y: Vec<f64>,
     noise: &'a PreparedNoise,
+    /// The relative model's grid correction of its mean, if any.
+    plane: Option<&'a PlaneCorrection>,
 }
 
 impl<'a> Likelihood<'a> {
     fn new(terms: &'a [[u8; 6]], coef: &DMatrix<f64>, noise: &'a PreparedNoise, y: &DVector<f64>) -> Self {
-        Likelihood { terms, a: coef.as_slice().to_vec(), y: y.as_slice().to_vec(), noise }
+        Likelihood { terms, a: coef.as_slice().to_vec(), y: y.as_slice().to_vec(), noise, plane: None }
+    }
+
+    /// The residuals `y - prediction(l)` into `r`, the design row into `row`.
+    fn residual(&self, l: &[f64; 6], row: &mut [f64], r: &mut [f64]) {
+        let k = self.y.len();
+        let warped = self.plane.map(|p| p.warp(l));
+        design_row(self.terms, warped.as_ref().unwrap_or(l), row);
+        r.copy_from_slice(&self.y);
+        // Column by column: the inner loop runs over independent residuals, so it vectorises.
+        for (&x, col) in row.iter().zip(self.a.chunks_exact(k)) {
+            for (rj, aj) in r.iter_mut().zip(col) {
+                *rj -= aj * x;
+            }
+        }
     }
 
     /// A buffer for [`Likelihood::log_lik`]: the design row, the residual, the log spreads.
@@ -940,14 +1136,7 @@ impl<'a> Likelihood<'a> {
         let k = self.y.len();
         let (row, rest) = scratch.split_at_mut(self.terms.len());
         let (r, ls) = rest.split_at_mut(k);
-        design_row(self.terms, l, row);
-        r.copy_from_slice(&self.y);
-        // Column by column: the inner loop runs over independent residuals, so it vectorises.
-        for (&x, col) in row.iter().zip(self.a.chunks_exact(k)) {
-            for (rj, aj) in r.iter_mut().zip(col) {
-                *rj -= aj * x;
-            }
-        }
+        self.residual(l, row, r);
         ls.fill(0.0);
         for (&pos, col) in self.noise.position.iter().zip(self.noise.g.chunks_exact(k)) {
             let x = row[pos];
@@ -1010,6 +1199,9 @@ impl Estimator {
                         what: "surrogate",
                         reason: "inconsistent dimensions of the relative model".into(),
                     });
+                }
+                if let Some(p) = &r.plane {
+                    p.check()?;
                 }
                 let position = term_positions(
                     &r.interaction_terms,
@@ -1123,8 +1315,21 @@ impl Estimator {
     }
 
     /// The likelihood of `p`'s levels, relative to `baseline` when one is given and the surrogate has a relative
-    /// model.
+    /// model (with its plane correction, if any).
     fn likelihood(
+        &self,
+        p: &Precursors,
+        baseline: Option<&Precursors>,
+    ) -> Result<(Likelihood<'_>, Reference), EstimationError> {
+        let (mut lik, reference) = self.uncorrected_likelihood(p, baseline)?;
+        if reference == Reference::Baseline {
+            lik.plane = self.s.relative.as_ref().and_then(|m| m.plane.as_ref());
+        }
+        Ok((lik, reference))
+    }
+
+    /// As [`Estimator::likelihood`], without the relative model's plane correction.
+    fn uncorrected_likelihood(
         &self,
         p: &Precursors,
         baseline: Option<&Precursors>,
@@ -1150,8 +1355,25 @@ impl Estimator {
         }
     }
 
-    /// Samples the posterior of `lik` and summarises it, intervals widened by `interval_scale`.
+    /// Samples the posterior of `lik` and summarises it, intervals widened by `interval_scale`, the median clipped to 1
+    /// and the interval to [0, 1].
     fn posterior(&self, lik: &Likelihood, interval_scale: &[f64; 6]) -> [LevelEstimate; 6] {
+        let raw = self.posterior_raw(lik);
+        let mut out = raw;
+        for (d, o) in out.iter_mut().enumerate() {
+            let c = interval_scale[d];
+            let lo = o.level - c * (raw[d].level - raw[d].low + INTERVAL_FLOOR);
+            let hi = o.level + c * (raw[d].high - raw[d].level + INTERVAL_FLOOR);
+            o.level = o.level.min(1.0);
+            o.low = lo.clamp(0.0, 1.0);
+            o.high = hi.clamp(0.0, 1.0);
+        }
+        out
+    }
+
+    /// The posterior's median and 95 % credible interval, on the box [0, `LEVEL_BOX_HIGH`], neither widened nor
+    /// clipped.
+    fn posterior_raw(&self, lik: &Likelihood) -> [LevelEstimate; 6] {
         let mut scratch = lik.scratch();
         let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(0xE57_1A7E);
 
@@ -1187,17 +1409,68 @@ impl Estimator {
             chain(lik, start, &mut scratch, &mut rng, &mut samples);
         }
         tracing::debug!(samples = samples.len(), "posterior sample");
-        let raw = posterior_summary(&samples);
-        let mut out = raw;
-        for (d, o) in out.iter_mut().enumerate() {
-            let c = interval_scale[d];
-            let lo = o.level - c * (raw[d].level - raw[d].low + INTERVAL_FLOOR);
-            let hi = o.level + c * (raw[d].high - raw[d].level + INTERVAL_FLOOR);
-            o.level = o.level.min(1.0);
-            o.low = lo.clamp(0.0, 1.0);
-            o.high = hi.clamp(0.0, 1.0);
+        posterior_summary(&samples)
+    }
+
+    /// Measures the relative model's mean error on the first plane fault's median at each node of the plane grid on
+    /// `cases` ([`simulate_plane_cases`]: node index and case), each estimated against its baseline without any plane
+    /// correction, and keeps it as the model's [`PlaneCorrection`], replacing any before. Call it before
+    /// [`Estimator::calibrate`], whose intervals are then those of the corrected model. Every node needs at least two
+    /// cases; without a relative model this is an error.
+    pub fn correct_plane(self, cases: &[(usize, Case)]) -> Result<Self, EstimationError> {
+        let (axes, nodes) = plane_axes();
+        let d = PLANE_FAULTS[0].index();
+        if let Some((node, _)) = cases.iter().find(|(node, _)| *node >= nodes) {
+            return Err(EstimationError::OutOfRange {
+                field: "plane case node".into(),
+                value: *node as f64,
+                reason: format!("under {nodes}"),
+            });
         }
-        out
+        let errors: Vec<f64> = cases
+            .par_iter()
+            .map(|(_, c)| {
+                let (lik, reference) = self.uncorrected_likelihood(&c.precursors, Some(&c.baseline))?;
+                if reference != Reference::Baseline {
+                    return Err(EstimationError::Incompatible {
+                        what: "surrogate",
+                        reason: "the plane correction needs a relative model".into(),
+                    });
+                }
+                // The unclipped median: a report's median stops at 1, which at the grid's top would read as the
+                // model's error.
+                Ok(self.posterior_raw(&lik)[d].level - c.levels[d])
+            })
+            .collect::<Result<_, EstimationError>>()?;
+        let mut count = vec![0usize; nodes];
+        let mut shift = vec![0.0; nodes];
+        for ((node, _), e) in cases.iter().zip(&errors) {
+            count[*node] += 1;
+            shift[*node] += e;
+        }
+        if let Some(node) = count.iter().position(|c| *c < 2) {
+            return Err(EstimationError::OutOfRange {
+                field: format!("plane cases at node {node}"),
+                value: count[node] as f64,
+                reason: "at least 2 per node".into(),
+            });
+        }
+        let n1 = axes[1].len();
+        for (node, v) in shift.iter_mut().enumerate() {
+            // At the grid's lowest level the error is the posterior's floor at 0, not the model's.
+            *v = if axes[0][node / n1] <= 0.0 { 0.0 } else { *v / count[node] as f64 };
+        }
+        let plane = PlaneCorrection {
+            faults: [d, PLANE_FAULTS[1].index()],
+            axes,
+            fade: PLANE_FADE,
+            units: count.iter().copied().min().unwrap_or(0),
+            shift,
+        };
+        plane.check()?;
+        let mut me = self;
+        me.s.relative.as_mut().expect("a relative likelihood was built").plane = Some(plane);
+        Ok(me)
     }
 
     /// Measures the estimates' mean error by level on monitored units ([`LevelBias::measure`]) and keeps it in the

@@ -521,3 +521,83 @@ fn a_bias_table_is_subtracted_at_the_estimates_level_between_its_counted_bins() 
     let e = t.correct(Fault::SpoolFriction, LevelEstimate { level: 0.01, low: 0.0, high: 0.05 });
     assert!(close(e.level, 0.0) && e.low == 0.0 && close(e.high, 0.03), "{e:?}");
 }
+
+/// A hand-made plane correction on a 2 x 3 grid of (jack friction, corner rounding) whose shift at node (i, j) is
+/// `0.1 i + 0.01 j`.
+fn toy_plane() -> estimator::PlaneCorrection {
+    estimator::PlaneCorrection {
+        faults: [Fault::JackFriction.index(), Fault::CornerRadius.index()],
+        axes: [vec![0.0, 1.0], vec![0.0, 0.1, 0.5]],
+        fade: [0.15, 0.3],
+        units: 2,
+        shift: vec![0.0, 0.01, 0.02, 0.1, 0.11, 0.12],
+    }
+}
+
+#[test]
+fn the_plane_correction_interpolates_its_nodes_and_fades_with_the_other_faults() {
+    let p = toy_plane();
+    let at = |jack: f64, corner: f64, other: f64| p.shift_at(&[other, jack, 0.0, corner, 0.0, 0.0]);
+    let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
+    // At the nodes, their values; bilinear between them; flat past the grid's edges.
+    assert!(close(at(0.0, 0.1, 0.0), 0.01));
+    assert!(close(at(1.0, 0.5, 0.0), 0.12));
+    assert!(close(at(0.5, 0.05, 0.0), 0.055), "{}", at(0.5, 0.05, 0.0));
+    assert!(close(at(0.25, 0.3, 0.0), 0.75 * 0.015 + 0.25 * 0.115));
+    assert!(close(at(1.1, 0.9, 0.0), 0.12));
+    // Another fault under the fade's start changes nothing; halfway through the fade, half; past it, nothing.
+    assert!(close(at(1.0, 0.5, 0.1), 0.12));
+    assert!(close(at(1.0, 0.5, 0.225), 0.06));
+    assert_eq!(at(1.0, 0.5, 0.3), 0.0);
+    // The warp moves only the first fault, inside the posterior's box.
+    let w = p.warp(&[0.1, 1.05, 0.2, 0.5, 0.0, 0.0]);
+    assert_eq!(w, [0.1, estimator::LEVEL_BOX_HIGH, 0.2, 0.5, 0.0, 0.0]);
+}
+
+#[test]
+fn a_plane_correction_takes_out_the_jack_error_it_was_measured_on_and_a_malformed_one_is_refused() {
+    let nominal = Params::nominal();
+    let tol = Tolerances::default();
+    let pf = Preflight::default();
+    let expected = preflight::run_monitor(&nominal, &pf).unwrap();
+    let cases = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 300, 21, 0.4, &|| {}).unwrap();
+    let s = Surrogate::fit(&TrainingSet::from_cases(&cases), 1, "plane".into()).unwrap();
+    assert!(s.relative.is_some(), "300 cases fit a degree-1 relative model");
+    let plain = Estimator::new(s.clone()).unwrap();
+    let grid = estimator::simulate_plane_cases(&nominal, &tol, &pf, &expected, 2, 22, &|| {}).unwrap();
+    let n1 = estimator::PLANE_AXES.1.len();
+    let nodes = estimator::PLANE_AXES.0.len() * n1;
+    assert_eq!(grid.len(), 2 * nodes);
+    for (node, c) in &grid {
+        let j = c.levels[Fault::JackFriction.index()];
+        let r = c.levels[Fault::CornerRadius.index()];
+        assert_eq!((j, r), (estimator::PLANE_AXES.0[node / n1], estimator::PLANE_AXES.1[node % n1]));
+        let others = [0, 2, 4, 5].map(|d| c.levels[d]);
+        assert!(others.iter().all(|v| (0.0..estimator::PLANE_FADE[0]).contains(v)), "{:?}", c.levels);
+    }
+    let corrected = Estimator::new(s.clone()).unwrap().correct_plane(&grid).unwrap();
+    let plane = corrected.surrogate().relative.as_ref().unwrap().plane.clone().unwrap();
+    assert_eq!((plane.units, plane.shift.len()), (2, nodes));
+    assert!(plane.shift[..n1].iter().all(|v| *v == 0.0), "no shift where jack friction is 0: {:?}", plane.shift);
+    // On the cases it was measured on (where jack friction is not 0), the mean error of the jack readings per node
+    // shrinks; estimates against the population do not use the correction.
+    let node_errors = |e: &Estimator| {
+        let mut sum = vec![0.0; nodes];
+        for (node, c) in &grid {
+            sum[*node] += e.estimate_with(&c.precursors, Some(&c.baseline)).unwrap().0[1].level - c.levels[1];
+        }
+        sum[n1..].iter().map(|v| (v / 2.0).abs()).sum::<f64>() / (nodes - n1) as f64
+    };
+    let (before, after) = (node_errors(&plain), node_errors(&corrected));
+    assert!(after < 0.8 * before, "mean |jack error| per node {before:.3} -> {after:.3}");
+    let p0 = &grid[40].1.precursors;
+    assert_eq!(plain.estimate(p0).unwrap(), corrected.estimate(p0).unwrap());
+    // A plane whose shifts do not fill its grid is refused by name.
+    let mut bad = corrected.surrogate().clone();
+    bad.relative.as_mut().unwrap().plane.as_mut().unwrap().shift.pop();
+    let e = Estimator::new(bad).err().expect("a short plane is refused").to_string();
+    assert!(e.contains("plane correction"), "{e}");
+    // Too few cases at a node is an error naming the node.
+    let e = Estimator::new(s).unwrap().correct_plane(&grid[..3]).err().unwrap().to_string();
+    assert!(e.contains("plane cases at node"), "{e}");
+}

@@ -41,6 +41,11 @@ pub struct ArtifactArgs {
     /// measured and stored beside it, for the remaining-life trend's bias correction (`rul.bias_corrected`).
     #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(20..))]
     pub bias_cases: u64,
+    /// Simulated units per node of the estimator's grid correction in the jack-friction / corner-rounding plane
+    /// (63 nodes; 0 for no correction): the relative model's mean error on jack friction there, where the seals' wear
+    /// meets a little rounding of the valve's corners, taken out of its likelihood.
+    #[arg(long, default_value_t = 16)]
+    pub plane_units: usize,
     /// Healthy units that measure the precursors' scatter for the maps.
     #[arg(long, default_value_t = 200)]
     pub healthy_scatter: usize,
@@ -146,10 +151,11 @@ pub fn estimator(a: &ArtifactArgs) -> Result<Estimator> {
     let k = key(
         "estimator",
         &format!(
-            "train={} calib={} bias={} degree={} format={}",
+            "train={} calib={} bias={} plane={} degree={} format={}",
             a.training,
             a.calibration,
             a.bias_cases,
+            a.plane_units,
             a.surrogate_degree,
             estimator::SURROGATE_FORMAT
         ),
@@ -159,12 +165,17 @@ pub fn estimator(a: &ArtifactArgs) -> Result<Estimator> {
         tracing::info!(path = %path.display(), "estimator from cache");
         return Estimator::new(s).context("cached estimator");
     }
+    if a.plane_units == 1 {
+        anyhow::bail!("--plane-units 1: 0 (no plane correction) or at least 2 units per node");
+    }
     let nominal = Params::nominal();
     let tol = Tolerances::default();
     let pf = Preflight::default();
     let expected = preflight::run_monitor(&nominal, &pf).context("monitoring-model preflight")?;
     let n_healthy = a.calibration / 2;
-    let pb = bar((a.training + a.calibration + n_healthy + a.bias_cases as usize) as u64, "estimator", a.quiet);
+    let n_plane = a.plane_units * estimator::PLANE_AXES.0.len() * estimator::PLANE_AXES.1.len();
+    let pb =
+        bar((a.training + a.calibration + n_healthy + a.bias_cases as usize + n_plane) as u64, "estimator", a.quiet);
     let cases = estimator::simulate_cases(&nominal, &tol, &pf, &expected, a.training, 1, 0.4, &|| pb.inc(1))
         .context("simulating the training set")?;
     let calib = estimator::simulate_cases(&nominal, &tol, &pf, &expected, a.calibration, 2, 0.4, &|| pb.inc(1))
@@ -175,10 +186,16 @@ pub fn estimator(a: &ArtifactArgs) -> Result<Estimator> {
     let monitored =
         estimator::simulate_monitored_cases(&nominal, &tol, &pf, &expected, a.bias_cases as usize, 4, &|| pb.inc(1))
             .context("simulating the monitored units of the bias table")?;
+    let plane = estimator::simulate_plane_cases(&nominal, &tol, &pf, &expected, a.plane_units, 5, &|| pb.inc(1))
+        .context("simulating the units of the plane correction")?;
     pb.finish_and_clear();
     let s = Surrogate::fit(&estimator::TrainingSet::from_cases(&cases), a.surrogate_degree, k)
         .context("fitting the surrogate")?;
-    let est = Estimator::new(s)?
+    let mut est = Estimator::new(s)?;
+    if !plane.is_empty() && est.has_relative() {
+        est = est.correct_plane(&plane).context("measuring the relative model's misfit in the plane")?;
+    }
+    let est = est
         .calibrate(&calib, &healthy)
         .context("calibrating the intervals and the healthy reach")?
         .calibrate_bias(&monitored)

@@ -40,9 +40,9 @@ pub fn serial() -> std::sync::MutexGuard<'static, ()> {
 }
 
 /// The artefact options that keep a test's estimator small (seconds to build): `training` training preflights (240,
-/// or 600 for the baseline-relative model), 40 calibration and 40 bias-table units, degree 3, in the cache folder
-/// `cache`, no progress bars.
-pub fn small_estimator_args<'a>(cache: &'a str, training: &'a str) -> [&'a str; 11] {
+/// or 600 for the baseline-relative model), 40 calibration and 40 bias-table units, 2 units per node of the plane
+/// correction (126), degree 3, in the cache folder `cache`, no progress bars.
+pub fn small_estimator_args<'a>(cache: &'a str, training: &'a str) -> [&'a str; 13] {
     [
         "--cache-dir",
         cache,
@@ -52,6 +52,8 @@ pub fn small_estimator_args<'a>(cache: &'a str, training: &'a str) -> [&'a str; 
         "40",
         "--bias-cases",
         "40",
+        "--plane-units",
+        "2",
         // The default (degree 4) needs thousands of training preflights.
         "--surrogate-degree",
         "3",

@@ -186,15 +186,16 @@ pub fn estimator(a: &ArtifactArgs) -> Result<Estimator> {
     let monitored =
         estimator::simulate_monitored_cases(&nominal, &tol, &pf, &expected, a.bias_cases as usize, 4, &|| pb.inc(1))
             .context("simulating the monitored units of the bias table")?;
-    let plane = estimator::simulate_plane_cases(&nominal, &tol, &pf, &expected, a.plane_units, 5, &|| pb.inc(1))
-        .context("simulating the units of the plane correction")?;
-    pb.finish_and_clear();
     let s = Surrogate::fit(&estimator::TrainingSet::from_cases(&cases), a.surrogate_degree, k)
         .context("fitting the surrogate")?;
     let mut est = Estimator::new(s)?;
-    if !plane.is_empty() && est.has_relative() {
-        est = est.correct_plane(&plane).context("measuring the relative model's misfit in the plane")?;
+    // The plane correction is of the relative model: a training set too small for one has none to correct.
+    if a.plane_units > 0 && est.has_relative() {
+        let plane = estimator::simulate_plane_cases(&nominal, &tol, &pf, &expected, a.plane_units, 5, &|| pb.inc(1))
+            .context("simulating the units of the plane correction")?;
+        est = est.correct_plane(&plane).context("measuring the relative model's reading in the plane")?;
     }
+    pb.finish_and_clear();
     let est = est
         .calibrate(&calib, &healthy)
         .context("calibrating the intervals and the healthy reach")?

@@ -1,18 +1,15 @@
-//! `eha identify`, `eha maps`, `eha evaluate` as a user runs them, on small artefacts in a private cache folder.
+//! `eha identify`, `eha maps`, `eha evaluate` as a user runs them, on small artefacts in the run's cache folder.
 
 use crate::util::{eha_err, eha_ok};
-use std::path::PathBuf;
 
 const FAULTS: [&str; 6] =
     ["spool_friction", "jack_friction", "radial_clearance", "corner_radius", "torque_motor", "filter_clogging"];
 
-/// A cache folder of its own for each test, and small artefact settings so that the first build takes seconds.
-fn small(name: &str) -> Vec<String> {
-    let dir: PathBuf = std::env::temp_dir().join(format!("eha-it-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+/// Small artefact settings, so that the first build takes seconds, in the run's shared cache folder.
+fn small() -> Vec<String> {
     ["--resolution", "3", "--healthy-scatter", "20"]
         .into_iter()
-        .chain(crate::util::small_estimator_args(dir.to_str().unwrap(), "240"))
+        .chain(crate::util::small_estimator_args(crate::util::shared_cache(), "240"))
         .map(str::to_string)
         .collect()
 }
@@ -24,7 +21,7 @@ fn with<'a>(base: &[&'a str], extra: &'a [String]) -> Vec<&'a str> {
 #[test]
 fn identify_prints_truth_estimates_alerts_and_precursors_for_all_six_faults() {
     let _serial = crate::util::serial();
-    let opts = small("identify");
+    let opts = small();
     let args = [
         "identify",
         "--fault",
@@ -59,7 +56,7 @@ fn identify_prints_truth_estimates_alerts_and_precursors_for_all_six_faults() {
 #[test]
 fn identify_rejects_bad_faults_by_name() {
     let _serial = crate::util::serial();
-    let opts = small("identify-bad");
+    let opts = small();
     let e = eha_err(&with(&["identify", "--fault", "torque=0.5"], &opts));
     assert!(e.contains("torque"), "{e}");
     let e = eha_err(&with(&["identify", "--fault", "torque_motor=2"], &opts));
@@ -71,7 +68,7 @@ fn identify_rejects_bad_faults_by_name() {
 #[test]
 fn maps_inspect_and_evaluate_report_in_json() {
     let _serial = crate::util::serial();
-    let opts = small("maps");
+    let opts = small();
     let out = eha_ok(&with(&["maps", "inspect", "--format", "json"], &opts));
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert_eq!(v["pairs"].as_array().unwrap().len(), 15);
@@ -117,7 +114,7 @@ fn maps_inspect_and_evaluate_report_in_json() {
 #[test]
 fn evaluate_rul_scores_trajectories_with_the_saxena_metrics() {
     let _serial = crate::util::serial();
-    let opts = small("evaluate-rul");
+    let opts = small();
     let oracle =
         ["evaluate-rul", "--trajectories", "12", "--healthy", "3", "--oracle-noise", "0.005", "--format", "json"];
     let v: serde_json::Value = serde_json::from_str(&eha_ok(&with(&oracle, &opts))).unwrap();

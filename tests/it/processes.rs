@@ -45,8 +45,7 @@ fn nodes_as_processes_inject_then_preflight() {
     )
     .unwrap();
     let fleet = fleet.to_str().unwrap();
-    let cache = dir.join("cache");
-    let cache = cache.to_str().unwrap();
+    let cache = crate::util::shared_cache();
     let small = crate::util::small_estimator_args(cache, "240");
     let _nodes = Killed(vec![
         spawn(&["plant", "--config", fleet, "-l", &ep, "--no-multicast-scouting"]),
@@ -101,9 +100,9 @@ fn demo_serves_outside_clients() {
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let ep = format!("tcp/127.0.0.1:{port}");
     let dir = std::env::temp_dir().join(format!("eha-serve-{}", std::process::id()));
-    let cache = dir.join("cache");
+    let cache = crate::util::shared_cache();
     let out = dir.join("report");
-    let (cache, out) = (cache.to_str().unwrap(), out.to_str().unwrap());
+    let out = out.to_str().unwrap();
     let _demo = Killed(vec![spawn(
         &["demo", "--cycles", "2", "--listen", &ep, "--serve", "--out", out]
             .into_iter()
@@ -146,15 +145,15 @@ fn history_survives_kill_9() {
         format!(
             "prefix = \"{prefix}\"\ncycle_period_s = 0.25\nbatch_samples = 400\ncheck_timeout_s = 5.0\n\
              data_dir = \"{}\"\n\
-             [[units]]\nid = \"u1\"\nseed = 11\ngrowth = {{ filter_clogging = 0.01 }}\n\
+             [[units]]\nid = \"u1\"\nseed = 11\n\
+             faults = {{ filter_clogging = 0.5 }}\ngrowth = {{ filter_clogging = 0.01 }}\n\
              [[units]]\nid = \"u2\"\nseed = 12\n",
             data.display()
         ),
     )
     .unwrap();
     let fleet = fleet.to_str().unwrap();
-    let cache = dir.join("cache");
-    let cache = cache.to_str().unwrap();
+    let cache = crate::util::shared_cache();
     // 600 training preflights: enough for the estimator's baseline-relative model, whose resume is checked too.
     let small = crate::util::small_estimator_args(cache, "600");
     let prognostics =
@@ -186,8 +185,8 @@ fn history_survives_kill_9() {
     });
     let _watch = Killed(vec![watch]);
     let count = || seen.lock().unwrap().len();
-    // The first start trains the small estimator before its first report (minutes on a loaded 2-core machine in a
-    // debug build); later starts load it from the cache.
+    // The first start trains the small estimator before its first report unless an earlier test of the run did
+    // (minutes on a loaded 2-core machine in a debug build); later starts load it from the cache.
     let wait_for = |n: usize, what: &str| {
         let start = Instant::now();
         let limit = Duration::from_secs(if count() == 0 { 900 } else { 120 });
@@ -234,8 +233,9 @@ fn history_survives_kill_9() {
             assert_eq!(*s, report, "{unit} check {check}: stored report differs from the published one");
         }
         // u2 (healthy): its first complete check became its baseline, and every later one, across the five
-        // restarts, is estimated relative to that same check. u1 (filter clogging already growing when first seen,
-        // `advisory`) is never baselined on a worn state: all its checks stay against the population.
+        // restarts, is estimated relative to that same check. u1 (filter clogging at 0.5 and growing when first seen,
+        // however soon the node starts: not when its estimator is trained) is never baselined on a worn state: all its
+        // checks stay against the population.
         let complete: Vec<&serde_json::Value> = history.iter().filter(|r| r["complete"] == true).collect();
         if unit == "u2" {
             let first = complete[0]["check"].as_u64().unwrap();

@@ -39,10 +39,22 @@ pub fn serial() -> std::sync::MutexGuard<'static, ()> {
     SERIAL.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// The cache folder of this run of the tests: the tests that use the same small artefacts share them, so the first
+/// to need one builds it and the others load it (both paths run). In the system's temporary folder, named by the
+/// process id; emptied when first used, so a run never loads a previous build's artefacts.
+pub fn shared_cache() -> &'static str {
+    static DIR: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = std::env::temp_dir().join(format!("eha-it-cache-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        dir.to_str().expect("a UTF-8 temporary folder").to_owned()
+    })
+}
+
 /// The artefact options that keep a test's estimator small (seconds to build): `training` training preflights (240,
-/// or 600 for the baseline-relative model), 40 calibration and 40 bias-table units, 2 units per node of the plane
-/// correction (126), degree 3, in the cache folder `cache`, no progress bars.
-pub fn small_estimator_args<'a>(cache: &'a str, training: &'a str) -> [&'a str; 13] {
+/// or 600 for the baseline-relative model), 40 calibration and 40 bias-table units, degree 3, in the cache folder
+/// `cache`, no progress bars.
+pub fn small_estimator_args<'a>(cache: &'a str, training: &'a str) -> [&'a str; 11] {
     [
         "--cache-dir",
         cache,
@@ -52,8 +64,6 @@ pub fn small_estimator_args<'a>(cache: &'a str, training: &'a str) -> [&'a str; 
         "40",
         "--bias-cases",
         "40",
-        "--plane-units",
-        "2",
         // The default (degree 4) needs thousands of training preflights.
         "--surrogate-degree",
         "3",

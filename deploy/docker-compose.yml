@@ -12,8 +12,8 @@
 # published on the host's loopback, so `eha watch -e tcp/127.0.0.1:7447 --no-multicast-scouting` works from the
 # host too. The health history (SQLite) and the trained estimator live in named volumes: they survive
 # `docker-compose down` (not `down -v`) and a restart resumes every unit's trend. The first start of the prognostics
-# node trains the estimator (~2.5 min on 2 cores); set EHA_ESTIMATOR_ARGS (e.g. "--training 600
-# --surrogate-degree 3 --plane-units 2") for a smaller, faster, less accurate one.
+# node trains the estimator (8–15 min on 2 cores); set EHA_ESTIMATOR_ARGS (e.g. "--training 600
+# --surrogate-degree 3") for a smaller, faster, less accurate one.
 
 x-eha: &eha
   image: ${EHA_IMAGE:-eha-health:latest}

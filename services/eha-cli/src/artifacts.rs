@@ -42,9 +42,11 @@ pub struct ArtifactArgs {
     #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(20..))]
     pub bias_cases: u64,
     /// Simulated units per node of the estimator's grid correction in the jack-friction / corner-rounding plane
-    /// (63 nodes; 0 for no correction): the relative model's mean error on jack friction there, where the seals' wear
-    /// meets a little rounding of the valve's corners, taken out of its likelihood.
-    #[arg(long, default_value_t = 16)]
+    /// (63 nodes; 0, the default, for none; 16 is the setting measured): the relative model's mean error on jack
+    /// friction there, where the seals' wear meets a little rounding of the valve's corners, taken out of its
+    /// likelihood. It halves that mean error but not the remaining-life misses, which come from each unit's own
+    /// error (README, **The plane correction**), so it is off by default.
+    #[arg(long, default_value_t = 0)]
     pub plane_units: usize,
     /// Healthy units that measure the precursors' scatter for the maps.
     #[arg(long, default_value_t = 200)]

@@ -16,9 +16,10 @@
 //! correction (`PlaneCorrection`, format 21) takes the error measured on a grid of other units out of the model:
 //! the column `plain` is the same estimator without it. `PLANE_UNITS=N` measures a correction anew on the loaded
 //! estimator (N units per node, the training's seed) instead of the one it carries.
-use eha_estimation::estimator::{self, Estimator, Surrogate};
-use eha_estimation::{precursors, preflight};
-use eha_model::{FaultLevels, Params, Preflight, Tolerances};
+mod common;
+
+use eha_estimation::estimator::{self, Estimator};
+use eha_model::Tolerances;
 use rayon::prelude::*;
 
 fn main() {
@@ -26,22 +27,28 @@ fn main() {
     let mut args = std::env::args().skip(1);
     let path = args.next().expect(usage);
     let units: u64 = args.next().expect(usage).parse().expect(usage);
-    let s: Surrogate = serde_json::from_slice(&std::fs::read(&path).expect("estimator file")).expect("estimator");
+    let s = common::surrogate(&path);
     let names = s.precursors.clone();
     // The same estimator without its plane correction, if it has one: the column `plain`.
     let mut bare = s.clone();
     let planed = bare.relative.as_mut().and_then(|r| r.plane.take()).is_some();
-    let nominal = Params::nominal();
-    let pf = Preflight::default();
-    let expected = preflight::run_monitor(&nominal, &pf).unwrap();
+    let bench = common::Bench::new();
     let mut est = Estimator::new(s).expect("estimator");
     let plain = Estimator::new(bare).expect("estimator");
     // PLANE_UNITS=N: measure the plane correction anew on N units per node (seed 5, as the training does), replacing
     // the estimator's (its intervals stay as calibrated).
     if let Ok(n) = std::env::var("PLANE_UNITS") {
         let n: usize = n.parse().expect("PLANE_UNITS: units per node");
-        let grid = estimator::simulate_plane_cases(&nominal, &Tolerances::default(), &pf, &expected, n, 5, &|| ())
-            .expect("plane cases");
+        let grid = estimator::simulate_plane_cases(
+            &bench.nominal,
+            &Tolerances::default(),
+            &bench.pf,
+            &bench.expected,
+            n,
+            5,
+            &|| (),
+        )
+        .expect("plane cases");
         est = Estimator::new(plain.surrogate().clone()).unwrap().correct_plane(&grid).expect("plane correction");
         let shift = &est.surrogate().relative.as_ref().unwrap().plane.as_ref().unwrap().shift;
         let n1 = estimator::PLANE_AXES.1.len();
@@ -65,10 +72,7 @@ fn main() {
             let rows: Vec<(f64, f64, Vec<f64>, f64)> = (300..300 + units)
                 .into_par_iter()
                 .map(|seed| {
-                    let unit = nominal.with_variability(&Tolerances::default(), seed);
-                    let tr = preflight::run_unit(&unit, &FaultLevels::from_array(truth).unwrap(), seed, &pf).unwrap();
-                    let p = precursors::compute(&tr, &expected).unwrap();
-                    let base = eha_estimation::acceptance_precursors(&unit, seed, &pf, &expected).unwrap();
+                    let (p, base) = bench.check(seed, truth);
                     let (e, _) = est.estimate_with(&p, Some(&base)).unwrap();
                     let (r, _, _) = est.residuals_at(&p, Some(&base), &truth).unwrap();
                     let (q, _) = plain.estimate_with(&p, Some(&base)).unwrap();

@@ -10,9 +10,9 @@
 //! 0.6 beside 0.1, -0.111 / -0.101 at 0.9 beside 0.15; the mean residual's norm is 1.4-2.0 against 1.14 for noise
 //! alone, as large at the sharp corner, where the reading is right, as beside the rounding. So the low reading is the
 //! model's mean (its maximum is low too), along a direction the residuals' norm does not single out.
-use eha_estimation::estimator::{Estimator, Surrogate};
-use eha_estimation::{precursors, preflight};
-use eha_model::{FaultLevels, Params, Preflight, Tolerances};
+mod common;
+
+use eha_estimation::estimator::Estimator;
 use rayon::prelude::*;
 
 /// The best log-likelihood point found by a coordinate search from each start, steps from 0.05 halving to 1e-4.
@@ -48,22 +48,17 @@ fn main() {
     let mut args = std::env::args().skip(1);
     let path = args.next().expect(usage);
     let units: u64 = args.next().expect(usage).parse().expect(usage);
-    let s: Surrogate = serde_json::from_slice(&std::fs::read(&path).expect("estimator file")).expect("estimator");
+    let s = common::surrogate(&path);
     let k = s.precursors.len();
     let est = Estimator::new(s).expect("estimator");
-    let nominal = Params::nominal();
-    let pf = Preflight::default();
-    let expected = preflight::run_monitor(&nominal, &pf).unwrap();
+    let bench = common::Bench::new();
     println!("jack, corner: median error, maximum's error (jack), |mean residual at the truth| (noise alone)");
     for (j, c) in [(0.9, 0.0), (0.9, 0.06), (0.6, 0.1), (0.9, 0.15)] {
         let truth = [0.0, j, 0.0, c, 0.0, 0.0];
         let rows: Vec<(f64, f64, Vec<f64>)> = (300..300 + units)
             .into_par_iter()
             .map(|seed| {
-                let unit = nominal.with_variability(&Tolerances::default(), seed);
-                let tr = preflight::run_unit(&unit, &FaultLevels::from_array(truth).unwrap(), seed, &pf).unwrap();
-                let p = precursors::compute(&tr, &expected).unwrap();
-                let base = eha_estimation::acceptance_precursors(&unit, seed, &pf, &expected).unwrap();
+                let (p, base) = bench.check(seed, truth);
                 let (e, _) = est.estimate_with(&p, Some(&base)).unwrap();
                 let median: [f64; 6] = std::array::from_fn(|d| e[d].level);
                 let ll = |l: &[f64; 6]| est.residuals_at(&p, Some(&base), l).unwrap().1;

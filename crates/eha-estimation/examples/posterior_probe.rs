@@ -3,9 +3,9 @@
 //! prognostics node estimates, with the log-likelihood of both.
 //!
 //! `cargo run --release -p eha-estimation --example posterior_probe -- .eha-cache/estimator-KEY.json 300 0,0.95,0,0.05,0,0`
-use eha_estimation::estimator::{Estimator, Surrogate};
-use eha_estimation::{precursors, preflight};
-use eha_model::{FaultLevels, Params, Preflight, Tolerances};
+mod common;
+
+use eha_estimation::estimator::Estimator;
 
 fn main() {
     let usage = "usage: posterior_probe ESTIMATOR_JSON UNIT_SEED s,j,r,c,t,f";
@@ -14,16 +14,10 @@ fn main() {
     let seed: u64 = args.next().expect(usage).parse().expect(usage);
     let levels: Vec<f64> = args.next().expect(usage).split(',').map(|v| v.parse().expect(usage)).collect();
     let truth: [f64; 6] = levels.try_into().expect(usage);
-    let s: Surrogate = serde_json::from_slice(&std::fs::read(&path).expect("estimator file")).expect("estimator");
+    let s = common::surrogate(&path);
     let names = s.precursors.clone();
     let est = Estimator::new(s).expect("estimator");
-    let nominal = Params::nominal();
-    let pf = Preflight::default();
-    let expected = preflight::run_monitor(&nominal, &pf).unwrap();
-    let unit = nominal.with_variability(&Tolerances::default(), seed);
-    let tr = preflight::run_unit(&unit, &FaultLevels::from_array(truth).unwrap(), seed, &pf).unwrap();
-    let p = precursors::compute(&tr, &expected).unwrap();
-    let base = eha_estimation::acceptance_precursors(&unit, seed, &pf, &expected).unwrap();
+    let (p, base) = common::Bench::new().check(seed, truth);
     let (e, reference) = est.estimate_with(&p, Some(&base)).unwrap();
     let at: [f64; 6] = std::array::from_fn(|d| e[d].level);
     let (rt, llt, _) = est.residuals_at(&p, Some(&base), &truth).unwrap();

@@ -13,7 +13,7 @@
 //! it is the surrogate's misfit of these units' change from their baselines, not the posterior's shape. Ridges in
 //! the jack level along the slow ramps' turn (`jack = 2.5 corner + 0.1` and `1.5 corner + 0.1`, alone and times each
 //! other level) did not mend it: mean jack error over the rounded cells -0.068 without, -0.065 with. The plane
-//! correction (`PlaneCorrection`, format 21) takes the error measured on a grid of other units out of the model:
+//! correction (`PlaneCorrection`, format 21, opt-in) takes the error measured on a grid of other units out of the model:
 //! the column `plain` is the same estimator without it. `PLANE_UNITS=N` measures a correction anew on the loaded
 //! estimator (N units per node, the training's seed) instead of the one it carries.
 mod common;

@@ -9,7 +9,7 @@ const FAULTS: [&str; 6] =
 fn small() -> Vec<String> {
     ["--resolution", "3", "--healthy-scatter", "20"]
         .into_iter()
-        .chain(crate::util::small_estimator_args(crate::util::shared_cache(), "240"))
+        .chain(crate::util::small_estimator_args("240"))
         .map(str::to_string)
         .collect()
 }

@@ -45,8 +45,7 @@ fn nodes_as_processes_inject_then_preflight() {
     )
     .unwrap();
     let fleet = fleet.to_str().unwrap();
-    let cache = crate::util::shared_cache();
-    let small = crate::util::small_estimator_args(cache, "240");
+    let small = crate::util::small_estimator_args("240");
     let _nodes = Killed(vec![
         spawn(&["plant", "--config", fleet, "-l", &ep, "--no-multicast-scouting"]),
         spawn(&["monitor", "--config", fleet, "-e", &ep, "--no-multicast-scouting"]),
@@ -100,13 +99,12 @@ fn demo_serves_outside_clients() {
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let ep = format!("tcp/127.0.0.1:{port}");
     let dir = std::env::temp_dir().join(format!("eha-serve-{}", std::process::id()));
-    let cache = crate::util::shared_cache();
     let out = dir.join("report");
     let out = out.to_str().unwrap();
     let _demo = Killed(vec![spawn(
         &["demo", "--cycles", "2", "--listen", &ep, "--serve", "--out", out]
             .into_iter()
-            .chain(crate::util::small_estimator_args(cache, "240"))
+            .chain(crate::util::small_estimator_args("240"))
             .collect::<Vec<_>>(),
     )]);
     let client = ["-e", ep.as_str(), "--no-multicast-scouting"];
@@ -153,9 +151,8 @@ fn history_survives_kill_9() {
     )
     .unwrap();
     let fleet = fleet.to_str().unwrap();
-    let cache = crate::util::shared_cache();
     // 600 training preflights: enough for the estimator's baseline-relative model, whose resume is checked too.
-    let small = crate::util::small_estimator_args(cache, "600");
+    let small = crate::util::small_estimator_args("600");
     let prognostics =
         || spawn(&[&["prognostics", "--config", fleet, "-e", &ep, "--no-multicast-scouting"][..], &small[..]].concat());
     let _nodes = Killed(vec![

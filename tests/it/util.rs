@@ -52,12 +52,12 @@ pub fn shared_cache() -> &'static str {
 }
 
 /// The artefact options that keep a test's estimator small (seconds to build): `training` training preflights (240,
-/// or 600 for the baseline-relative model), 40 calibration and 40 bias-table units, degree 3, in the cache folder
-/// `cache`, no progress bars.
-pub fn small_estimator_args<'a>(cache: &'a str, training: &'a str) -> [&'a str; 11] {
+/// or 600 for the baseline-relative model), 40 calibration and 40 bias-table units, degree 3, in the run's
+/// [`shared_cache`], no progress bars.
+pub fn small_estimator_args(training: &str) -> [&str; 11] {
     [
         "--cache-dir",
-        cache,
+        shared_cache(),
         "--training",
         training,
         "--calibration",

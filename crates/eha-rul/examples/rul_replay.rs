@@ -17,7 +17,11 @@
 //! cleared). It also scores the trajectories by their first fault to fail and by its growth law, and counts the
 //! healthy checks whose remaining life comes within the caution threshold. With `RUL_REPLAY_DETAIL=FILE` it also
 //! writes one JSON line per failing trajectory: its growth laws and, at λ = 0.5 and 0.75, the prediction tested with
-//! every fault's median remaining life, model weights and fitted level now.
+//! every fault's median remaining life, model weights and fitted level now. Diagnostics of where the misses come
+//! from: `truth=a+b` replaces those faults' estimates by their true level (interval ±0.02), and `only=growing`
+//! makes the unit's remaining life from its growing faults' trends alone. The trend's input takes each line's
+//! cross-talk corrections (`cross_talk`, as the chain did); `cross_talk=FAULT:OTHER:SLOPE[+...]` or `none`
+//! replaces them.
 use eha_estimation::estimator::{correct_by_curve, LevelEstimate};
 use eha_rul::metrics::{Prediction, Profile};
 use eha_rul::unit::assess;
@@ -30,15 +34,48 @@ fn main() {
     let usage = "usage: rul_replay TRACE [FIELD=VALUE]...";
     let path = std::env::args().nth(1).expect(usage);
     let mut cfg = UnitConfig::default();
+    // `cross_talk=` given: those corrections for every line; else each line's own (the chain's).
+    let mut cross_talk_given = false;
     let (mut debias_report, mut debias_faults): (Option<String>, Option<Vec<String>>) = (None, None);
+    // Diagnostics: faults whose estimates are replaced by their true level (`truth=a+b`), and whether only the
+    // growing faults' trends make the unit's remaining life (`only=growing`).
+    let (mut truth_faults, mut only_growing): (Vec<String>, bool) = (Vec::new(), false);
     for kv in std::env::args().skip(2) {
         let (k, v) = kv.split_once('=').expect(usage);
+        if k == "truth" {
+            truth_faults = v.split('+').map(str::to_string).collect();
+            continue;
+        }
+        if k == "only" {
+            assert_eq!(v, "growing", "only=growing is the one choice");
+            only_growing = true;
+            continue;
+        }
         if k == "debias" {
             debias_report = Some(v.to_string());
             continue;
         }
         if k == "debias_faults" {
             debias_faults = Some(if v == "none" { Vec::new() } else { v.split('+').map(str::to_string).collect() });
+            continue;
+        }
+        if k == "cross_talk" {
+            cross_talk_given = true;
+            cfg.cross_talk = if v == "none" {
+                Vec::new()
+            } else {
+                v.split('+')
+                    .map(|e| {
+                        let p: Vec<&str> = e.split(':').collect();
+                        assert_eq!(p.len(), 3, "cross_talk=FAULT:OTHER:SLOPE[+...], not `{e}`");
+                        eha_rul::CrossTalk {
+                            fault: p[0].into(),
+                            other: p[1].into(),
+                            slope: p[2].parse().expect("cross_talk slope"),
+                        }
+                    })
+                    .collect()
+            };
             continue;
         }
         if k == "min_reports" {
@@ -64,6 +101,9 @@ fn main() {
         .map(|p| std::io::BufWriter::new(std::fs::File::create(&p).expect("creating the detail file")));
     for (index, line) in lines.iter().enumerate() {
         let r: serde_json::Value = serde_json::from_str(line).expect("a trace line");
+        if !cross_talk_given {
+            cfg.cross_talk = serde_json::from_value(r["cross_talk"].clone()).unwrap_or_default();
+        }
         let eol = r["eol"].as_f64();
         // This trajectory's correction: the table (the report's, else the trace's) and the faults it applies to.
         let debias = report_table.clone().or_else(|| Debias::from_trace(&r)).map(|mut d| {
@@ -78,6 +118,8 @@ fn main() {
             d.curves.retain(|f, _| faults.contains(f));
             d
         });
+        let growing: Vec<&str> =
+            r["growing"].as_array().map(|a| a.iter().filter_map(|g| g["fault"].as_str()).collect()).unwrap_or_default();
         let mut series: std::collections::BTreeMap<String, Vec<Observation>> = Default::default();
         let mut predictions = Vec::new();
         // Each prediction's faults (name, median remaining life, model weights), for the detail file only.
@@ -89,6 +131,14 @@ fn main() {
                     v.as_array().expect("estimate").iter().map(|x| x.as_f64().expect("number")).collect();
                 if let Some(d) = &debias {
                     d.apply(k, c["reference"].as_str(), &mut v);
+                }
+                if truth_faults.contains(k) {
+                    let i = FAULTS.iter().position(|f| f == k).expect("a known fault");
+                    let t = c["truth"][i].as_f64().expect("truth");
+                    v[..3].copy_from_slice(&[t, t - 0.02, t + 0.02]);
+                }
+                if only_growing && eol.is_some() && !growing.contains(&k.as_str()) {
+                    continue;
                 }
                 series.entry(k.clone()).or_default().push(Observation { cycle: t, level: v[0], low: v[1], high: v[2] });
             }

@@ -14,7 +14,7 @@ pub mod trend;
 pub mod unit;
 
 pub use trend::{ComponentSummary, FaultLife, ModelKind, Observation, Trend, TrendConfig};
-pub use unit::{FaultSeries, UnitConfig, UnitLife};
+pub use unit::{CrossTalk, FaultSeries, UnitConfig, UnitLife};
 
 use thiserror::Error;
 

@@ -431,3 +431,62 @@ fn wilson_interval_matches_published_values() {
     assert!((a - (1.0 - d)).abs() < 1e-12 && (b - (1.0 - c)).abs() < 1e-12);
     assert!(b - a > wilson_interval(800, 1000, 1.96).1 - wilson_interval(800, 1000, 1.96).0);
 }
+
+/// A jack friction growing linearly whose estimate slides low by 3 × the drift of a corner rounding that truly
+/// stays put (its estimate drifting down by 0.02 over the life): the cross-talk correction gives back the true
+/// path, and with it the remaining life; while the other fault truly grows, its drift corrects nothing.
+#[test]
+fn the_cross_talk_correction_takes_out_the_error_a_quiet_fault_drift_carries() {
+    let (n, dt, life) = (30, 4.0, 200.0);
+    let corner_drift = |t: f64| -0.02 * t / (n as f64 * dt);
+    let jack_true = |t: f64| 0.1 + 0.9 * t / life;
+    let obs = |f: &dyn Fn(f64) -> f64| -> Vec<Observation> {
+        (0..n)
+            .map(|i| {
+                let t = i as f64 * dt;
+                let l = f(t);
+                Observation { cycle: t, level: l, low: l - 0.03, high: l + 0.03 }
+            })
+            .collect()
+    };
+    let jack = FaultSeries { name: "jack_friction".into(), obs: obs(&|t| jack_true(t) + 3.0 * corner_drift(t)) };
+    let corner = FaultSeries { name: "corner_radius".into(), obs: obs(&|t| 0.08 + corner_drift(t)) };
+    let cfg = UnitConfig {
+        cross_talk: vec![crate::CrossTalk { fault: "jack_friction".into(), other: "corner_radius".into(), slope: 3.0 }],
+        ..Default::default()
+    };
+    let fixed = crate::unit::correct_cross_talk(&[jack.clone(), corner.clone()], &cfg).unwrap();
+    // The corner's trend is stationary with most of its weight, so nearly all of the slid error comes out.
+    let start = corner.obs[..cfg.min_reports].iter().map(|o| o.level).sum::<f64>() / cfg.min_reports as f64;
+    for (o, raw) in fixed[0].obs.iter().zip(&jack.obs) {
+        let full = 3.0 * (0.08 + corner_drift(o.cycle) - start);
+        let taken = raw.level - o.level;
+        assert!((taken - full).abs() <= 0.2 * full.abs() + 1e-9, "cycle {}: took {taken}, slid {full}", o.cycle);
+    }
+    assert_eq!(fixed[1], corner, "the other fault's series is left alone");
+    let true_rul = life - (n - 1) as f64 * dt;
+    let with = assess(&[jack.clone(), corner.clone()], &cfg).unwrap().life.unwrap().median;
+    let without = assess(&[jack.clone(), corner.clone()], &UnitConfig::default()).unwrap().life.unwrap().median;
+    assert!((with - true_rul).abs() < (without - true_rul).abs(), "{with} vs {without}, truth {true_rul}");
+    assert!((with - true_rul).abs() < 0.1 * true_rul, "{with} vs {true_rul}");
+    // A corner rounding that truly grows: its trend is not stationary and its drift says nothing of the jack's error.
+    let growing = FaultSeries { name: "corner_radius".into(), obs: obs(&|t| 0.08 + 0.4 * t / (n as f64 * dt)) };
+    let kept = crate::unit::correct_cross_talk(&[jack.clone(), growing], &cfg).unwrap();
+    for (o, raw) in kept[0].obs.iter().zip(&jack.obs) {
+        assert!((o.level - raw.level).abs() < 0.01, "cycle {}: moved by {}", o.cycle, raw.level - o.level);
+    }
+}
+
+#[test]
+fn a_cross_talk_of_a_fault_with_itself_or_without_a_finite_slope_is_rejected() {
+    let mut cfg = UnitConfig {
+        cross_talk: vec![crate::CrossTalk { fault: "jack_friction".into(), other: "jack_friction".into(), slope: 1.0 }],
+        ..Default::default()
+    };
+    assert!(cfg.validate().unwrap_err().to_string().contains("cross_talk"));
+    cfg.cross_talk[0].other = "corner_radius".into();
+    cfg.cross_talk[0].slope = f64::NAN;
+    assert!(cfg.validate().unwrap_err().to_string().contains("cross_talk"));
+    cfg.cross_talk[0].slope = 3.0;
+    assert!(cfg.validate().is_ok());
+}

@@ -14,12 +14,31 @@ pub struct UnitConfig {
     pub min_span_cycles: f64,
     /// The trend fit.
     pub trend: TrendConfig,
+    /// Corrections of one fault's estimates by another's drift ([`CrossTalk`]), applied before the trends.
+    pub cross_talk: Vec<CrossTalk>,
 }
 
 impl Default for UnitConfig {
     fn default() -> Self {
-        UnitConfig { min_reports: 6, min_span_cycles: 5.0, trend: TrendConfig::default() }
+        UnitConfig { min_reports: 6, min_span_cycles: 5.0, trend: TrendConfig::default(), cross_talk: Vec::new() }
     }
+}
+
+/// One fault's estimate error carried by another fault's estimate: where the precursors trade two faults (a
+/// ridge of the likelihood), the estimator's error on one unit moves along it, so while `other` truly stays put,
+/// the drift of its estimate from its start of life says how far `fault`'s estimate has slid. `fault`'s estimate
+/// at a check is moved by `−slope · w · (other − other₀)`: `other₀` the mean of `other`'s first `min_reports`
+/// estimates of the life, `w` the posterior weight of `other`'s stationary trend (a fault that truly grows moves
+/// its estimate for real, and its drift then says nothing of the cross-talk).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CrossTalk {
+    /// The corrected fault.
+    pub fault: String,
+    /// The fault whose drift carries the error.
+    pub other: String,
+    /// Error of `fault` per unit of `other`'s drift (severity per severity).
+    pub slope: f64,
 }
 
 impl UnitConfig {
@@ -37,8 +56,43 @@ impl UnitConfig {
                 reason: format!("{} must be >= 1", self.min_span_cycles),
             });
         }
+        for (i, c) in self.cross_talk.iter().enumerate() {
+            if c.fault == c.other || !c.slope.is_finite() {
+                return Err(RulError::Config {
+                    field: "cross_talk",
+                    reason: format!("entry {i} ({c:?}): two different faults and a finite slope needed"),
+                });
+            }
+        }
         self.trend.validate()
     }
+}
+
+/// `series` with the [`CrossTalk`] corrections of `cfg` applied (the others as they are): the trend's input.
+pub fn correct_cross_talk(series: &[FaultSeries], cfg: &UnitConfig) -> Result<Vec<FaultSeries>, RulError> {
+    let mut out = series.to_vec();
+    for ct in &cfg.cross_talk {
+        let Some(other) = series.iter().find(|s| s.name == ct.other) else { continue };
+        let Some(target) = out.iter_mut().find(|s| s.name == ct.fault) else { continue };
+        let mut obs = other.obs.clone();
+        obs.sort_by(|a, b| a.cycle.total_cmp(&b.cycle));
+        if obs.len() < cfg.min_reports {
+            continue;
+        }
+        let start = obs[..cfg.min_reports].iter().map(|o| o.level).sum::<f64>() / cfg.min_reports as f64;
+        let stationary = Trend::fit(&obs, &cfg.trend)?
+            .model_weights()
+            .iter()
+            .find(|(k, _)| *k == crate::ModelKind::Stationary)
+            .map_or(0.0, |(_, w)| *w);
+        for o in &mut target.obs {
+            let Some(d) = obs.iter().find(|p| p.cycle == o.cycle).map(|p| p.level - start) else { continue };
+            let shift = ct.slope * stationary * d;
+            let c = |v: f64| (v - shift).clamp(0.0, 1.0);
+            *o = Observation { cycle: o.cycle, level: c(o.level), low: c(o.low), high: c(o.high) };
+        }
+    }
+    Ok(out)
 }
 
 /// One fault's estimates over the checks of the unit's current life.
@@ -115,8 +169,9 @@ pub fn assess(series: &[FaultSeries], cfg: &UnitConfig) -> Result<UnitLife, RulE
     if span < cfg.min_span_cycles {
         return Ok(not_yet(format!("history spans {span} flight cycles, {} needed", cfg.min_span_cycles)));
     }
+    let corrected = correct_cross_talk(series, cfg)?;
     let mut faults = Vec::with_capacity(series.len());
-    for s in series {
+    for s in &corrected {
         let trend = Trend::fit(&s.obs, &cfg.trend)?;
         faults.push(FaultOutcome { name: s.name.clone(), life: trend.life(), trend });
     }

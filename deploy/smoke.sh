@@ -10,7 +10,7 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 project="${EHA_SMOKE_PROJECT:-ehasmoke}"
-export EHA_ESTIMATOR_ARGS="${EHA_ESTIMATOR_ARGS:---training 600 --surrogate-degree 3}"
+export EHA_ESTIMATOR_ARGS="${EHA_ESTIMATOR_ARGS:---training 600 --surrogate-degree 3 --cross-talk-cases 100}"
 export EHA_PORT="${EHA_PORT:-17447}"
 dc() { docker-compose -p "$project" -f docker-compose.yml "$@"; }
 bus=(-e tcp/plant:7447 --no-multicast-scouting)

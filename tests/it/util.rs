@@ -52,9 +52,9 @@ pub fn shared_cache() -> &'static str {
 }
 
 /// The artefact options that keep a test's estimator small (seconds to build): `training` training preflights (240,
-/// or 600 for the baseline-relative model), 40 calibration and 40 bias-table units, degree 3, in the run's
-/// [`shared_cache`], no progress bars.
-pub fn small_estimator_args(training: &str) -> [&str; 11] {
+/// or 600 for the baseline-relative model), 40 calibration, 40 bias-table and 40 cross-talk units, degree 3, in the
+/// run's [`shared_cache`], no progress bars.
+pub fn small_estimator_args(training: &str) -> [&str; 13] {
     [
         "--cache-dir",
         shared_cache(),
@@ -63,6 +63,8 @@ pub fn small_estimator_args(training: &str) -> [&str; 11] {
         "--calibration",
         "40",
         "--bias-cases",
+        "40",
+        "--cross-talk-cases",
         "40",
         // The default (degree 4) needs thousands of training preflights.
         "--surrogate-degree",

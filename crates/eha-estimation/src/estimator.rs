@@ -27,6 +27,7 @@
 //!    corners, the model's mean misses a kink along a moving line and reads the seals low; a grid of simulated units
 //!    in that plane measures the reading's error, and the model is evaluated at the level it reads ([`PlaneCorrection`]).
 
+use crate::cross_talk::{CrossTalkSlope, DriftCase};
 use crate::error::EstimationError;
 use crate::precursors::{self, Precursors};
 use crate::preflight::{self, PreflightTraces};
@@ -38,7 +39,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Current [`Surrogate::format`].
-pub const SURROGATE_FORMAT: u32 = 21;
+pub const SURROGATE_FORMAT: u32 = 22;
 
 /// Smooth, bounded scale on which precursor `name` is modelled.
 ///
@@ -135,6 +136,10 @@ pub struct Surrogate {
     /// The estimates' mean error by true level on monitored units ([`Estimator::calibrate_bias`]); None until
     /// measured.
     pub level_bias: Option<LevelBias>,
+    /// The estimates' cross-talk on one unit ([`crate::cross_talk`], [`Estimator::calibrate_cross_talk`]); None
+    /// until measured, or for a surrogate without a relative model.
+    #[serde(default)]
+    pub cross_talk: Option<Vec<CrossTalkSlope>>,
 }
 
 /// The model of the change of the precursors from the unit's healthy baseline (module docs, point 3).
@@ -580,6 +585,7 @@ impl Surrogate {
             healthy_high: [1.0; 6],
             relative,
             level_bias: None,
+            cross_talk: None,
         })
     }
 }
@@ -1488,6 +1494,24 @@ impl Estimator {
         let mut me = self;
         me.s.level_bias = Some(bias);
         Ok(me)
+    }
+
+    /// Measures the estimates' cross-talk on `cases` ([`CrossTalkSlope::measure`]) and keeps it in the surrogate
+    /// ([`Surrogate::cross_talk`]). Call it after [`Estimator::calibrate`]. Without a relative model the estimates
+    /// have no baseline to drift from: the surrogate keeps none.
+    pub fn calibrate_cross_talk(self, cases: &[DriftCase]) -> Result<Self, EstimationError> {
+        if !self.has_relative() {
+            return Ok(self);
+        }
+        let slopes = CrossTalkSlope::measure(&self, cases)?;
+        let mut me = self;
+        me.s.cross_talk = Some(slopes);
+        Ok(me)
+    }
+
+    /// The estimates' measured cross-talk, when measured.
+    pub fn cross_talk(&self) -> Option<&[CrossTalkSlope]> {
+        self.s.cross_talk.as_deref()
     }
 
     /// The estimates' mean error table, when measured.

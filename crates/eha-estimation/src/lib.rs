@@ -10,6 +10,7 @@
 //! Pure: no I/O, no clock. Parallel work uses rayon's pool.
 
 pub mod alerts;
+pub mod cross_talk;
 pub mod error;
 pub mod estimator;
 pub mod maps;

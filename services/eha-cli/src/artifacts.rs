@@ -7,6 +7,7 @@
 //! rebuilt. Format: `maps-<key>.json` is a `MapSet`, `estimator-<key>.json` a `Surrogate` (see `eha-estimation`).
 
 use anyhow::{Context, Result};
+use eha_estimation::cross_talk;
 use eha_estimation::estimator::{self, Estimator, Surrogate};
 use eha_estimation::maps::{self, MapSet};
 use eha_estimation::preflight;
@@ -48,6 +49,11 @@ pub struct ArtifactArgs {
     /// error (README, **The plane correction**), so it is off by default.
     #[arg(long, default_value_t = 0)]
     pub plane_units: usize,
+    /// Simulated units, each checked early and later in its wear, on which the estimates' cross-talk is measured
+    /// (`eha_estimation::cross_talk`: how far jack friction's error slides with the drift of the corner rounding's
+    /// estimate), for the remaining-life trend's correction (`rul.cross_talk`); 0 for none.
+    #[arg(long, default_value_t = 600)]
+    pub cross_talk_cases: usize,
     /// Healthy units that measure the precursors' scatter for the maps.
     #[arg(long, default_value_t = 200)]
     pub healthy_scatter: usize,
@@ -153,11 +159,12 @@ pub fn estimator(a: &ArtifactArgs) -> Result<Estimator> {
     let k = key(
         "estimator",
         &format!(
-            "train={} calib={} bias={} plane={} degree={} format={}",
+            "train={} calib={} bias={} plane={} cross={} degree={} format={}",
             a.training,
             a.calibration,
             a.bias_cases,
             a.plane_units,
+            a.cross_talk_cases,
             a.surrogate_degree,
             estimator::SURROGATE_FORMAT
         ),
@@ -176,8 +183,11 @@ pub fn estimator(a: &ArtifactArgs) -> Result<Estimator> {
     let expected = preflight::run_monitor(&nominal, &pf).context("monitoring-model preflight")?;
     let n_healthy = a.calibration / 2;
     let n_plane = a.plane_units * estimator::PLANE_AXES.0.len() * estimator::PLANE_AXES.1.len();
-    let pb =
-        bar((a.training + a.calibration + n_healthy + a.bias_cases as usize + n_plane) as u64, "estimator", a.quiet);
+    let pb = bar(
+        (a.training + a.calibration + n_healthy + a.bias_cases as usize + n_plane + a.cross_talk_cases) as u64,
+        "estimator",
+        a.quiet,
+    );
     let cases = estimator::simulate_cases(&nominal, &tol, &pf, &expected, a.training, 1, 0.4, &|| pb.inc(1))
         .context("simulating the training set")?;
     let calib = estimator::simulate_cases(&nominal, &tol, &pf, &expected, a.calibration, 2, 0.4, &|| pb.inc(1))
@@ -197,12 +207,25 @@ pub fn estimator(a: &ArtifactArgs) -> Result<Estimator> {
             .context("simulating the units of the plane correction")?;
         est = est.correct_plane(&plane).context("measuring the relative model's reading in the plane")?;
     }
+    let drift = if a.cross_talk_cases > 0 && est.has_relative() {
+        cross_talk::simulate_drift_cases(&nominal, &tol, &pf, &expected, a.cross_talk_cases, 6, &|| pb.inc(1))
+            .context("simulating the units of the cross-talk")?
+    } else {
+        Vec::new()
+    };
     pb.finish_and_clear();
-    let est = est
+    let mut est = est
         .calibrate(&calib, &healthy)
         .context("calibrating the intervals and the healthy reach")?
         .calibrate_bias(&monitored)
         .context("measuring the estimates' mean error by level")?;
+    if !drift.is_empty() {
+        est = est.calibrate_cross_talk(&drift).context("measuring the estimates' cross-talk")?;
+        for c in est.cross_talk().unwrap_or_default() {
+            tracing::info!(fault = %c.fault, other = %c.other, slope = c.slope,
+                correlation = c.correlation, units = c.cases, "cross-talk measured");
+        }
+    }
     write_cached(&a.cache_dir, &path, est.surrogate())?;
     Ok(est)
 }

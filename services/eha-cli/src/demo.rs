@@ -212,7 +212,8 @@ async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::e
         let corrected_faults = cfg.rul.bias_corrected_faults();
         let series = eha_nodes::prognostics::trend_series(&refs, &estimator_ref, &corrected_faults);
         let bias = eha_nodes::prognostics::trend_bias(&refs, &estimator_ref);
-        let outcome = eha_rul::unit::assess(&series, &cfg.rul.unit_config()).ok();
+        let slopes = eha_nodes::prognostics::trend_cross_talk(&refs, &estimator_ref);
+        let outcome = eha_rul::unit::assess(&series, &cfg.rul.unit_config_with(slopes)).ok();
         let hist: Vec<plot::FaultPanel> = Fault::ALL
             .iter()
             .map(|f| {

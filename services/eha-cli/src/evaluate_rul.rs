@@ -115,6 +115,11 @@ pub struct EvaluateRulArgs {
     /// fault names or `none` (the prognostics node's `rul.bias_corrected`; default: the node's default).
     #[arg(long, value_delimiter = ',', value_parser = parse_corrected)]
     bias_corrected: Option<Vec<Option<Fault>>>,
+    /// Do not correct the trend's input by the estimator's measured cross-talk (the prognostics node's
+    /// `rul.cross_talk = false`). It applies to estimates against a baseline only: not with `--reference population`
+    /// or the oracle.
+    #[arg(long)]
+    no_cross_talk: bool,
     /// Output format.
     #[arg(long, value_enum, default_value = "text")]
     format: Format,
@@ -512,7 +517,11 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
     if let Some(v) = &args.bias_corrected {
         settings.bias_corrected = v.iter().flatten().map(|f| f.as_str().to_owned()).collect();
     }
-    let mut ucfg = settings.unit_config();
+    settings.cross_talk = !args.no_cross_talk;
+    let slopes = (args.oracle_noise.is_none() && args.reference != BaselineChoice::Population)
+        .then(|| est.cross_talk())
+        .flatten();
+    let mut ucfg = settings.unit_config_with(slopes);
     if !args.models.is_empty() {
         ucfg.trend.models = args.models.clone();
     }
@@ -593,7 +602,8 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
                 "{}",
                 json!({"eol": if r.traj.eol.is_finite() { json!(r.traj.eol) } else { Value::Null },
                 "growing": growing, "alpha_lambda_0.5": t(0.5), "alpha_lambda_0.75": t(0.75),
-                "bias_corrected": &bias_corrected, "level_bias": &level_bias, "checks": r.log})
+                "bias_corrected": &bias_corrected, "level_bias": &level_bias, "cross_talk": &ucfg.cross_talk,
+                "checks": r.log})
             )?;
         }
     }
@@ -624,6 +634,8 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
         "beta": args.beta,
         "seed": args.seed,
         "bias_corrected": &bias_corrected,
+        // The cross-talk corrections the trend's input took (fault, other, slope).
+        "cross_talk": &ucfg.cross_talk,
         // The estimates the table was measured on, and the only ones it corrects.
         "level_bias_reference": est.level_bias().map(|b| b.reference.as_str()),
         "reference": if oracle.is_some() { "oracle" } else { args.reference.name() },
@@ -704,6 +716,25 @@ fn print_text(r: &Value) {
                 r["level_bias_reference"].as_str().unwrap_or("-")
             )
         }
+    );
+    let cross: Vec<String> = r["cross_talk"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .map(|c| {
+                    format!(
+                        "{} by {} (slope {:.2})",
+                        c["fault"].as_str().unwrap_or("?"),
+                        c["other"].as_str().unwrap_or("?"),
+                        c["slope"].as_f64().unwrap_or(f64::NAN)
+                    )
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    println!(
+        "trend fed with the estimates' cross-talk corrected for: {}",
+        if cross.is_empty() { "no fault".to_owned() } else { cross.join(", ") }
     );
     println!(
         "{:28} {:>6} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8}",

@@ -1,6 +1,7 @@
 //! Node configurations (TOML, `deny_unknown_fields`) and the built-in default fleet (`configs/nodes/fleet.toml`).
 
 use eha_estimation::alerts::Alert;
+use eha_estimation::cross_talk::CrossTalkSlope;
 use eha_model::{Fault, FaultLevels};
 use serde::Deserialize;
 use std::collections::BTreeMap;
@@ -97,6 +98,11 @@ pub struct RulSettings {
     /// unit to unit; subtracting it raised α-λ at λ = 0.5 by 0.015-0.055 on three `eha evaluate-rul` seeds, while
     /// subtracting every fault's curve lost λ = 0.75 (jack friction's error depends on the unit's build).
     pub bias_corrected: Vec<String>,
+    /// Whether the trend takes the estimates corrected by the estimator's measured cross-talk
+    /// (`eha_estimation::cross_talk`): jack friction's estimate less the measured slope times the drift of the corner
+    /// rounding's estimate from its start of life, while the rounding's own trend says it stays put. Default true: on
+    /// `eha evaluate-rul` traces it raised α-λ at λ = 0.5 (README, **Cross-talk**).
+    pub cross_talk: bool,
 }
 
 impl Default for RulSettings {
@@ -109,6 +115,7 @@ impl Default for RulSettings {
             warning_cycles: 10.0,
             horizon_cycles: u.trend.horizon_cycles,
             bias_corrected: vec![Fault::SpoolFriction.as_str().to_owned()],
+            cross_talk: true,
         }
     }
 }
@@ -122,6 +129,20 @@ impl RulSettings {
             ..Default::default()
         };
         u.trend.horizon_cycles = self.horizon_cycles;
+        u
+    }
+
+    /// [`RulSettings::unit_config`] with the cross-talk corrections of `slopes` (the estimator's, measured against
+    /// units' baselines: pass None for estimates against the population), when `cross_talk` is on.
+    pub fn unit_config_with(&self, slopes: Option<&[CrossTalkSlope]>) -> eha_rul::UnitConfig {
+        let mut u = self.unit_config();
+        if self.cross_talk {
+            u.cross_talk = slopes
+                .unwrap_or_default()
+                .iter()
+                .map(|c| eha_rul::CrossTalk { fault: c.fault.clone(), other: c.other.clone(), slope: c.slope })
+                .collect();
+        }
         u
     }
 
@@ -261,6 +282,30 @@ mod tests {
         }
         assert!(n >= 2, "configs/nodes/fleet.toml and deploy/fleet.toml");
         assert!(FleetConfig::default().units.len() >= 4);
+    }
+
+    #[test]
+    fn the_estimators_cross_talk_reaches_the_trend_unless_switched_off() {
+        let slopes = [CrossTalkSlope {
+            fault: "jack_friction".into(),
+            other: "corner_radius".into(),
+            slope: 2.5,
+            correlation: 0.8,
+            cases: 300,
+        }];
+        let on = RulSettings::default();
+        let u = on.unit_config_with(Some(&slopes));
+        assert_eq!(u.cross_talk.len(), 1);
+        assert_eq!(
+            (u.cross_talk[0].fault.as_str(), u.cross_talk[0].other.as_str()),
+            ("jack_friction", "corner_radius")
+        );
+        assert_eq!(u.cross_talk[0].slope, 2.5);
+        assert!(on.unit_config_with(None).cross_talk.is_empty(), "estimates against the population: none");
+        let toml = FLEET_TOML.replace("cross_talk = true", "cross_talk = false");
+        assert_ne!(toml, FLEET_TOML, "the fleet file sets rul.cross_talk");
+        let off = FleetConfig::from_toml_str(&toml).unwrap().rul;
+        assert!(off.unit_config_with(Some(&slopes)).cross_talk.is_empty());
     }
 
     #[test]

@@ -38,6 +38,7 @@ use crate::store::{Store, StoreError};
 use crate::telemetry::Side;
 use crate::{error_json, zerr, Counters};
 use eha_estimation::alerts::{Alert, AlertThresholds};
+use eha_estimation::cross_talk::CrossTalkSlope;
 use eha_estimation::estimator::{Estimator, LevelBias, LevelEstimate, Reference};
 use eha_estimation::{precursors, BaselineTrust};
 use eha_model::{Fault, Preflight};
@@ -662,7 +663,7 @@ fn remaining_life(report: &mut HealthReport, history: &[Arc<HealthReport>], deps
     let mut reports: Vec<&HealthReport> = history.iter().map(|r| &**r).filter(|r| r.check < report.check).collect();
     reports.push(report);
     let series = trend_series(&reports, &deps.estimator, &deps.rul.bias_corrected_faults());
-    let outcome = match assess_life(&series, &deps.rul.unit_config()) {
+    let outcome = match assess_life(&series, &deps.rul.unit_config_with(trend_cross_talk(&reports, &deps.estimator))) {
         Ok(o) => o,
         Err(e) => {
             tracing::warn!(unit = %report.unit, error = %e, "remaining life not computed");
@@ -714,6 +715,13 @@ fn reference_of(name: &str) -> Reference {
 pub fn trend_bias<'a>(reports: &[&HealthReport], estimator: &'a Estimator) -> Option<&'a LevelBias> {
     let latest = reports.iter().rev().find(|r| r.complete)?;
     estimator.level_bias().filter(|b| b.reference == reference_of(&latest.reference))
+}
+
+/// The cross-talk slopes the trend of `reports` is corrected by: the estimator's, when the latest complete report is
+/// against the unit's baseline (the slopes were measured so); None otherwise.
+pub fn trend_cross_talk<'a>(reports: &[&HealthReport], estimator: &'a Estimator) -> Option<&'a [CrossTalkSlope]> {
+    let latest = reports.iter().rev().find(|r| r.complete)?;
+    estimator.cross_talk().filter(|_| reference_of(&latest.reference) == Reference::Baseline)
 }
 
 /// The series a unit's trend is fitted to: for each fault the checks resolve, its estimates over the complete

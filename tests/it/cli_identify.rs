@@ -158,6 +158,18 @@ fn evaluate_rul_scores_trajectories_with_the_saxena_metrics() {
         assert_eq!(v["reference"], reference.replace('-', "_"));
         assert_eq!(v["bias_corrected"], serde_json::json!(["spool_friction"]), "the prognostics node's default");
         assert_eq!(v["level_bias_reference"], "baseline", "measured on estimates against each unit's baseline");
+        // The estimator's measured cross-talk corrects the trend of estimates against a baseline, not the population's.
+        let cross = v["cross_talk"].as_array().unwrap();
+        if reference == "population" {
+            assert!(cross.is_empty(), "{cross:?}");
+        } else {
+            assert_eq!(cross.len(), 1, "{cross:?}");
+            assert_eq!(
+                (cross[0]["fault"].as_str(), cross[0]["other"].as_str()),
+                (Some("jack_friction"), Some("corner_radius"))
+            );
+            assert!(cross[0]["slope"].as_f64().is_some_and(f64::is_finite), "{cross:?}");
+        }
         assert_eq!(v["preflights"].as_u64().map(|n| n >= 2 * 11), Some(true), "{}", v["preflights"]);
         let ra = v["all"]["lambda_0.5"]["relative_accuracy_median"].as_f64().unwrap_or(f64::NAN);
         assert!(ra <= 1.0, "relative accuracy {ra}");
@@ -171,9 +183,11 @@ fn evaluate_rul_scores_trajectories_with_the_saxena_metrics() {
     assert!(err.contains("--bias-corrected") && err.contains("spool_frcition"), "{err}");
     let err = eha_err(&["evaluate-rul", "--bias-cases", "5"]);
     assert!(err.contains("--bias-cases"), "{err}");
-    // Without the correction, through the real chain: the report says so.
+    // Without the corrections, through the real chain: the report says so.
     let real = ["evaluate-rul", "--trajectories", "1", "--healthy", "0", "--checks", "10", "--format", "json"];
-    let args: Vec<&str> = with(&real, &opts600).into_iter().chain(["--bias-corrected", "none"]).collect();
+    let args: Vec<&str> =
+        with(&real, &opts600).into_iter().chain(["--bias-corrected", "none", "--no-cross-talk"]).collect();
     let v: serde_json::Value = serde_json::from_str(&eha_ok(&args)).unwrap();
     assert_eq!(v["bias_corrected"], serde_json::json!([]));
+    assert_eq!(v["cross_talk"], serde_json::json!([]));
 }

@@ -70,6 +70,7 @@ impl UnitConfig {
 
 /// `series` with the [`CrossTalk`] corrections of `cfg` applied (the others as they are): the trend's input.
 pub fn correct_cross_talk(series: &[FaultSeries], cfg: &UnitConfig) -> Result<Vec<FaultSeries>, RulError> {
+    cfg.validate()?;
     let mut out = series.to_vec();
     for ct in &cfg.cross_talk {
         let Some(other) = series.iter().find(|s| s.name == ct.other) else { continue };
@@ -80,11 +81,10 @@ pub fn correct_cross_talk(series: &[FaultSeries], cfg: &UnitConfig) -> Result<Ve
             continue;
         }
         let start = obs[..cfg.min_reports].iter().map(|o| o.level).sum::<f64>() / cfg.min_reports as f64;
-        let stationary = Trend::fit(&obs, &cfg.trend)?
-            .model_weights()
-            .iter()
-            .find(|(k, _)| *k == crate::ModelKind::Stationary)
-            .map_or(0.0, |(_, w)| *w);
+        // A history the trend cannot fit (under a cycle of span) says nothing of the drift yet.
+        let Ok(trend) = Trend::fit(&obs, &cfg.trend) else { continue };
+        let stationary =
+            trend.model_weights().iter().find(|(k, _)| *k == crate::ModelKind::Stationary).map_or(0.0, |(_, w)| *w);
         for o in &mut target.obs {
             let Some(d) = obs.iter().find(|p| p.cycle == o.cycle).map(|p| p.level - start) else { continue };
             let shift = ct.slope * stationary * d;

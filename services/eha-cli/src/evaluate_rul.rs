@@ -399,7 +399,13 @@ fn run_one(
         }
         checks += 1;
         let t0 = Instant::now();
-        let life = assess(&series, ucfg)?;
+        // The cross-talk slopes were measured against baselines: estimates against the population (a dropped
+        // baseline, or before the first check that qualifies) take none, as in the node (`trend_cross_talk`).
+        let life = if reference_now == Reference::Population.as_str() && !ucfg.cross_talk.is_empty() {
+            assess(&series, &UnitConfig { cross_talk: Vec::new(), ..ucfg.clone() })?
+        } else {
+            assess(&series, ucfg)?
+        };
         rul_ms.push(t0.elapsed().as_secs_f64() * 1e3);
         let started = series[0].obs.len() >= ucfg.min_reports;
         let fin = |v: f64| if v.is_finite() { json!(v) } else { Value::Null };

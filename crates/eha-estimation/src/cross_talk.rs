@@ -13,9 +13,8 @@
 //! (`eha_rul::CrossTalk`). Pure: no I/O.
 
 use crate::error::EstimationError;
-use crate::estimator::{Case, Estimator};
-use crate::precursors;
-use crate::preflight::{self, PreflightTraces};
+use crate::estimator::{quiescent_levels, unit_precursors, Case, Estimator};
+use crate::preflight::PreflightTraces;
 use eha_model::{Fault, FaultLevels, Params, Preflight, Tolerances};
 use nalgebra::{Matrix3, Vector3};
 use rand::{Rng, SeedableRng};
@@ -60,19 +59,13 @@ pub fn simulate_drift_cases(
             let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed.wrapping_mul(9_000_011).wrapping_add(i));
             let pair = i as usize % CROSS_TALK_PAIRS.len();
             let d = CROSS_TALK_PAIRS[pair].0.index();
-            let mut early = [0.0; 6];
-            for v in &mut early {
-                if rng.gen_bool(0.5) {
-                    *v = rng.gen_range(0.0..0.15);
-                }
-            }
+            let mut early = quiescent_levels(&mut rng, 0.15);
             early[d] = rng.gen_range(0.0..0.2);
             let mut late = early;
             late[d] = rng.gen_range(early[d]..1.0);
             let unit = nominal.with_variability(tol, rng.gen());
-            let run = |levels: [f64; 6], noise: u64| -> Result<_, EstimationError> {
-                let tr = preflight::run_unit(&unit, &FaultLevels::from_array(levels)?, noise, preflight)?;
-                precursors::compute(&tr, expected)
+            let run = |levels: [f64; 6], noise: u64| {
+                unit_precursors(&unit, &FaultLevels::from_array(levels)?, noise, preflight, expected)
             };
             let baseline = run([0.0; 6], rng.gen())?;
             let (p_early, p_late) = (run(early, rng.gen())?, run(late, rng.gen())?);

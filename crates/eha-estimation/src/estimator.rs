@@ -402,10 +402,8 @@ pub fn simulate_cases(
             let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed.wrapping_mul(1_000_003).wrapping_add(i));
             let levels = random_levels(&mut rng, p_zero);
             let unit = nominal.with_variability(tol, rng.gen());
-            let tr = preflight::run_unit(&unit, &FaultLevels::from_array(levels)?, rng.gen(), preflight)?;
-            let precursors = precursors::compute(&tr, expected)?;
-            let base = preflight::run_unit(&unit, &FaultLevels::default(), rng.gen(), preflight)?;
-            let baseline = precursors::compute(&base, expected)?;
+            let precursors = unit_precursors(&unit, &FaultLevels::from_array(levels)?, rng.gen(), preflight, expected)?;
+            let baseline = unit_precursors(&unit, &FaultLevels::default(), rng.gen(), preflight, expected)?;
             progress();
             Ok(Case { levels, precursors, baseline })
         })
@@ -915,12 +913,7 @@ pub fn simulate_monitored_cases(
         .into_par_iter()
         .map(|i| {
             let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed.wrapping_mul(7_000_003).wrapping_add(i));
-            let mut levels = [0.0; 6];
-            for v in &mut levels {
-                if rng.gen_bool(0.5) {
-                    *v = rng.gen_range(0.0..0.15);
-                }
-            }
+            let mut levels = quiescent_levels(&mut rng, 0.15);
             let k = [1, 1, 1, 2, 2, 3][rng.gen_range(0..6)];
             let mut pool: Vec<usize> = (0..6).collect();
             let mut growing = [false; 6];
@@ -948,11 +941,32 @@ fn baseline_then_check(
     rng: &mut impl Rng,
 ) -> Result<Case, EstimationError> {
     let unit = nominal.with_variability(tol, rng.gen());
-    let base = preflight::run_unit(&unit, &FaultLevels::default(), rng.gen(), preflight)?;
-    let baseline = precursors::compute(&base, expected)?;
-    let tr = preflight::run_unit(&unit, &FaultLevels::from_array(levels)?, rng.gen(), preflight)?;
-    let precursors = precursors::compute(&tr, expected)?;
+    let baseline = unit_precursors(&unit, &FaultLevels::default(), rng.gen(), preflight, expected)?;
+    let precursors = unit_precursors(&unit, &FaultLevels::from_array(levels)?, rng.gen(), preflight, expected)?;
     Ok(Case { levels, precursors, baseline })
+}
+
+/// The precursors of `unit`'s preflight at `levels`, with the sensor noise of seed `noise`.
+pub(crate) fn unit_precursors(
+    unit: &Params,
+    levels: &FaultLevels,
+    noise: u64,
+    preflight: &Preflight,
+    expected: &PreflightTraces,
+) -> Result<Precursors, EstimationError> {
+    let tr = preflight::run_unit(unit, levels, noise, preflight)?;
+    precursors::compute(&tr, expected)
+}
+
+/// A monitored unit's quiescent faults: each absent or, with probability 1/2, uniform under `high` (severity).
+pub(crate) fn quiescent_levels(rng: &mut impl Rng, high: f64) -> [f64; 6] {
+    let mut levels = [0.0; 6];
+    for v in &mut levels {
+        if rng.gen_bool(0.5) {
+            *v = rng.gen_range(0.0..high);
+        }
+    }
+    levels
 }
 
 /// The grid of [`PLANE_AXES`] as vectors, and its number of nodes.
@@ -983,12 +997,7 @@ pub fn simulate_plane_cases(
         .map(|i| {
             let node = i as usize / units;
             let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed.wrapping_mul(9_000_011).wrapping_add(i));
-            let mut levels = [0.0; 6];
-            for v in &mut levels {
-                if rng.gen_bool(0.5) {
-                    *v = rng.gen_range(0.0..PLANE_FADE[0]);
-                }
-            }
+            let mut levels = quiescent_levels(&mut rng, PLANE_FADE[0]);
             levels[PLANE_FAULTS[0].index()] = axes[0][node / n1];
             levels[PLANE_FAULTS[1].index()] = axes[1][node % n1];
             let case = baseline_then_check(nominal, tol, preflight, expected, levels, &mut rng)?;

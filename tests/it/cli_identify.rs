@@ -65,6 +65,48 @@ fn identify_rejects_bad_faults_by_name() {
     assert!(e.contains("--pair"), "{e}");
 }
 
+/// Training options the estimator cannot be trained with are refused by name before any preflight is simulated
+/// (each message is the option check's, not that of the training step that would fail minutes later), and
+/// nothing is cached.
+#[test]
+fn identify_refuses_estimator_options_it_cannot_train_with() {
+    let cache = std::env::temp_dir().join(format!("eha-it-refused-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&cache);
+    let cache_arg = cache.to_str().unwrap().to_owned();
+    let base = |over: &[(&str, &str)]| -> Vec<String> {
+        let mut opts = vec![
+            ("--cache-dir", cache_arg.as_str()),
+            ("--training", "600"),
+            ("--surrogate-degree", "3"),
+            ("--calibration", "40"),
+            ("--bias-cases", "40"),
+            ("--cross-talk-cases", "40"),
+            ("--plane-units", "0"),
+        ];
+        for (k, v) in over {
+            opts.iter_mut().find(|(name, _)| name == k).expect("a known option").1 = v;
+        }
+        ["identify", "--fault", "torque_motor=0.5", "--quiet"]
+            .into_iter()
+            .chain(opts.into_iter().flat_map(|(k, v)| [k, v]))
+            .map(str::to_owned)
+            .collect()
+    };
+    let refused = |over: &[(&str, &str)], expect: &[&str]| {
+        let args = base(over);
+        let e = eha_err(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        for part in expect {
+            assert!(e.contains(part), "{over:?}: `{part}` not in {e}");
+        }
+    };
+    refused(&[("--training", "100")], &["--training 100", "--surrogate-degree 3", "at least"]);
+    refused(&[("--training", "300"), ("--surrogate-degree", "4")], &["--training 300", "--surrogate-degree 4"]);
+    refused(&[("--calibration", "5")], &["--calibration 5", "at least 20"]);
+    refused(&[("--plane-units", "1")], &["--plane-units 1"]);
+    refused(&[("--cross-talk-cases", "5")], &["--cross-talk-cases 5", "at least 20"]);
+    assert!(!cache.exists(), "a refused run writes no cache folder");
+}
+
 #[test]
 fn maps_inspect_and_evaluate_report_in_json() {
     let _serial = crate::util::serial();

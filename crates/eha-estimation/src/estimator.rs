@@ -455,6 +455,12 @@ pub fn hinged(d: usize) -> bool {
     d == Fault::CornerRadius.index()
 }
 
+/// Fewest training cases [`Surrogate::fit`] takes at polynomial `degree` (two per term of the surrogate, hinges
+/// included): 228 at degree 3, 480 at degree 4. A tool can refuse a smaller training set before simulating it.
+pub fn min_training_cases(degree: u32) -> usize {
+    2 * surrogate_terms(degree).len()
+}
+
 /// The surrogate's terms: the monomials of total degree <= `degree`, then for each hinged fault every hinge alone
 /// and times each other level (the kink moves with the other faults).
 fn surrogate_terms(degree: u32) -> Vec<[u8; 6]> {
@@ -533,11 +539,11 @@ impl Surrogate {
         }
         let terms = surrogate_terms(degree);
         let (n, t, k) = (set.levels.len(), terms.len(), set.names.len());
-        if n < 2 * t {
+        if n < min_training_cases(degree) {
             return Err(EstimationError::OutOfRange {
                 field: "training cases".into(),
                 value: n as f64,
-                reason: format!("at least {} for degree {degree}", 2 * t),
+                reason: format!("at least {} for degree {degree}", min_training_cases(degree)),
             });
         }
         // Scale: the spread of each transformed precursor over the training set's near-healthy cases.
@@ -787,6 +793,12 @@ pub const BIAS_BINS: usize = 10;
 
 /// Fewest scored cases for a bin of [`LevelBias`] to count: a bin with fewer is skipped by [`LevelBias::at`].
 pub const BIAS_MIN_CASES: usize = 10;
+
+/// Fewest held-out cases [`Estimator::calibrate`] takes.
+pub const MIN_CALIBRATION_CASES: usize = 20;
+
+/// Fewest monitored units [`Estimator::calibrate_bias`] takes.
+pub const MIN_BIAS_CASES: usize = 20;
 
 /// The estimator's mean error (estimate minus truth) by true level, per fault, on simulated monitored units
 /// ([`simulate_monitored_cases`]), against the reference a monitored unit is estimated against (its baseline when
@@ -1492,11 +1504,11 @@ impl Estimator {
     /// surrogate ([`Surrogate::level_bias`]). Call it after [`Estimator::calibrate`]: the table is of the calibrated
     /// estimator's medians. At least 20 cases.
     pub fn calibrate_bias(self, cases: &[MonitoredCase]) -> Result<Self, EstimationError> {
-        if cases.len() < 20 {
+        if cases.len() < MIN_BIAS_CASES {
             return Err(EstimationError::OutOfRange {
                 field: "bias cases".into(),
                 value: cases.len() as f64,
-                reason: "at least 20".into(),
+                reason: format!("at least {MIN_BIAS_CASES}"),
             });
         }
         let bias = LevelBias::measure(&self, cases)?;
@@ -1535,11 +1547,11 @@ impl Estimator {
     /// `healthy` cases' checks relative to their own baselines (cases whose levels are all zero; without them the
     /// relative reach stays 1). Returns the calibrated estimator.
     pub fn calibrate(self, cases: &[Case], healthy: &[Case]) -> Result<Self, EstimationError> {
-        if cases.len() < 20 {
+        if cases.len() < MIN_CALIBRATION_CASES {
             return Err(EstimationError::OutOfRange {
                 field: "calibration cases".into(),
                 value: cases.len() as f64,
-                reason: "at least 20".into(),
+                reason: format!("at least {MIN_CALIBRATION_CASES}"),
             });
         }
         if let Some(i) = healthy.iter().position(|c| c.levels.iter().any(|l| *l != 0.0)) {

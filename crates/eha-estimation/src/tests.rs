@@ -601,3 +601,24 @@ fn a_plane_correction_takes_out_the_jack_error_it_was_measured_on_and_a_malforme
     let e = Estimator::new(s).unwrap().correct_plane(&grid[..3]).err().unwrap().to_string();
     assert!(e.contains("plane cases at node"), "{e}");
 }
+
+/// The training-set minimum a tool checks options against is the one the fit enforces: one case fewer is refused
+/// by name (the documented figures are those of the surrogate's terms, hinges included).
+#[test]
+fn a_training_set_under_the_minimum_is_refused_by_name() {
+    use rand::SeedableRng;
+    assert_eq!((estimator::min_training_cases(3), estimator::min_training_cases(4)), (228, 480));
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(3);
+    let n = estimator::min_training_cases(2) - 1;
+    let levels: Vec<[f64; 6]> = (0..n).map(|_| estimator::random_levels(&mut rng, 0.4)).collect();
+    let values = levels.iter().map(|l| l.to_vec()).collect();
+    let baselines = levels.iter().map(|_| vec![0.0; 6]).collect();
+    let names = (0..6).map(|i| format!("p{i}")).collect();
+    let set = TrainingSet { levels, values, baselines, names };
+    match Surrogate::fit(&set, 2, "small".into()) {
+        Err(crate::EstimationError::OutOfRange { field, value, .. }) => {
+            assert_eq!((field.as_str(), value), ("training cases", n as f64));
+        }
+        other => panic!("{n} cases at degree 2 should be refused, got {:?}", other.map(|_| ())),
+    }
+}

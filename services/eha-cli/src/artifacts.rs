@@ -62,6 +62,42 @@ pub struct ArtifactArgs {
     pub quiet: bool,
 }
 
+impl ArtifactArgs {
+    /// Checks the estimator's training options against what training needs, naming the bad option: a training set
+    /// too small for the surrogate's degree, too few calibration, bias-table or cross-talk units, or a plane
+    /// correction of one unit per node would otherwise fail only after minutes of simulation.
+    pub fn validate(&self) -> Result<()> {
+        let degree = self.surrogate_degree;
+        let min = estimator::min_training_cases(degree);
+        anyhow::ensure!(
+            self.training >= min,
+            "--training {}: at least {min} for --surrogate-degree {degree} (two per term of the surrogate)",
+            self.training
+        );
+        anyhow::ensure!(
+            self.calibration >= estimator::MIN_CALIBRATION_CASES,
+            "--calibration {}: at least {}",
+            self.calibration,
+            estimator::MIN_CALIBRATION_CASES
+        );
+        anyhow::ensure!(
+            self.bias_cases as usize >= estimator::MIN_BIAS_CASES,
+            "--bias-cases {}: at least {}",
+            self.bias_cases,
+            estimator::MIN_BIAS_CASES
+        );
+        anyhow::ensure!(self.plane_units != 1, "--plane-units 1: 0 (no plane correction) or at least 2 units per node");
+        let per_pair = cross_talk::CROSS_TALK_MIN_CASES * cross_talk::CROSS_TALK_PAIRS.len();
+        anyhow::ensure!(
+            self.cross_talk_cases == 0 || self.cross_talk_cases >= per_pair,
+            "--cross-talk-cases {}: 0 (no cross-talk correction) or at least {per_pair} ({} per measured pair)",
+            self.cross_talk_cases,
+            cross_talk::CROSS_TALK_MIN_CASES
+        );
+        Ok(())
+    }
+}
+
 /// FNV-1a 64: a stable hash (std's `DefaultHasher` may change between Rust releases).
 fn fnv1a(parts: &[&[u8]]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
@@ -156,6 +192,7 @@ pub fn maps(a: &ArtifactArgs, force: bool) -> Result<MapSet> {
 
 /// Loads the cached estimator or trains and calibrates it and caches it.
 pub fn estimator(a: &ArtifactArgs) -> Result<Estimator> {
+    a.validate()?;
     let k = key(
         "estimator",
         &format!(
@@ -173,9 +210,6 @@ pub fn estimator(a: &ArtifactArgs) -> Result<Estimator> {
     if let Some(s) = read_cached::<Surrogate>(&path).filter(|s| s.key == k && s.format == estimator::SURROGATE_FORMAT) {
         tracing::info!(path = %path.display(), "estimator from cache");
         return Estimator::new(s).context("cached estimator");
-    }
-    if a.plane_units == 1 {
-        anyhow::bail!("--plane-units 1: 0 (no plane correction) or at least 2 units per node");
     }
     let nominal = Params::nominal();
     let tol = Tolerances::default();

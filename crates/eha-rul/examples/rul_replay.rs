@@ -11,17 +11,18 @@
 //! mean-error table the chain corrected some of them by before the trend (each line's `level_bias` and
 //! `bias_corrected`); the replay applies it as the chain did. `debias_faults=a+b` corrects those faults instead
 //! (`none`: none, the chain without correction). `debias=REPORT` takes the table from another run's `--format json`
-//! report instead (`estimate_error_by_level`, linear between the tenths' centres; with it the faults default to
-//! all). With no FIELD it reproduces `evaluate-rul`'s figures from the trace, up to the checks
-//! where the chain dropped a distrusted baseline (the trace keeps each check's estimates, not the series the chain
-//! cleared). It also scores the trajectories by their first fault to fail and by its growth law, and counts the
-//! healthy checks whose remaining life comes within the caution threshold. With `RUL_REPLAY_DETAIL=FILE` it also
-//! writes one JSON line per failing trajectory: its growth laws and, at λ = 0.5 and 0.75, the prediction tested with
-//! every fault's median remaining life, model weights and fitted level now. Diagnostics of where the misses come
-//! from: `truth=a+b` replaces those faults' estimates by their true level (interval ±0.02), and `only=growing`
-//! makes the unit's remaining life from its growing faults' trends alone. The trend's input takes each line's
-//! cross-talk corrections (`cross_talk`, as the chain did); `cross_talk=FAULT:OTHER:SLOPE[+...]` or `none`
-//! replaces them.
+//! report instead (`estimate_error_by_level`, linear between the tenths' centres; with it the faults default to all).
+//! With no FIELD it reproduces `evaluate-rul`'s figures from the trace, up to the checks where the chain dropped a
+//! distrusted baseline (the trace keeps each check's estimates, not the series the chain cleared). It also scores the
+//! trajectories by their first fault to fail and by its growth law (a change of rate also by where it falls against the
+//! check tested at λ = 0.5: after it, or before it with fewer or more than `change_min_obs` checks after it), and
+//! counts the healthy checks whose remaining life comes within the caution threshold. With `RUL_REPLAY_DETAIL=FILE` it
+//! also writes one JSON line per failing trajectory: its growth laws and, at λ = 0.5 and 0.75, the prediction tested
+//! with every fault's median remaining life, model weights and fitted level now. Diagnostics of where the misses come
+//! from: `truth=a+b` replaces those faults' estimates by their true level (interval ±0.02; `truth=all`: every fault's,
+//! the trend on perfect estimates), and `only=growing` makes the unit's remaining life from its growing faults' trends
+//! alone. The trend's input takes each line's cross-talk corrections (`cross_talk`, as the chain did);
+//! `cross_talk=FAULT:OTHER:SLOPE[+...]` or `none` replaces them.
 use eha_estimation::estimator::{correct_by_curve, LevelEstimate};
 use eha_rul::metrics::{Prediction, Profile};
 use eha_rul::unit::assess;
@@ -43,7 +44,11 @@ fn main() {
     for kv in std::env::args().skip(2) {
         let (k, v) = kv.split_once('=').expect(usage);
         if k == "truth" {
-            truth_faults = v.split('+').map(str::to_string).collect();
+            truth_faults = if v == "all" {
+                FAULTS.iter().map(|f| f.to_string()).collect()
+            } else {
+                v.split('+').map(str::to_string).collect()
+            };
             continue;
         }
         if k == "only" {
@@ -91,6 +96,8 @@ fn main() {
     let (mut n, mut pass5, mut pass75, mut ph) = (0usize, 0usize, 0usize, Vec::new());
     let mut by_fault: std::collections::BTreeMap<&str, (usize, usize, usize)> = Default::default();
     let mut by_law: std::collections::BTreeMap<String, (usize, usize, usize)> = Default::default();
+    // First faults whose rate changes, by where the change falls against the check tested at λ = 0.5: (count, passes).
+    let mut by_change: std::collections::BTreeMap<String, (usize, usize)> = Default::default();
     // Healthy trajectories (no end of life): their checks, and those whose remaining life's 5 % quantile is within
     // the default caution threshold (an upper bound on the RUL false alarms: the node also gates them by the
     // fault's alert, which the trace does not keep).
@@ -195,18 +202,41 @@ fn main() {
         let first = (0..6).max_by(|&i, &j| last[i].as_f64().unwrap().total_cmp(&last[j].as_f64().unwrap()));
         let e = by_fault.entry(FAULTS[first.expect("six levels")]).or_insert((0, 0, 0));
         *e = (e.0 + 1, e.1 + a5, e.2 + a75);
-        // The law of the first fault to fail: the growing fault of shortest life (`Linear`, `Exponential { .. }`,
+        // The first fault to fail by its law: the growing fault of shortest life (`Linear`, `Exponential { .. }`,
         // `RateChange { .. }` in the trace).
-        let law = r["growing"]
+        let first_growth = r["growing"]
             .as_array()
             .expect("growing")
             .iter()
-            .min_by(|a, b| a["life"].as_f64().unwrap().total_cmp(&b["life"].as_f64().unwrap()))
-            .and_then(|g| g["law"].as_str())
-            .map_or("?", |l| l.split([' ', '{']).next().unwrap_or("?"))
-            .to_string();
+            .min_by(|a, b| a["life"].as_f64().unwrap().total_cmp(&b["life"].as_f64().unwrap()));
+        let law_text = first_growth.and_then(|g| g["law"].as_str());
+        let law = law_text.map_or("?", |l| l.split([' ', '{']).next().unwrap_or("?")).to_string();
         let e = by_law.entry(law).or_insert((0, 0, 0));
         *e = (e.0 + 1, e.1 + a5, e.2 + a75);
+        // A first fault whose rate changes: where the change falls against the check tested at λ = 0.5 (after it,
+        // nothing can foresee it; with fewer than `change_min_obs` checks after it, the trend's change-of-rate model
+        // cannot place it there).
+        if let (Some(g), Some(at), Some(a)) =
+            (first_growth, law_text.and_then(change_fraction), p.alpha_lambda(0.5, 0.2, 0.5))
+        {
+            let change = at * g["life"].as_f64().expect("life");
+            let after = r["checks"]
+                .as_array()
+                .expect("checks")
+                .iter()
+                .filter(|c| c["cycle"].as_f64().is_some_and(|t| t > change && t <= a.t))
+                .count();
+            let min = cfg.trend.change_min_obs;
+            let bucket = if change >= a.t {
+                "after the check".to_string()
+            } else if after >= min {
+                format!("before, >= {min} checks after it")
+            } else {
+                format!("before, < {min} checks after it")
+            };
+            let e = by_change.entry(bucket).or_insert((0, 0));
+            *e = (e.0 + 1, e.1 + a5);
+        }
     }
     ph.sort_by(f64::total_cmp);
     println!(
@@ -220,6 +250,9 @@ fn main() {
     }
     for (law, (k, a5, a75)) in by_law {
         println!("  law {law} ({k}): {:.3} / {:.3}", a5 as f64 / k as f64, a75 as f64 / k as f64);
+    }
+    for (bucket, (k, a5)) in by_change {
+        println!("  rate change {bucket} tested at lambda 0.5 ({k}): {a5} pass");
     }
     println!(
         "healthy: {healthy_low} of {healthy_checks} checks with a 5 % remaining life within {CAUTION_CYCLES} cycles \
@@ -292,6 +325,12 @@ impl Debias {
         let e = correct_by_curve(c, LevelEstimate { level: v[0], low: v[1], high: v[2] });
         v[..3].copy_from_slice(&[e.level, e.low, e.high]);
     }
+}
+
+/// The fraction of the life at which a `RateChange { at: .., factor: .. }` law (the trace's `Debug` form) changes.
+fn change_fraction(law: &str) -> Option<f64> {
+    let rest = law.strip_prefix("RateChange")?.split("at:").nth(1)?;
+    rest.split(',').next()?.trim().parse().ok()
 }
 
 /// The prognostics node's default `rul.caution_cycles` (flight cycles).

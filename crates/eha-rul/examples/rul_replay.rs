@@ -177,8 +177,9 @@ fn main() {
         let Some(eol) = eol else { continue };
         let p = Profile { t_eol: eol, predictions };
         n += 1;
+        let at_half = p.alpha_lambda(0.5, 0.2, 0.5);
         let (a5, a75) = (
-            usize::from(p.alpha_lambda(0.5, 0.2, 0.5).is_some_and(|a| a.pass_median)),
+            usize::from(at_half.is_some_and(|a| a.pass_median)),
             usize::from(p.alpha_lambda(0.75, 0.2, 0.5).is_some_and(|a| a.pass_median)),
         );
         if let Some(w) = detail.as_mut() {
@@ -216,9 +217,7 @@ fn main() {
         // A first fault whose rate changes: where the change falls against the check tested at λ = 0.5 (after it,
         // nothing can foresee it; with fewer than `change_min_obs` checks after it, the trend's change-of-rate model
         // cannot place it there).
-        if let (Some(g), Some(at), Some(a)) =
-            (first_growth, law_text.and_then(change_fraction), p.alpha_lambda(0.5, 0.2, 0.5))
-        {
+        if let (Some(g), Some(at), Some(a)) = (first_growth, law_text.and_then(change_fraction), at_half) {
             let change = at * g["life"].as_f64().expect("life");
             let after = r["checks"]
                 .as_array()

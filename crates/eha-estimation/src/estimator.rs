@@ -307,6 +307,10 @@ impl PlaneCorrection {
 pub const MAX_COMPONENTS: usize = 24;
 
 /// Degree of the monomials multiplied by the baseline components (at most the surrogate's own degree).
+/// Cubic (84 monomials, 2004 columns; `--training 8100` to keep 21 components) was measured with
+/// `eha evaluate-rul --seed 11`: the changes' R² rise (0.867 to 0.892 on the weakest precursor) but the growing
+/// faults' estimates are no better (rms error: jack friction 0.0347 to 0.0373, spool friction 0.0247 to 0.0255) and
+/// α-λ is 0.79 / 0.91 against 0.785 / 0.915 at λ = 0.5 / 0.75, so it stays quadratic.
 pub const INTERACTION_DEGREE: u32 = 2;
 
 /// What an estimate is relative to.

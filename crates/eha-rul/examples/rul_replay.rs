@@ -15,8 +15,9 @@
 //! With no FIELD it reproduces `evaluate-rul`'s figures from the trace, up to the checks where the chain dropped a
 //! distrusted baseline (the trace keeps each check's estimates, not the series the chain cleared). It also scores the
 //! trajectories by their first fault to fail and by its growth law (a change of rate also by where it falls against the
-//! check tested at λ = 0.5: after it, or before it with fewer or more than `change_min_obs` checks after it), and
-//! counts the healthy checks whose remaining life comes within the caution threshold. With `RUL_REPLAY_DETAIL=FILE` it
+//! check tested at λ = 0.5: after it, or before it with fewer or more than `change_min_obs` checks after it), counts
+//! the misses at λ = 0.5 predicted early and late with the quartiles of the signed relative error, and counts the
+//! healthy checks whose remaining life comes within the caution threshold. With `RUL_REPLAY_DETAIL=FILE` it
 //! also writes one JSON line per failing trajectory: its growth laws and, at λ = 0.5 and 0.75, the prediction tested
 //! with every fault's median remaining life, model weights and fitted level now. Diagnostics of where the misses come
 //! from: `truth=a+b` replaces those faults' estimates by their true level (interval ±0.02; `truth=all`: every fault's,
@@ -98,6 +99,9 @@ fn main() {
     let mut by_law: std::collections::BTreeMap<String, (usize, usize, usize)> = Default::default();
     // First faults whose rate changes, by where the change falls against the check tested at λ = 0.5: (count, passes).
     let mut by_change: std::collections::BTreeMap<String, (usize, usize)> = Default::default();
+    // At λ = 0.5: each trajectory's signed relative error `(median − r*)/r*` (+∞ without a prediction), whether a
+    // chain runs early or late.
+    let mut signed5: Vec<f64> = Vec::new();
     // Healthy trajectories (no end of life): their checks, and those whose remaining life's 5 % quantile is within
     // the default caution threshold (an upper bound on the RUL false alarms: the node also gates them by the
     // fault's alert, which the trace does not keep).
@@ -196,6 +200,9 @@ fn main() {
             writeln!(w, "{row}").expect("writing the detail file");
         }
         pass5 += a5;
+        if let Some(a) = at_half {
+            signed5.push((a.median - a.true_rul) / a.true_rul);
+        }
         pass75 += a75;
         ph.push(p.horizon(0.2).first / eol);
         // The first fault to fail: the highest true level at the last check.
@@ -243,6 +250,15 @@ fn main() {
         pass5 as f64 / n.max(1) as f64,
         pass75 as f64 / n.max(1) as f64,
         ph.get(ph.len() / 2).copied().unwrap_or(f64::NAN)
+    );
+    signed5.sort_by(f64::total_cmp);
+    let early = signed5.iter().filter(|&&e| e < -0.2).count();
+    let late = signed5.iter().filter(|&&e| e > 0.2).count();
+    println!(
+        "  lambda 0.5: {early} misses early, {late} late; signed relative error quartiles {:+.3} / {:+.3} / {:+.3}",
+        eha_rul::trend::quantile(&signed5, 0.25),
+        eha_rul::trend::quantile(&signed5, 0.5),
+        eha_rul::trend::quantile(&signed5, 0.75)
     );
     for (f, (k, a5, a75)) in by_fault {
         println!("  first to fail {f} ({k}): {:.3} / {:.3}", a5 as f64 / k as f64, a75 as f64 / k as f64);

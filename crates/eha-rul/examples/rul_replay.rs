@@ -99,9 +99,9 @@ fn main() {
     let mut by_law: std::collections::BTreeMap<String, (usize, usize, usize)> = Default::default();
     // First faults whose rate changes, by where the change falls against the check tested at λ = 0.5: (count, passes).
     let mut by_change: std::collections::BTreeMap<String, (usize, usize)> = Default::default();
-    // At λ = 0.5: each trajectory's signed relative error `(median − r*)/r*` (+∞ without a prediction), whether a
-    // chain runs early or late.
-    let mut signed5: Vec<f64> = Vec::new();
+    // At λ = 0.5: each trajectory's signed relative error `(median − r*)/r*` (+∞ without a prediction), and its misses
+    // predicted early and late: whether a chain runs early or late.
+    let (mut signed5, mut early5, mut late5): (Vec<f64>, usize, usize) = (Vec::new(), 0, 0);
     // Healthy trajectories (no end of life): their checks, and those whose remaining life's 5 % quantile is within
     // the default caution threshold (an upper bound on the RUL false alarms: the node also gates them by the
     // fault's alert, which the trace does not keep).
@@ -202,6 +202,9 @@ fn main() {
         pass5 += a5;
         if let Some(a) = at_half {
             signed5.push((a.median - a.true_rul) / a.true_rul);
+            if !a.pass_median {
+                *(if a.median < a.true_rul { &mut early5 } else { &mut late5 }) += 1;
+            }
         }
         pass75 += a75;
         ph.push(p.horizon(0.2).first / eol);
@@ -252,10 +255,8 @@ fn main() {
         ph.get(ph.len() / 2).copied().unwrap_or(f64::NAN)
     );
     signed5.sort_by(f64::total_cmp);
-    let early = signed5.iter().filter(|&&e| e < -0.2).count();
-    let late = signed5.iter().filter(|&&e| e > 0.2).count();
     println!(
-        "  lambda 0.5: {early} misses early, {late} late; signed relative error quartiles {:+.3} / {:+.3} / {:+.3}",
+        "  lambda 0.5: {early5} misses early, {late5} late; signed relative error quartiles {:+.3} / {:+.3} / {:+.3}",
         eha_rul::trend::quantile(&signed5, 0.25),
         eha_rul::trend::quantile(&signed5, 0.5),
         eha_rul::trend::quantile(&signed5, 0.75)

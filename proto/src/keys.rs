@@ -12,6 +12,7 @@
 //! | `<prefix>/<unit>/maintenance` | queryable: [`crate::MaintenanceCommand`] in, the new [`crate::MaintenanceRecord`] out; no payload: the unit's records as a JSON array, oldest first | prognostics node | operator |
 //! | `<prefix>/alive/node/<name>` | liveliness token | each node | presence, once ready |
 //! | `<prefix>/alive/unit/<unit>` | liveliness token | plant node | presence, once it answers checks |
+//! | `<prefix>/status/<node>` | queryable: no payload in, JSON [`crate::NodeStatus`] out | each node | operator |
 
 use crate::ProtoError;
 
@@ -24,6 +25,22 @@ pub fn validate_id(field: &str, id: &str) -> Result<(), ProtoError> {
         return Err(ProtoError::Invalid {
             field: field.into(),
             reason: format!("`{id}` must be non-empty ASCII letters, digits, `_` or `-`"),
+        });
+    }
+    Ok(())
+}
+
+/// Words a unit id cannot be: they are the second chunk of the nodes' own keys (`<prefix>/alive/...`,
+/// `<prefix>/status/...`).
+pub const RESERVED_UNIT_IDS: [&str; 2] = ["alive", "status"];
+
+/// Checks a unit id: [`validate_id`], and not one of [`RESERVED_UNIT_IDS`].
+pub fn validate_unit(field: &str, id: &str) -> Result<(), ProtoError> {
+    validate_id(field, id)?;
+    if RESERVED_UNIT_IDS.contains(&id) {
+        return Err(ProtoError::Invalid {
+            field: field.into(),
+            reason: format!("`{id}` is reserved (the nodes' own keys use {})", RESERVED_UNIT_IDS.join(", ")),
         });
     }
     Ok(())
@@ -127,6 +144,22 @@ pub fn unit_token(prefix: &str, unit: &str) -> String {
     format!("{prefix}/alive/unit/{unit}")
 }
 
+/// `<prefix>/status/<node>`.
+pub fn status(prefix: &str, node: &str) -> String {
+    format!("{prefix}/status/{node}")
+}
+
+/// The unit id of a unit's liveliness token key `<prefix>/alive/unit/<unit>`, validated.
+pub fn unit_of_token(prefix: &str, key: &str) -> Result<String, ProtoError> {
+    let head = format!("{prefix}/alive/unit/");
+    let unit = key.strip_prefix(&head).ok_or_else(|| ProtoError::Invalid {
+        field: "key".into(),
+        reason: format!("`{key}` is not a unit token `{head}<unit>`"),
+    })?;
+    validate_unit("unit", unit)?;
+    Ok(unit.to_owned())
+}
+
 /// The unit id of a per-unit key `<prefix>/<unit>/...`, validated.
 pub fn unit_of(prefix: &str, key: &str) -> Result<String, ProtoError> {
     let rest = key.strip_prefix(prefix).and_then(|r| r.strip_prefix('/')).ok_or_else(|| ProtoError::Invalid {
@@ -134,6 +167,6 @@ pub fn unit_of(prefix: &str, key: &str) -> Result<String, ProtoError> {
         reason: format!("`{key}` is not under `{prefix}/`"),
     })?;
     let unit = rest.split('/').next().unwrap_or("");
-    validate_id("unit", unit)?;
+    validate_unit("unit", unit)?;
     Ok(unit.to_owned())
 }

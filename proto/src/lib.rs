@@ -21,8 +21,9 @@ use thiserror::Error;
 
 /// Version stamped on every postcard message.
 ///
-/// History: 1 — first version (telemetry batches of f32 samples, check requests).
-pub const PROTOCOL_VERSION: u16 = 1;
+/// History: 1 — first version (telemetry batches of f32 samples, check requests); 2 — a batch's samples are one
+/// byte string, 16 bytes per sample (the receiver reads them in place instead of decoding a sequence).
+pub const PROTOCOL_VERSION: u16 = 2;
 
 /// Why a payload was rejected.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -64,6 +65,11 @@ pub enum ProtoError {
 pub trait Versioned {
     /// The version the message was encoded with.
     fn version(&self) -> u16;
+
+    /// What [`decode`] checks beyond the encoding and the version (a message's own consistency), naming the field.
+    fn check(&self) -> Result<(), ProtoError> {
+        Ok(())
+    }
 }
 
 /// Encodes a postcard message.
@@ -71,7 +77,9 @@ pub fn encode<T: Serialize + Versioned>(msg: &T) -> Vec<u8> {
     postcard::to_allocvec(msg).expect("in-memory postcard encoding of plain data cannot fail")
 }
 
-/// Decodes a postcard message, rejecting trailing bytes and other protocol versions.
+/// Decodes a postcard message, rejecting trailing bytes and other protocol versions. A length in the payload
+/// longer than the payload is an error, not an allocation (postcard checks it against the bytes left; serde caps
+/// what a sequence preallocates), so a hostile length cannot exhaust memory.
 pub fn decode<'a, T: Deserialize<'a> + Versioned>(bytes: &'a [u8]) -> Result<T, ProtoError> {
     let (msg, rest): (T, &[u8]) = postcard::take_from_bytes(bytes).map_err(|e| ProtoError::Malformed(e.to_string()))?;
     if !rest.is_empty() {
@@ -80,6 +88,7 @@ pub fn decode<'a, T: Deserialize<'a> + Versioned>(bytes: &'a [u8]) -> Result<T, 
     if msg.version() != PROTOCOL_VERSION {
         return Err(ProtoError::Version { found: msg.version(), expected: PROTOCOL_VERSION });
     }
+    msg.check()?;
     Ok(msg)
 }
 

@@ -34,7 +34,7 @@ impl Versioned for CheckRequest {
 }
 
 /// One sample of a preflight segment. SI units: `com` m (closed loop) or A (open loop), `cor` A, `xs` and `xj` m.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sample {
     /// Command.
     pub com: f32,
@@ -46,11 +46,115 @@ pub struct Sample {
     pub xj: f32,
 }
 
+/// Bytes of one [`Sample`] on the wire: `com`, `cor`, `xs`, `xj`, each an f32 little-endian.
+pub const SAMPLE_BYTES: usize = 16;
+
+impl Sample {
+    /// The sample's wire bytes.
+    pub fn to_bytes(self) -> [u8; SAMPLE_BYTES] {
+        let mut b = [0u8; SAMPLE_BYTES];
+        for (chunk, v) in b.chunks_exact_mut(4).zip([self.com, self.cor, self.xs, self.xj]) {
+            chunk.copy_from_slice(&v.to_le_bytes());
+        }
+        b
+    }
+
+    /// The sample of its wire bytes.
+    pub fn from_bytes(b: &[u8; SAMPLE_BYTES]) -> Sample {
+        let f = |i: usize| f32::from_le_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]]);
+        Sample { com: f(0), cor: f(4), xs: f(8), xj: f(12) }
+    }
+
+    /// Whether all four values are finite.
+    pub fn is_finite(&self) -> bool {
+        self.com.is_finite() && self.cor.is_finite() && self.xs.is_finite() && self.xj.is_finite()
+    }
+}
+
+/// The samples of a received batch as they are on the wire, read in place (no per-sample copy on decoding): a
+/// whole number of [`SAMPLE_BYTES`]-byte samples once [`decode`](crate::decode) has checked the batch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SampleBytes<'a>(&'a [u8]);
+
+impl<'a> SampleBytes<'a> {
+    /// The samples of `bytes`, or None if it is not a whole number of samples.
+    pub fn new(bytes: &'a [u8]) -> Option<Self> {
+        bytes.len().is_multiple_of(SAMPLE_BYTES).then_some(SampleBytes(bytes))
+    }
+
+    fn whole(&self) -> &'a [[u8; SAMPLE_BYTES]] {
+        self.0.as_chunks::<SAMPLE_BYTES>().0
+    }
+
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.whole().len()
+    }
+
+    /// Whether there is no sample.
+    pub fn is_empty(&self) -> bool {
+        self.whole().is_empty()
+    }
+
+    /// Sample `i`, if any.
+    pub fn get(&self, i: usize) -> Option<Sample> {
+        self.whole().get(i).map(Sample::from_bytes)
+    }
+
+    /// The samples in order.
+    pub fn iter(&self) -> impl ExactSizeIterator<Item = Sample> + 'a {
+        self.whole().iter().map(Sample::from_bytes)
+    }
+
+    /// The wire bytes.
+    pub fn as_bytes(&self) -> &'a [u8] {
+        self.0
+    }
+}
+
+impl Serialize for SampleBytes<'_> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_bytes(self.0)
+    }
+}
+
+impl<'de: 'a, 'a> Deserialize<'de> for SampleBytes<'a> {
+    /// Any byte string: [`TelemetryBatchView`]'s [`Versioned::check`] refuses one that is not whole samples, with a
+    /// message naming the field (postcard drops the text of errors raised while deserializing).
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        Ok(SampleBytes(<&'de [u8]>::deserialize(d)?))
+    }
+}
+
+/// [`TelemetryBatch::samples`] on the wire: one byte string of [`SAMPLE_BYTES`] per sample.
+mod samples_wire {
+    use super::{Sample, SampleBytes, SAMPLE_BYTES};
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(samples: &[Sample], s: S) -> Result<S::Ok, S::Error> {
+        let mut bytes = Vec::with_capacity(samples.len() * SAMPLE_BYTES);
+        for smp in samples {
+            bytes.extend_from_slice(&smp.to_bytes());
+        }
+        s.serialize_bytes(&bytes)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<Sample>, D::Error> {
+        let bytes = <&'de [u8]>::deserialize(d)?;
+        match SampleBytes::new(bytes) {
+            Some(s) => Ok(s.iter().collect()),
+            None => Err(serde::de::Error::custom(format!("`samples`: not whole {SAMPLE_BYTES}-byte samples"))),
+        }
+    }
+}
+
 /// Plant or monitor -> prognostics: a batch of consecutive samples of one segment (one test) of one check.
 ///
 /// A check is `segments` segments (step, open-loop step, open-loop sines, ramps: the order of the preflight
 /// definition); segment `segment` is `batches` batches numbered by `seq`, each holding samples
-/// `seq*batch_len ..` of it. The receiver knows a segment is complete when it holds all `batches` batches.
+/// `seq*ceil(n/batches) ..` of the segment's `n`. The receiver knows `n` and the sample period from the preflight
+/// definition, so it checks every batch against them. This is the sender's form; a receiver decodes a
+/// [`TelemetryBatchView`] of the same bytes, which reads the samples in place.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TelemetryBatch {
     /// [`PROTOCOL_VERSION`].
@@ -73,13 +177,58 @@ pub struct TelemetryBatch {
     pub t0: f64,
     /// Sample period, s.
     pub dt: f64,
-    /// The samples.
+    /// The samples (on the wire: one byte string, [`SAMPLE_BYTES`] per sample).
+    #[serde(with = "samples_wire")]
     pub samples: Vec<Sample>,
 }
 
 impl Versioned for TelemetryBatch {
     fn version(&self) -> u16 {
         self.version
+    }
+}
+
+/// A received [`TelemetryBatch`], borrowed from the payload's bytes: the same fields, the samples read in place.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TelemetryBatchView<'a> {
+    /// [`PROTOCOL_VERSION`].
+    pub version: u16,
+    /// Unit id.
+    pub unit: &'a str,
+    /// Check id.
+    pub check: u64,
+    /// The unit's flight-cycle count when the check ran (0 from the monitor).
+    pub cycle: u64,
+    /// Segment index in the preflight.
+    pub segment: u16,
+    /// Number of segments of the check.
+    pub segments: u16,
+    /// Batch number within the segment.
+    pub seq: u32,
+    /// Number of batches of the segment.
+    pub batches: u32,
+    /// Simulated time of the first sample, s.
+    pub t0: f64,
+    /// Sample period, s.
+    pub dt: f64,
+    /// The samples.
+    #[serde(borrow)]
+    pub samples: SampleBytes<'a>,
+}
+
+impl Versioned for TelemetryBatchView<'_> {
+    fn version(&self) -> u16 {
+        self.version
+    }
+
+    fn check(&self) -> Result<(), ProtoError> {
+        if !self.samples.0.len().is_multiple_of(SAMPLE_BYTES) {
+            return Err(ProtoError::Invalid {
+                field: "samples".into(),
+                reason: format!("{} bytes is not a whole number of {SAMPLE_BYTES}-byte samples", self.samples.0.len()),
+            });
+        }
+        Ok(())
     }
 }
 
@@ -176,7 +325,10 @@ pub struct FaultRul {
 /// A query of `<prefix>/<unit>/health/history`: selector parameters, all optional, combined with AND.
 ///
 /// `from_check=N;to_check=M` (inclusive check ids), `since=T;until=T` (RFC 3339 UTC, inclusive, on the report's
-/// `time`), `last=K` (only the K most recent of those). Unknown or repeated parameters are rejected.
+/// `time`), `last=K` (only the K most recent of those), `limit=L` (at most L reports in the reply, oldest first;
+/// default [`HISTORY_PAGE_DEFAULT`], at most [`HISTORY_PAGE_MAX`]). A reply that leaves matches out carries the
+/// selector parameters of the next page ([`HistoryQuery::next_page`]) in its attachment, `next=<parameters>`.
+/// Unknown or repeated parameters are rejected.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct HistoryQuery {
     /// Lowest check id.
@@ -189,7 +341,16 @@ pub struct HistoryQuery {
     pub until: Option<String>,
     /// Keep only the most recent K matching reports.
     pub last: Option<usize>,
+    /// At most this many reports in one reply (None: [`HISTORY_PAGE_DEFAULT`]).
+    pub limit: Option<usize>,
 }
+
+/// Reports in a history reply when the query sets no `limit`.
+pub const HISTORY_PAGE_DEFAULT: usize = 100;
+/// The largest `limit` of a history query: a reply is at most this many reports (a few MB of JSON).
+pub const HISTORY_PAGE_MAX: usize = 1000;
+/// The attachment key of a history reply that has a next page: `next=<selector parameters>`.
+pub const NEXT_PAGE_ATTACHMENT: &str = "next";
 
 fn percent_decode(field: &str, s: &str) -> Result<String, ProtoError> {
     let b = s.as_bytes();
@@ -243,13 +404,23 @@ impl HistoryQuery {
             match k.as_str() {
                 "from_check" => q.from_check = Some(int(&v)?),
                 "to_check" => q.to_check = Some(int(&v)?),
-                "last" => q.last = Some(int(&v)? as usize),
+                "last" => q.last = Some(usize::try_from(int(&v)?).unwrap_or(usize::MAX)),
+                "limit" => {
+                    let l = int(&v)?;
+                    if !(1..=HISTORY_PAGE_MAX as u64).contains(&l) {
+                        return Err(ProtoError::Invalid {
+                            field: k.clone(),
+                            reason: format!("{l} is outside 1..={HISTORY_PAGE_MAX} reports per reply"),
+                        });
+                    }
+                    q.limit = Some(l as usize);
+                }
                 "since" => q.since = Some(normalise_time(&k, &v)?),
                 "until" => q.until = Some(normalise_time(&k, &v)?),
                 _ => {
                     return Err(ProtoError::Invalid {
                         field: k.clone(),
-                        reason: "unknown parameter (expected from_check, to_check, since, until, last)".into(),
+                        reason: "unknown parameter (expected from_check, to_check, since, until, last, limit)".into(),
                     })
                 }
             }
@@ -285,7 +456,26 @@ impl HistoryQuery {
         if let Some(v) = self.last {
             p.push(format!("last={v}"));
         }
+        if let Some(v) = self.limit {
+            p.push(format!("limit={v}"));
+        }
         p.join(";")
+    }
+
+    /// Reports in one reply: `limit`, or [`HISTORY_PAGE_DEFAULT`].
+    pub fn page_size(&self) -> usize {
+        self.limit.unwrap_or(HISTORY_PAGE_DEFAULT).clamp(1, HISTORY_PAGE_MAX)
+    }
+
+    /// The query of the page after one that ended at check `last_check`: the same parameters, from the next check
+    /// on. (With `last = K`, the K most recent of the rest are the rest of the K most recent.) None when
+    /// `last_check` is the highest possible id or past `to_check`.
+    pub fn next_page(&self, last_check: u64) -> Option<HistoryQuery> {
+        let from = last_check.checked_add(1)?;
+        if self.to_check.is_some_and(|to| from > to) {
+            return None;
+        }
+        Some(HistoryQuery { from_check: Some(from), ..self.clone() })
     }
 
     /// Whether a report passes the check and time bounds (`last` is applied by the caller, over the matches).
@@ -427,6 +617,58 @@ pub struct MaintenanceRecord {
     pub after_check: u64,
     /// Wall-clock time of the record, RFC 3339 UTC.
     pub time: String,
+}
+
+/// The payload of every queryable's error reply (JSON): `{"error": "<message naming the field>"}`, and for a
+/// preflight query on a unit whose check is already in flight with its queue of waiting queries full,
+/// `"busy_check": <that check's id>` (ask again once its report is published).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ErrorReply {
+    /// What was wrong, naming the field.
+    pub error: String,
+    /// The check in flight on a busy unit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub busy_check: Option<u64>,
+}
+
+impl ErrorReply {
+    /// An error reply.
+    pub fn new(message: impl std::fmt::Display) -> Self {
+        ErrorReply { error: message.to_string(), busy_check: None }
+    }
+}
+
+/// Each node -> operator (reply of `<prefix>/status/<node>`, JSON): what the node is doing and what it refused.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NodeStatus {
+    /// `plant`, `monitor` or `prognostics`.
+    pub node: String,
+    /// Messages handled.
+    pub handled: u64,
+    /// Payloads refused, by reason (`malformed`, `unit_mismatch`, `unknown_unit`, `shape`, `duplicate`, `busy`, ...:
+    /// `proto/PROTOCOL.md` lists them).
+    pub rejected: BTreeMap<String, u64>,
+    /// The units the node serves (simulates, or monitors).
+    pub units: Vec<String>,
+    /// The prognostics node's history store.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub store: Option<StoreStatus>,
+}
+
+/// The prognostics node's history store in its [`NodeStatus`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StoreStatus {
+    /// False after a write failed (disk or quota full, I/O error) until one succeeds again: meanwhile the node
+    /// publishes no report (it publishes only what it stored) and keeps serving the history.
+    pub writable: bool,
+    /// The last write error.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub last_error: Option<String>,
+    /// Writes that failed since the node started.
+    pub failed_writes: u64,
+    /// Units with stored rows that could not be read at start, each with what is wrong: the node serves the rest.
+    #[serde(default)]
+    pub damaged: BTreeMap<String, Vec<String>>,
 }
 
 /// [`HealthReport::reference`]: estimates relative to the unit's own baseline check.

@@ -11,8 +11,8 @@ fn hex(b: &[u8]) -> String {
 #[test]
 fn check_request_bytes_are_pinned() {
     let b = encode(&CheckRequest::new("u1", 17));
-    // version 1 | string of 2 bytes "u1" | check 17 (varint)
-    assert_eq!(hex(&b), "01027531".to_owned() + "11");
+    // version 2 | string of 2 bytes "u1" | check 17 (varint)
+    assert_eq!(hex(&b), "02027531".to_owned() + "11");
 }
 
 #[test]
@@ -32,21 +32,54 @@ fn telemetry_batch_bytes_are_pinned() {
     };
     assert_eq!(
         hex(&encode(&m)),
-        // version 1 | "u1" | check 3 | cycle 300 | segment 1 of 7 | batch 2 of 4 | t0 0.5 | dt 5e-4 | 1 sample
-        // (com 0.005, cor -0.1, xs 1e-4, xj 0; f32 little-endian)
-        "01027531".to_owned()
+        // version 2 | "u1" | check 3 | cycle 300 | segment 1 of 7 | batch 2 of 4 | t0 0.5 | dt 5e-4 | samples: a
+        // byte string of 16 bytes, 1 sample (com 0.005, cor -0.1, xs 1e-4, xj 0; f32 little-endian)
+        "02027531".to_owned()
             + "03"
             + "ac02"
             + "0107"
             + "0204"
             + "000000000000e03f"
             + "fca9f1d24d62403f"
-            + "01"
+            + "10"
             + "0ad7a33b"
             + "cdccccbd"
             + "17b7d138"
             + "00000000"
     );
+}
+
+#[test]
+fn a_batch_view_reads_the_same_bytes_in_place_and_refuses_partial_samples() {
+    let m = TelemetryBatch {
+        version: PROTOCOL_VERSION,
+        unit: "u1".into(),
+        check: 3,
+        cycle: 300,
+        segment: 1,
+        segments: 7,
+        seq: 2,
+        batches: 4,
+        t0: 0.5,
+        dt: 0.0005,
+        samples: vec![
+            Sample { com: 0.005, cor: -0.1, xs: 1e-4, xj: 0.0 },
+            Sample { com: 1.0, cor: 2.0, xs: 3.0, xj: 4.0 },
+        ],
+    };
+    let bytes = encode(&m);
+    let v: TelemetryBatchView<'_> = decode(&bytes).unwrap();
+    assert_eq!((v.unit, v.check, v.cycle, v.segment, v.seq, v.batches), ("u1", 3, 300, 1, 2, 4));
+    assert_eq!(v.samples.len(), 2);
+    assert_eq!(v.samples.iter().collect::<Vec<_>>(), m.samples);
+    assert_eq!(encode(&v), bytes, "the view encodes to the same bytes");
+    // A byte string of 17 bytes is no whole number of samples.
+    let mut bad = bytes[..bytes.len() - 33].to_vec();
+    bad.push(17);
+    bad.extend([0u8; 17]);
+    let e = decode::<TelemetryBatchView<'_>>(&bad).unwrap_err().to_string();
+    assert!(e.contains("samples"), "{e}");
+    assert!(decode::<TelemetryBatch>(&bad).is_err());
 }
 
 #[test]
@@ -101,6 +134,16 @@ fn keys_and_units() {
     assert!(keys::unit_of("eha", "other/u7/health").is_err());
     assert!(keys::validate_id("unit", "u*").is_err());
     assert!(keys::validate_id("unit", "").is_err());
+    // The nodes' own chunks are no unit.
+    assert!(keys::unit_of("eha", "eha/alive/unit/u1").is_err());
+    assert!(keys::unit_of("eha", "eha/status/plant").is_err());
+    assert_eq!(keys::unit_of_token("eha", &keys::unit_token("eha", "u3")).unwrap(), "u3");
+    for bad in
+        ["eha/alive/unit/u*", "eha/alive/unit/a/b", "eha/alive/node/plant", "other/alive/unit/u1", "eha/alive/unit/"]
+    {
+        assert!(keys::unit_of_token("eha", bad).is_err(), "{bad}");
+    }
+    assert_eq!(keys::status("eha", "prognostics"), "eha/status/prognostics");
 }
 
 proptest! {
@@ -144,10 +187,26 @@ fn history_queries_parse_validate_and_round_trip() {
         ("from_check=9;to_check=3", "from_check"),
         ("since=2026-12-14T00:00:00Z;until=2026-12-13T00:00:00Z", "since"),
         ("until=%zz", "until"),
+        ("limit=0", "limit"),
+        ("limit=1001", "limit"),
     ] {
         let e = HistoryQuery::from_parameters(bad).unwrap_err().to_string();
         assert!(e.contains(field), "`{bad}`: {e}");
     }
+}
+
+#[test]
+fn history_pages_continue_after_the_last_check_with_the_same_parameters() {
+    let q = HistoryQuery::from_parameters("from_check=3;to_check=9;last=5;limit=2").unwrap();
+    assert_eq!(q.page_size(), 2);
+    assert_eq!(HistoryQuery::default().page_size(), HISTORY_PAGE_DEFAULT);
+    let next = q.next_page(6).unwrap();
+    assert_eq!(next.to_parameters(), "from_check=7;to_check=9;last=5;limit=2");
+    assert!(q.next_page(9).is_none(), "past to_check: no next page");
+    assert!(HistoryQuery::default().next_page(u64::MAX).is_none());
+    let e = crate::to_json(&ErrorReply { error: "busy".into(), busy_check: Some(4) });
+    assert_eq!(String::from_utf8(e).unwrap(), r#"{"error":"busy","busy_check":4}"#);
+    assert_eq!(String::from_utf8(crate::to_json(&ErrorReply::new("x"))).unwrap(), r#"{"error":"x"}"#);
 }
 
 #[test]

@@ -2,6 +2,7 @@
 
 mod cli_identify;
 mod cli_sim;
+mod hostile;
 mod nodes;
 mod processes;
 mod util;

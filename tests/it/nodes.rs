@@ -22,7 +22,7 @@ macro_rules! ztimeout {
 }
 
 /// A small estimator shared by the tests (training the full one takes half a minute).
-fn small_estimator() -> Arc<Estimator> {
+pub(crate) fn small_estimator() -> Arc<Estimator> {
     static EST: OnceLock<Arc<Estimator>> = OnceLock::new();
     EST.get_or_init(|| {
         let (nominal, tol, pf) = (Params::nominal(), Tolerances::default(), Preflight::default());
@@ -42,7 +42,7 @@ fn small_estimator() -> Arc<Estimator> {
 
 /// The prognostics node's dependencies: the small estimator and a history store in a fresh temporary directory
 /// (kept while the returned guard lives).
-fn prognostics_deps(cfg: &FleetConfig) -> (prognostics::Deps, tempfile::TempDir) {
+pub(crate) fn prognostics_deps(cfg: &FleetConfig) -> (prognostics::Deps, tempfile::TempDir) {
     let data = tempfile::tempdir().unwrap();
     let store = eha_nodes::store::Store::open(data.path()).unwrap();
     let deps = prognostics::Deps {
@@ -54,11 +54,11 @@ fn prognostics_deps(cfg: &FleetConfig) -> (prognostics::Deps, tempfile::TempDir)
     (deps, data)
 }
 
-fn free_port() -> u16 {
+pub(crate) fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
 
-fn fleet_cfg() -> FleetConfig {
+pub(crate) fn fleet_cfg() -> FleetConfig {
     FleetConfig {
         prefix: format!("it{}", free_port()),
         cycle_period_s: 3600.0,
@@ -68,6 +68,9 @@ fn fleet_cfg() -> FleetConfig {
         data_dir: None,
         rul: Default::default(),
         baseline: Default::default(),
+        discover: false,
+        max_units: 256,
+        limits: Default::default(),
         units: vec![UnitConfig {
             id: "u1".into(),
             seed: 5,
@@ -78,19 +81,21 @@ fn fleet_cfg() -> FleetConfig {
     }
 }
 
-struct Nodes {
-    client: zenoh::Session,
-    cfg: FleetConfig,
-    plant_counters: Arc<Counters>,
-    prog_counters: Arc<Counters>,
-    monitor_counters: Arc<Counters>,
-    stop: tokio::sync::watch::Sender<bool>,
-    fleet: plant::Fleet,
+pub(crate) struct Nodes {
+    pub(crate) client: zenoh::Session,
+    pub(crate) cfg: FleetConfig,
+    pub(crate) plant_counters: Arc<Counters>,
+    pub(crate) prog_counters: Arc<Counters>,
+    pub(crate) monitor_counters: Arc<Counters>,
+    pub(crate) stop: tokio::sync::watch::Sender<bool>,
+    pub(crate) fleet: plant::Fleet,
     /// The prognostics node's own stop and task, so that a test can restart it on the same history.
-    prog_stop: tokio::sync::watch::Sender<bool>,
-    prog_task: tokio::task::JoinHandle<anyhow::Result<()>>,
-    connect: Vec<String>,
-    data: tempfile::TempDir,
+    pub(crate) prog_stop: tokio::sync::watch::Sender<bool>,
+    pub(crate) prog_task: tokio::task::JoinHandle<anyhow::Result<()>>,
+    pub(crate) connect: Vec<String>,
+    pub(crate) data: tempfile::TempDir,
+    /// The prognostics node's store (a handle on the same file and writer).
+    pub(crate) store: Option<eha_nodes::store::Store>,
 }
 
 impl Nodes {
@@ -99,7 +104,10 @@ impl Nodes {
         let _ = self.prog_stop.send(true);
         let ended = ztimeout!(&mut self.prog_task);
         ended.unwrap().unwrap();
-        let store = eha_nodes::store::Store::open(self.data.path()).unwrap();
+        // The node's store is closed, its lock with it, once every handle is gone: this one is the last.
+        drop(self.store.take());
+        let store = reopen(self.data.path(), &self.cfg).await;
+        self.store = Some(store.clone());
         let deps = prognostics::Deps {
             estimator: small_estimator(),
             thresholds: AlertThresholds::default(),
@@ -118,7 +126,12 @@ impl Nodes {
     }
 }
 
-async fn start(cfg: FleetConfig) -> Nodes {
+pub(crate) async fn start(cfg: FleetConfig) -> Nodes {
+    start_in(cfg, tempfile::tempdir().unwrap()).await
+}
+
+/// [`start`] with the prognostics node's history in `data` (which may hold an earlier history).
+pub(crate) async fn start_in(cfg: FleetConfig, data: tempfile::TempDir) -> Nodes {
     let port = free_port();
     let listen = vec![format!("tcp/127.0.0.1:{port}")];
     let connect = listen.clone();
@@ -132,14 +145,26 @@ async fn start(cfg: FleetConfig) -> Nodes {
     };
     let fleet = plant::fleet(&cfg).unwrap();
     let (pc, mc, gc) = (Arc::new(Counters::default()), Arc::new(Counters::default()), Arc::new(Counters::default()));
-    tokio::spawn(plant::run(plant_s, cfg.clone(), fleet.clone(), pc.clone(), until(rx.clone())));
+    let p = cfg.prefix.clone();
+    // As the demo does: the units fly once the monitor and the prognostics node are alive (ready), so the check the
+    // prognostics node starts when a unit appears is answered by both.
     tokio::spawn(monitor::run(mon_s, cfg.clone(), mc.clone(), until(rx.clone())));
-    let (deps, data) = prognostics_deps(&cfg);
+    alive(&client, &keys::node_token(&p, "monitor")).await;
+    let store = reopen(data.path(), &cfg).await;
+    let deps = prognostics::Deps {
+        estimator: small_estimator(),
+        thresholds: AlertThresholds::default(),
+        store: store.clone(),
+        rul: cfg.rul.clone(),
+    };
     let (prog_stop, prog_rx) = tokio::sync::watch::channel(false);
     let prog_task = tokio::spawn(prognostics::run(prog_s, cfg.clone(), deps, gc.clone(), until(prog_rx)));
+    alive(&client, &keys::node_token(&p, "prognostics")).await;
+    tokio::spawn(plant::run(plant_s, cfg.clone(), fleet.clone(), pc.clone(), until(rx.clone())));
+    for u in &cfg.units {
+        alive(&client, &keys::unit_token(&p, &u.id)).await;
+    }
     drop(rx);
-    // Let the sessions connect and the declarations propagate.
-    tokio::time::sleep(Duration::from_millis(1500)).await;
     Nodes {
         client,
         cfg,
@@ -152,12 +177,55 @@ async fn start(cfg: FleetConfig) -> Nodes {
         prog_task,
         connect,
         data,
+        store: Some(store),
+    }
+}
+
+/// Waits until liveliness token `key` is alive (the node that declares it is ready), for at most 60 s.
+pub(crate) async fn alive(client: &zenoh::Session, key: &str) {
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    loop {
+        let replies = client.liveliness().get(key).timeout(Duration::from_secs(2)).await.unwrap();
+        if replies.recv_async().await.is_ok() {
+            return;
+        }
+        assert!(std::time::Instant::now() < deadline, "{key} is not alive");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// The unit's first report (of the check the node starts when the unit appears), once stored.
+pub(crate) async fn first_report(n: &Nodes, unit: &str) -> HealthReport {
+    let key = keys::health_history(&n.cfg.prefix, unit);
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    loop {
+        let h: Vec<HealthReport> = serde_json::from_str(&ztimeout!(query(&n.client, &key, None)).unwrap()).unwrap();
+        if let Some(r) = h.into_iter().next() {
+            return r;
+        }
+        assert!(std::time::Instant::now() < deadline, "{unit}'s first check is reported");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
+/// Opens the store in `dir` once the node that had it open has let go of it (its writer thread ends after the
+/// node's last handle is dropped), for at most 10 s.
+pub(crate) async fn reopen(dir: &std::path::Path, cfg: &FleetConfig) -> eha_nodes::store::Store {
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    loop {
+        match eha_nodes::store::Store::open_with(dir, &cfg.store_options()) {
+            Ok(s) => return s,
+            Err(eha_nodes::store::StoreError::Locked { .. }) if std::time::Instant::now() < deadline => {
+                tokio::time::sleep(Duration::from_millis(50)).await
+            }
+            Err(e) => panic!("reopening the store: {e}"),
+        }
     }
 }
 
 /// A query that waits for its server to be ready: while the node has not yet discovered the unit (or is not yet
 /// reachable), it retries, for at most 30 s; any other answer is returned as is.
-async fn query(session: &zenoh::Session, key: &str, payload: Option<&str>) -> Result<String, String> {
+pub(crate) async fn query(session: &zenoh::Session, key: &str, payload: Option<&str>) -> Result<String, String> {
     let deadline = std::time::Instant::now() + Duration::from_secs(30);
     loop {
         let r = query_once(session, key, payload).await;
@@ -169,7 +237,7 @@ async fn query(session: &zenoh::Session, key: &str, payload: Option<&str>) -> Re
     }
 }
 
-async fn query_once(session: &zenoh::Session, key: &str, payload: Option<&str>) -> Result<String, String> {
+pub(crate) async fn query_once(session: &zenoh::Session, key: &str, payload: Option<&str>) -> Result<String, String> {
     let mut get = session.get(key).timeout(Duration::from_secs(20));
     if let Some(p) = payload {
         get = get.payload(p.to_owned());
@@ -366,6 +434,8 @@ async fn real_time_pacing_streams_a_check_at_the_simulated_rate() {
     cfg.time_scale = 4.0; // 4 simulated seconds per wall second
     let n = start(cfg).await;
     let p = n.cfg.prefix.clone();
+    // Once the check started when the unit appeared is over: the query's own check is timed.
+    first_report(&n, "u1").await;
     let t0 = std::time::Instant::now();
     let report: HealthReport =
         serde_json::from_str(&ztimeout!(query(&n.client, &keys::preflight(&p, "u1"), None)).unwrap()).unwrap();

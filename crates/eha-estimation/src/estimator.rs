@@ -1696,7 +1696,7 @@ fn chain(lik: &Likelihood, start: [f64; 6], scratch: &mut [f64], rng: &mut impl 
                     }
                 }
             }
-        } else if (it - BURN_IN) % THIN == 0 {
+        } else if (it - BURN_IN).is_multiple_of(THIN) {
             out.push(x);
         }
     }

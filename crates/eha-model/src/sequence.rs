@@ -305,7 +305,7 @@ impl InputCursor {
     /// The input at the current time, then advances by one spacing.
     #[inline]
     pub fn next_input(&mut self) -> Input {
-        if self.n % Self::RESYNC == 0 && self.n > 0 {
+        if self.n.is_multiple_of(Self::RESYNC) && self.n > 0 {
             self.resync();
         }
         let t = self.t0 + self.n as f64 * self.spacing;

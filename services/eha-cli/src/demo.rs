@@ -127,7 +127,8 @@ async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::e
     if data_dir.exists() {
         std::fs::remove_dir_all(&data_dir).with_context(|| format!("clearing {}", data_dir.display()))?;
     }
-    let store = eha_nodes::store::Store::open(&data_dir).with_context(|| format!("opening {}", data_dir.display()))?;
+    let store = eha_nodes::store::Store::open_with(&data_dir, &cfg.store_options())
+        .with_context(|| format!("opening {}", data_dir.display()))?;
     let deps = prognostics::Deps { estimator, thresholds: AlertThresholds::default(), store, rul: cfg.rul.clone() };
     let prog_t =
         tokio::spawn(prognostics::run(prog_s, cfg.clone(), deps, Arc::new(Counters::default()), until(rx.clone())));

@@ -2,7 +2,7 @@
 //! `<prefix>/<unit>/health/history` queryable.
 
 use crate::evaluate::Format;
-use crate::nodes_cmd::{query_json, runtime, ClientArgs};
+use crate::nodes_cmd::{query_reply, runtime, ClientArgs};
 use anyhow::{Context, Result};
 use clap::Args;
 use eha_proto::{keys, HealthReport, HistoryQuery};
@@ -28,6 +28,9 @@ pub struct HistoryArgs {
     /// Only the most recent N reports.
     #[arg(long)]
     last: Option<usize>,
+    /// Reports per reply (the node pages its replies; every page is fetched).
+    #[arg(long)]
+    page: Option<usize>,
     /// Output format: a line per report, or the JSON array as served.
     #[arg(long, value_enum, default_value = "text")]
     format: Format,
@@ -65,19 +68,33 @@ pub fn run(args: HistoryArgs) -> Result<()> {
         since: args.since.clone(),
         until: args.until.clone(),
         last: args.last,
+        limit: args.page,
     };
-    let q = HistoryQuery::from_parameters(&q.to_parameters()).context("invalid history bounds")?;
-    let params = q.to_parameters();
+    let mut q = HistoryQuery::from_parameters(&q.to_parameters()).context("invalid history bounds")?;
     let key = keys::health_history(&args.client.prefix, &args.unit);
-    let selector = if params.is_empty() { key } else { format!("{key}?{params}") };
     runtime()?.block_on(async {
         let session = eha_nodes::open(args.client.zenoh.config()?).await?;
-        let body = query_json(&session, &selector, None).await?;
+        // Every page, each asked for with the parameters the previous reply's `next` attachment gives.
+        let mut reports: Vec<HealthReport> = Vec::new();
+        loop {
+            let params = q.to_parameters();
+            let selector = if params.is_empty() { key.clone() } else { format!("{key}?{params}") };
+            let (body, attachment) = query_reply(&session, &selector, None).await?;
+            let page: Vec<HealthReport> =
+                eha_proto::from_json(body.as_bytes()).context("the history reply is not a report array")?;
+            reports.extend(page);
+            let next = attachment
+                .as_deref()
+                .and_then(|a| a.strip_prefix(eha_proto::NEXT_PAGE_ATTACHMENT))
+                .and_then(|a| a.strip_prefix('='));
+            match next {
+                Some(next) => q = HistoryQuery::from_parameters(next).context("the reply's next page")?,
+                None => break,
+            }
+        }
         match args.format {
-            Format::Json => println!("{body}"),
+            Format::Json => println!("{}", String::from_utf8_lossy(&eha_proto::to_json(&reports))),
             Format::Text => {
-                let reports: Vec<HealthReport> =
-                    eha_proto::from_json(body.as_bytes()).context("the history reply is not a report array")?;
                 if reports.is_empty() {
                     println!("no stored report for {} matches", args.unit);
                 }

@@ -95,7 +95,7 @@ pub fn prognostics(args: PrognosticsArgs) -> Result<()> {
     let cfg = fleet_config(&args.node.config)?;
     let dir =
         args.data_dir.clone().or(cfg.data_dir.clone()).context("no --data-dir and no data_dir in the configuration")?;
-    let store = eha_nodes::store::Store::open(&dir)
+    let store = eha_nodes::store::Store::open_with(&dir, &cfg.store_options())
         .with_context(|| format!("opening the health history in {}", dir.display()))?;
     tracing::info!(path = %store.path().display(), "health history");
     let estimator = Arc::new(artifacts::estimator(&args.artifacts)?);
@@ -209,6 +209,15 @@ fn assignments(what: &str, items: &[String]) -> Result<std::collections::BTreeMa
 /// One query, retried while nothing answers: right after a session opens, the routes to the remote queryables are
 /// still being learnt and a query can find no one. Gives up after 20 s.
 pub(crate) async fn query_json(session: &zenoh::Session, key: &str, payload: Option<Vec<u8>>) -> Result<String> {
+    Ok(query_reply(session, key, payload).await?.0)
+}
+
+/// [`query_json`], with the reply's attachment as text (a paged history reply's `next=...`).
+pub(crate) async fn query_reply(
+    session: &zenoh::Session,
+    key: &str,
+    payload: Option<Vec<u8>>,
+) -> Result<(String, Option<String>)> {
     let deadline = std::time::Instant::now() + Duration::from_secs(20);
     loop {
         let mut get = session.get(key).timeout(Duration::from_secs(20));
@@ -219,7 +228,10 @@ pub(crate) async fn query_json(session: &zenoh::Session, key: &str, payload: Opt
         match replies.recv_async().await {
             Ok(reply) => {
                 return match reply.result() {
-                    Ok(sample) => Ok(String::from_utf8_lossy(&sample.payload().to_bytes()).into_owned()),
+                    Ok(sample) => Ok((
+                        String::from_utf8_lossy(&sample.payload().to_bytes()).into_owned(),
+                        sample.attachment().map(|a| String::from_utf8_lossy(&a.to_bytes()).into_owned()),
+                    )),
                     Err(err) => bail!("{key}: {}", String::from_utf8_lossy(&err.payload().to_bytes())),
                 }
             }

@@ -57,6 +57,9 @@ async fn main() {
         data_dir: None,
         rul: Default::default(),
         baseline: Default::default(),
+        discover: false,
+        max_units: 256,
+        limits: Default::default(),
         units: (0..units)
             .map(|i| UnitConfig {
                 id: format!("u{i}"),

@@ -74,8 +74,80 @@ pub struct FleetConfig {
     /// `baseline` overrides it. Units not listed here (discovered on the bus) follow this one.
     #[serde(default)]
     pub baseline: BaselinePolicy,
-    /// The units.
+    /// The units. The prognostics node checks these only (a liveliness token or telemetry of any other unit id is
+    /// refused and counted), unless `discover` is on.
     pub units: Vec<UnitConfig>,
+    /// Whether the prognostics node also checks units it discovers on the bus (their liveliness tokens) that are
+    /// not in `units`, up to `max_units` units in all. Off by default: on a shared bus anyone can declare a token.
+    #[serde(default)]
+    pub discover: bool,
+    /// The most units the prognostics node monitors (listed and discovered), bounding its memory and work.
+    #[serde(default = "default_max_units")]
+    pub max_units: usize,
+    /// Bounds on what peers can make the nodes hold or do.
+    #[serde(default)]
+    pub limits: Limits,
+}
+
+/// Bounds on what peers on the bus can make the nodes hold or do (`[limits]`); every queue and reply is bounded.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Limits {
+    /// Preflight queries that may wait on one unit's check in flight; one more gets a `busy` error reply naming the
+    /// check.
+    pub max_queued_queries: usize,
+    /// History and maintenance queries served at once by the prognostics node; one more gets a `busy` error reply.
+    pub max_concurrent_reads: usize,
+    /// Telemetry batches queued per stream (plant, monitor) before the node drops new ones (counted as
+    /// `queue_full`); zenoh's reception never waits on the node.
+    pub telemetry_queue: usize,
+    /// Writes queued for the history store before writers wait (back-pressure).
+    pub store_queue: usize,
+    /// Largest size of the history store, bytes (SQLite's page limit); none by default. When full, the node keeps
+    /// serving reads, publishes nothing it could not store and says so in its status.
+    pub store_max_bytes: Option<u64>,
+    /// How many flight cycles a check's cycle count may run ahead of the unit's last one (or, for a unit without
+    /// one, the fleet's highest), plus the cycles the elapsed time allows at `cycle_period_s`; a batch beyond is
+    /// refused.
+    pub max_cycle_lead: u64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_queued_queries: 16,
+            max_concurrent_reads: 16,
+            telemetry_queue: 1 << 16,
+            store_queue: 1024,
+            store_max_bytes: None,
+            max_cycle_lead: 100,
+        }
+    }
+}
+
+impl Limits {
+    fn validate(&self) -> Result<(), ConfigError> {
+        for (name, v) in [
+            ("limits.max_queued_queries", self.max_queued_queries),
+            ("limits.max_concurrent_reads", self.max_concurrent_reads),
+            ("limits.telemetry_queue", self.telemetry_queue),
+            ("limits.store_queue", self.store_queue),
+        ] {
+            if v == 0 {
+                return Err(ConfigError(format!("{name} must be > 0")));
+            }
+        }
+        if let Some(b) = self.store_max_bytes {
+            if b < 1 << 16 {
+                return Err(ConfigError(format!("limits.store_max_bytes = {b} must be at least 65536")));
+            }
+        }
+        Ok(())
+    }
+}
+
+fn default_max_units() -> usize {
+    256
 }
 
 /// Remaining-useful-life settings (`[rul]`), flight cycles.
@@ -215,6 +287,16 @@ pub fn levels(field: &str, map: &BTreeMap<String, f64>) -> Result<FaultLevels, C
 }
 
 impl FleetConfig {
+    /// The history store's options (`limits.store_queue`, `limits.store_max_bytes`).
+    pub fn store_options(&self) -> crate::store::StoreOptions {
+        crate::store::StoreOptions { queue_capacity: self.limits.store_queue, max_bytes: self.limits.store_max_bytes }
+    }
+
+    /// Whether unit `id` is one of the fleet's listed units.
+    pub fn lists(&self, id: &str) -> bool {
+        self.units.iter().any(|u| u.id == id)
+    }
+
     /// The baseline policy of unit `id`.
     pub fn baseline_policy(&self, id: &str) -> BaselinePolicy {
         self.units.iter().find(|u| u.id == id).and_then(|u| u.baseline).unwrap_or(self.baseline)
@@ -240,12 +322,20 @@ impl FleetConfig {
             return Err(ConfigError(format!("time_scale = {} must be >= 0", self.time_scale)));
         }
         self.rul.validate()?;
+        self.limits.validate()?;
+        if self.max_units == 0 || self.max_units < self.units.len() {
+            return Err(ConfigError(format!(
+                "max_units = {} must be > 0 and at least the {} listed units",
+                self.max_units,
+                self.units.len()
+            )));
+        }
         if self.batch_samples == 0 {
             return Err(ConfigError("batch_samples must be > 0".into()));
         }
         let mut seen = std::collections::BTreeSet::new();
         for u in &self.units {
-            eha_proto::keys::validate_id("units.id", &u.id).map_err(|e| ConfigError(e.to_string()))?;
+            eha_proto::keys::validate_unit("units.id", &u.id).map_err(|e| ConfigError(e.to_string()))?;
             if !seen.insert(&u.id) {
                 return Err(ConfigError(format!("units.id `{}` appears twice", u.id)));
             }

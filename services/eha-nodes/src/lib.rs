@@ -9,16 +9,21 @@
 //!   check and degradation trend) in an embedded SQLite file, WAL mode, group-committed by one writer thread.
 //!
 //! They are thin adapters: the physics and the estimation live in `eha-model` and `eha-estimation`, the wire formats
-//! and key expressions in `eha-proto`. Each node counts the malformed payloads it rejected ([`Counters`]).
+//! and key expressions in `eha-proto`. Each node refuses what a peer sends that does not fit its configuration and the
+//! preflight definition, counts it by reason ([`Counters`], in its status reply on `<prefix>/status/<node>`) and
+//! keeps running with its state unchanged; every queue it holds is bounded.
 
 pub mod config;
 pub mod monitor;
 pub mod plant;
 pub mod prognostics;
 pub mod store;
-mod telemetry;
+pub mod telemetry;
 
+use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
+use std::time::{Duration, Instant};
 
 /// A zenoh configuration for a peer: explicit listen/connect endpoints, multicast scouting on or off.
 pub fn zenoh_config(listen: &[String], connect: &[String], multicast_scouting: bool) -> anyhow::Result<zenoh::Config> {
@@ -37,9 +42,9 @@ pub fn zenoh_config(listen: &[String], connect: &[String], multicast_scouting: b
     Ok(c)
 }
 
-/// The payload of a queryable's error reply: `{"error": message}` (proto/PROTOCOL.md).
+/// The payload of a queryable's error reply: JSON [`eha_proto::ErrorReply`] (proto/PROTOCOL.md).
 pub(crate) fn error_json(message: impl std::fmt::Display) -> Vec<u8> {
-    eha_proto::to_json(&serde_json::json!({ "error": message.to_string() }))
+    eha_proto::to_json(&eha_proto::ErrorReply::new(message))
 }
 
 /// Opens a zenoh session.
@@ -47,28 +52,112 @@ pub async fn open(config: zenoh::Config) -> anyhow::Result<zenoh::Session> {
     zenoh::open(config).await.map_err(|e| anyhow::anyhow!("opening the zenoh session: {e}"))
 }
 
-/// Counters a node exposes (for tests and logs).
+/// Locks a mutex whether or not a thread panicked while holding it: the nodes' shared state is updated by whole
+/// assignments, so a panic elsewhere (caught and reported) leaves it consistent, and the node keeps running.
+pub(crate) fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// Seconds between two log lines of the same rejection reason; the lines in between are counted, not logged.
+const REJECTION_LOG_INTERVAL: Duration = Duration::from_secs(10);
+
+#[derive(Debug, Default)]
+struct Reason {
+    count: u64,
+    last_log: Option<Instant>,
+    unlogged: u64,
+}
+
+/// Counters a node exposes (in its status reply, and to tests): messages handled, payloads refused by reason.
 #[derive(Debug, Default)]
 pub struct Counters {
     /// Payloads rejected as malformed or invalid.
     pub rejected: AtomicU64,
     /// Messages handled successfully.
     pub handled: AtomicU64,
+    by_reason: Mutex<BTreeMap<&'static str, Reason>>,
 }
 
 impl Counters {
-    /// Counts a rejection.
-    pub fn reject(&self) {
+    /// Counts a refusal under `reason` and logs it, at most once per reason every few seconds (a flood of bad
+    /// payloads cannot flood the log: the next line says how many went unlogged).
+    pub fn refuse(&self, reason: &'static str, detail: impl std::fmt::Display) {
         self.rejected.fetch_add(1, Ordering::Relaxed);
+        let mut map = lock(&self.by_reason);
+        let r = map.entry(reason).or_default();
+        r.count += 1;
+        let now = Instant::now();
+        if r.last_log.is_none_or(|t| now.duration_since(t) >= REJECTION_LOG_INTERVAL) {
+            let unlogged = std::mem::take(&mut r.unlogged);
+            r.last_log = Some(now);
+            drop(map);
+            tracing::warn!(reason, unlogged, "refused: {detail}");
+        } else {
+            r.unlogged += 1;
+        }
     }
+
     /// Counts a success.
     pub fn ok(&self) {
         self.handled.fetch_add(1, Ordering::Relaxed);
     }
+
     /// Rejections so far.
     pub fn rejected(&self) -> u64 {
         self.rejected.load(Ordering::Relaxed)
     }
+
+    /// Rejections so far under `reason`.
+    pub fn rejected_for(&self, reason: &str) -> u64 {
+        lock(&self.by_reason).get(reason).map_or(0, |r| r.count)
+    }
+
+    /// Rejections so far, by reason.
+    pub fn by_reason(&self) -> BTreeMap<String, u64> {
+        lock(&self.by_reason).iter().map(|(k, r)| ((*k).to_owned(), r.count)).collect()
+    }
+
+    /// The node's status reply (without the store's part).
+    pub fn status(&self, node: &str, units: Vec<String>) -> eha_proto::NodeStatus {
+        eha_proto::NodeStatus {
+            node: node.to_owned(),
+            handled: self.handled.load(Ordering::Relaxed),
+            rejected: self.by_reason(),
+            units,
+            store: None,
+        }
+    }
+}
+
+/// A subscriber whose samples go to a bounded queue without ever blocking zenoh's reception: when the queue is full
+/// a sample is dropped and counted under `queue_full`. Returns the subscriber (undeclared when dropped) and the
+/// queue's receiving end.
+pub(crate) async fn bounded_subscriber(
+    session: &zenoh::Session,
+    key: String,
+    capacity: usize,
+    counters: Arc<Counters>,
+) -> anyhow::Result<(zenoh::pubsub::Subscriber<()>, tokio::sync::mpsc::Receiver<zenoh::sample::Sample>)> {
+    let (tx, rx) = tokio::sync::mpsc::channel(capacity.max(1));
+    let what = key.clone();
+    let sub = session
+        .declare_subscriber(key)
+        .callback(move |s| {
+            if tx.try_send(s).is_err() {
+                counters.refuse("queue_full", format_args!("`{what}`: queue full, sample dropped"));
+            }
+        })
+        .await
+        .map_err(zerr)?;
+    Ok((sub, rx))
+}
+
+/// Replies to a node's status query (`<prefix>/status/<node>`) with `status` as JSON.
+pub(crate) async fn reply_status(query: &zenoh::query::Query, status: &eha_proto::NodeStatus) {
+    let _ = query
+        .reply(query.key_expr().clone(), eha_proto::to_json(status))
+        .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
+        .await;
 }
 
 fn zerr(e: zenoh::Error) -> anyhow::Error {

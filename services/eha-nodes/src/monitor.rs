@@ -2,14 +2,19 @@
 //! responses on `<prefix>/<unit>/telemetry/monitor`.
 
 use crate::config::FleetConfig;
-use crate::{telemetry, zerr, Counters};
+use crate::plant::{check_request, CHECK_QUEUE};
+use crate::{lock, telemetry, zerr, Counters};
 use eha_estimation::preflight;
 use eha_model::{Params, Preflight};
-use eha_proto::{keys, CheckRequest};
+use eha_proto::keys;
+use std::collections::BTreeSet;
 use std::future::Future;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
 /// Runs the monitor node until `shutdown` completes.
+///
+/// A check request is answered only for a unit of the fleet file (any valid unit with `discover`, up to
+/// `max_units` at a time) named by its key, and only when no answer for that unit is being streamed.
 pub async fn run(
     session: zenoh::Session,
     cfg: FleetConfig,
@@ -22,11 +27,10 @@ pub async fn run(
     let expected = Arc::new(
         tokio::task::spawn_blocking(|| preflight::run_monitor(&Params::nominal(), &Preflight::default())).await??,
     );
-    let checks = session
-        .declare_subscriber(keys::check_request_all(&prefix))
-        .with(zenoh::handlers::FifoChannel::new(4096))
-        .await
-        .map_err(zerr)?;
+    let status_q = session.declare_queryable(keys::status(&prefix, "monitor")).await.map_err(zerr)?;
+    let (_checks_sub, mut checks) =
+        crate::bounded_subscriber(&session, keys::check_request_all(&prefix), CHECK_QUEUE, counters.clone()).await?;
+    let in_flight: Arc<Mutex<BTreeSet<String>>> = Arc::default();
     // The token last: a node that is alive is ready (the model computed, the requests subscribed).
     let _token = session.liveliness().declare_token(keys::node_token(&prefix, "monitor")).await.map_err(zerr)?;
     tokio::pin!(shutdown);
@@ -34,32 +38,57 @@ pub async fn run(
     loop {
         tokio::select! {
             _ = &mut shutdown => break,
-            s = checks.recv_async() => {
-                let Ok(sample) = s else { break };
-                let req: CheckRequest = match eha_proto::decode::<CheckRequest>(&sample.payload().to_bytes()) {
-                    Ok(r) if keys::validate_id("unit", &r.unit).is_ok() => r,
-                    Ok(r) => {
-                        counters.reject();
-                        tracing::warn!(unit = %r.unit, "rejected check request: invalid unit id");
-                        continue;
-                    }
-                    Err(e) => {
-                        counters.reject();
-                        tracing::warn!(key = %sample.key_expr(), error = %e, "rejected check request");
-                        continue;
-                    }
-                };
-                counters.ok();
-                let publisher = session
-                    .declare_publisher(keys::telemetry(&prefix, &req.unit, keys::Source::Monitor))
-                    .congestion_control(zenoh::qos::CongestionControl::Block)
-                    .await
-                    .map_err(zerr)?;
-                for b in telemetry::to_batches(&req.unit, req.check, 0, &expected, cfg.batch_samples) {
-                    publisher.put(eha_proto::encode(&b)).await.map_err(zerr)?;
+            q = status_q.recv_async() => {
+                let Ok(query) = q else { break };
+                let units = lock(&in_flight).iter().cloned().collect();
+                crate::reply_status(&query, &counters.status("monitor", units)).await;
+            }
+            s = checks.recv() => {
+                let Some(sample) = s else { break };
+                let Some(req) = check_request(&prefix, &counters, &sample) else { continue };
+                if !cfg.discover && !cfg.lists(&req.unit) {
+                    counters.refuse("unknown_unit", format_args!("check request for unit `{}` not in the fleet", req.unit));
+                    continue;
                 }
+                {
+                    let mut busy = lock(&in_flight);
+                    if busy.contains(&req.unit) || busy.len() >= cfg.max_units {
+                        drop(busy);
+                        counters.refuse("busy", format_args!("check request {} of `{}`: an answer is in flight", req.check, req.unit));
+                        continue;
+                    }
+                    busy.insert(req.unit.clone());
+                }
+                counters.ok();
+                let (session, prefix, expected, in_flight) = (session.clone(), prefix.clone(), expected.clone(), in_flight.clone());
+                let batch = cfg.batch_samples;
+                tokio::spawn(async move {
+                    if let Err(e) = stream(&session, &prefix, &req, &expected, batch).await {
+                        tracing::warn!(unit = %req.unit, check = req.check, error = %format!("{e:#}"), "monitor answer not streamed");
+                    }
+                    lock(&in_flight).remove(&req.unit);
+                });
             }
         }
+    }
+    Ok(())
+}
+
+/// Streams the expected responses of one check.
+async fn stream(
+    session: &zenoh::Session,
+    prefix: &str,
+    req: &eha_proto::CheckRequest,
+    expected: &preflight::PreflightTraces,
+    batch: usize,
+) -> anyhow::Result<()> {
+    let publisher = session
+        .declare_publisher(keys::telemetry(prefix, &req.unit, keys::Source::Monitor))
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .await
+        .map_err(zerr)?;
+    for b in telemetry::to_batches(&req.unit, req.check, 0, expected, batch) {
+        publisher.put(eha_proto::encode(&b)).await.map_err(zerr)?;
     }
     Ok(())
 }

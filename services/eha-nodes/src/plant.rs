@@ -3,14 +3,18 @@
 //! Serves `<prefix>/*/fault` (fault commands, JSON), answers `<prefix>/*/check/request` by running the preflight on
 //! the unit's detailed model and publishing its LVDT spool and jack telemetry on `<prefix>/<unit>/telemetry/plant`
 //! in batches, and holds a liveliness token for itself and for each unit.
+//!
+//! A check request is run only for a unit of the fleet named by its key, and only when that unit has no check in
+//! flight: a flood of requests makes the node simulate at most one check per unit at a time. Everything refused is
+//! counted by reason (the status reply, `<prefix>/status/plant`).
 
 use crate::config::{levels, FleetConfig};
-use crate::{telemetry, zerr, Counters};
+use crate::{lock, telemetry, zerr, Counters};
 use anyhow::Context;
 use eha_estimation::preflight;
 use eha_model::{Fault, FaultLevels, Params, Preflight, Tolerances};
 use eha_proto::{keys, CheckRequest, FaultCommand, FaultState};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::future::Future;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -53,16 +57,22 @@ impl Unit {
         }
     }
 
-    /// Applies a validated command atomically.
-    fn apply(&mut self, c: &FaultCommand) {
+    /// Applies a command atomically: all of it, or nothing and the first field that is wrong.
+    fn apply(&mut self, c: &FaultCommand) -> Result<(), String> {
+        let (mut faults, mut growth) = (self.faults, self.growth);
         for (name, v) in &c.set {
-            let f: Fault = name.parse().expect("validated");
-            self.faults.set(f, *v).expect("validated");
+            let f: Fault = name.parse().map_err(|e| format!("set.{name}: {e}"))?;
+            faults.set(f, *v).map_err(|e| format!("set.{name}: {e}"))?;
         }
         for (name, v) in &c.growth {
-            let f: Fault = name.parse().expect("validated");
-            self.growth[f.index()] = *v;
+            let f: Fault = name.parse().map_err(|e| format!("growth.{name}: {e}"))?;
+            if !(0.0..=1.0).contains(v) {
+                return Err(format!("growth.{name}: {v} is outside [0, 1]"));
+            }
+            growth[f.index()] = *v;
         }
+        (self.faults, self.growth) = (faults, growth);
+        Ok(())
     }
 }
 
@@ -85,6 +95,37 @@ pub fn fleet(cfg: &FleetConfig) -> anyhow::Result<Fleet> {
     Ok(Arc::new(Mutex::new(units)))
 }
 
+/// Check requests queued before new ones are dropped (counted as `queue_full`): one per unit is all a genuine
+/// prognostics node sends at a time.
+pub(crate) const CHECK_QUEUE: usize = 1024;
+
+/// The check request of a sample on `<prefix>/<unit>/check/request`, or None once it is refused and counted: it
+/// must decode, and name the unit of its key.
+pub(crate) fn check_request(prefix: &str, counters: &Counters, sample: &zenoh::sample::Sample) -> Option<CheckRequest> {
+    let key = sample.key_expr().as_str();
+    let req: CheckRequest = match eha_proto::decode(&sample.payload().to_bytes()) {
+        Ok(r) => r,
+        Err(e) => {
+            counters.refuse("malformed", format_args!("check request on `{key}`: {e}"));
+            return None;
+        }
+    };
+    match keys::unit_of(prefix, key) {
+        Ok(u) if u == req.unit => Some(req),
+        Ok(u) => {
+            counters.refuse(
+                "unit_mismatch",
+                format_args!("check request on `{key}`: `unit` = `{}` is not `{u}`", req.unit),
+            );
+            None
+        }
+        Err(e) => {
+            counters.refuse("malformed", format_args!("check request on `{key}`: {e}"));
+            None
+        }
+    }
+}
+
 /// Runs the plant node until `shutdown` completes. `counters` counts rejected payloads.
 pub async fn run(
     session: zenoh::Session,
@@ -96,15 +137,15 @@ pub async fn run(
     let prefix = cfg.prefix.clone();
     let preflight_def = Arc::new(Preflight::default());
     let faults_q = session.declare_queryable(keys::fault_all(&prefix)).await.map_err(zerr)?;
-    let checks = session
-        .declare_subscriber(keys::check_request_all(&prefix))
-        .with(zenoh::handlers::FifoChannel::new(4096))
-        .await
-        .map_err(zerr)?;
+    let status_q = session.declare_queryable(keys::status(&prefix, "plant")).await.map_err(zerr)?;
+    let (_checks_sub, mut checks) =
+        crate::bounded_subscriber(&session, keys::check_request_all(&prefix), CHECK_QUEUE, counters.clone()).await?;
+    // Units with a check being simulated or streamed: one at a time per unit.
+    let in_flight: Arc<Mutex<BTreeSet<String>>> = Arc::default();
     // The tokens last: a unit that is alive answers check requests.
     let _node_token = session.liveliness().declare_token(keys::node_token(&prefix, "plant")).await.map_err(zerr)?;
     let mut unit_tokens = Vec::new();
-    let ids: Vec<String> = fleet.lock().unwrap().keys().cloned().collect();
+    let ids: Vec<String> = lock(&fleet).keys().cloned().collect();
     for id in ids {
         unit_tokens.push(session.liveliness().declare_token(keys::unit_token(&prefix, &id)).await.map_err(zerr)?);
     }
@@ -117,7 +158,7 @@ pub async fn run(
         tokio::select! {
             _ = &mut shutdown => break,
             _ = cycle.tick() => {
-                for u in fleet.lock().unwrap().values_mut() {
+                for u in lock(&fleet).values_mut() {
                     u.fly();
                 }
             }
@@ -125,7 +166,7 @@ pub async fn run(
                 let Ok(query) = q else { break };
                 let (reply, ok) = handle_fault_query(&prefix, &fleet, query.key_expr().as_str(),
                     query.payload().map(|p| p.to_bytes().into_owned()));
-                if ok { counters.ok() } else { counters.reject() }
+                if ok { counters.ok() } else { counters.refuse("bad_command", format_args!("fault query on `{}`", query.key_expr())) }
                 let res = match reply {
                     Ok(body) => query.reply(query.key_expr().clone(), body).encoding(Encoding::APPLICATION_JSON).await,
                     Err(body) => query.reply_err(body).encoding(Encoding::APPLICATION_JSON).await,
@@ -134,32 +175,35 @@ pub async fn run(
                     tracing::warn!(error = %e, "fault reply failed");
                 }
             }
-            s = checks.recv_async() => {
-                let Ok(sample) = s else { break };
-                let bytes = sample.payload().to_bytes();
-                let req: CheckRequest = match eha_proto::decode(&bytes) {
-                    Ok(r) => r,
-                    Err(e) => {
-                        counters.reject();
-                        tracing::warn!(key = %sample.key_expr(), error = %e, "rejected check request");
-                        continue;
-                    }
-                };
-                let unit = fleet.lock().unwrap().get(&req.unit).cloned();
+            q = status_q.recv_async() => {
+                let Ok(query) = q else { break };
+                let units = lock(&fleet).keys().cloned().collect();
+                crate::reply_status(&query, &counters.status("plant", units)).await;
+            }
+            s = checks.recv() => {
+                let Some(sample) = s else { break };
+                let Some(req) = check_request(&prefix, &counters, &sample) else { continue };
+                let unit = lock(&fleet).get(&req.unit).cloned();
                 let Some(unit) = unit else {
-                    counters.reject();
-                    tracing::warn!(unit = %req.unit, "check request for an unknown unit");
+                    counters.refuse("unknown_unit", format_args!("check request for unit `{}` not in the fleet", req.unit));
                     continue;
                 };
+                if !lock(&in_flight).insert(req.unit.clone()) {
+                    counters.refuse("busy", format_args!("check request {} of `{}`: a check is in flight", req.check, req.unit));
+                    continue;
+                }
                 counters.ok();
                 let session = session.clone();
                 let prefix = prefix.clone();
                 let def = preflight_def.clone();
                 let (batch, scale) = (cfg.batch_samples, cfg.time_scale);
+                let in_flight = in_flight.clone();
                 tokio::spawn(async move {
+                    let id = req.unit.clone();
                     if let Err(e) = run_check(session, &prefix, req, unit, def, batch, scale).await {
                         tracing::error!(error = %format!("{e:#}"), "check failed");
                     }
+                    lock(&in_flight).remove(&id);
                 });
             }
         }
@@ -224,7 +268,7 @@ pub fn handle_fault_query(
         Ok(u) => u,
         Err(e) => return err(e.to_string()),
     };
-    let mut units = fleet.lock().unwrap();
+    let mut units = lock(fleet);
     let Some(u) = units.get_mut(&unit) else { return err(format!("unknown unit `{unit}`")) };
     if let Some(bytes) = payload.filter(|b| !b.is_empty()) {
         let cmd: FaultCommand = match eha_proto::from_json(&bytes) {
@@ -234,7 +278,9 @@ pub fn handle_fault_query(
         if let Err(e) = cmd.validate() {
             return err(e.to_string());
         }
-        u.apply(&cmd);
+        if let Err(e) = u.apply(&cmd) {
+            return err(e);
+        }
         tracing::info!(%unit, ?cmd, "fault command applied");
     }
     (Ok(eha_proto::to_json(&u.state(&unit))), true)

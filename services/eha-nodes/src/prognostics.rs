@@ -29,29 +29,40 @@
 //! node resumes each unit's check counter and trend from the store. `<prefix>/<unit>/health/history` serves the
 //! stored reports.
 //!
-//! Units are discovered from their liveliness tokens (`<prefix>/alive/unit/*`), so the node needs no fleet list; a
-//! unit is checked as soon as it appears, then once per flight cycle. The node's own token
-//! (`<prefix>/alive/node/prognostics`) is declared once it is ready to serve.
+//! A unit of the fleet file is checked while its liveliness token (`<prefix>/alive/unit/<unit>`) is present: as
+//! soon as it appears, then once per flight cycle. Tokens of units not in the fleet file are refused and counted
+//! (anyone on a shared bus can declare one), unless the fleet file sets `discover = true`, and then up to
+//! `max_units` units in all. The node's own token (`<prefix>/alive/node/prognostics`) is declared once it is ready
+//! to serve.
+//!
+//! **Hostile input.** Nothing a peer sends sizes what the node holds: a check's telemetry is assembled into the
+//! [`Shape`] of the preflight definition, and a batch that does not fit it, names another unit than its key, repeats
+//! samples, or carries an implausible flight cycle is refused and counted by reason (the node's status reply,
+//! `<prefix>/status/prognostics`). One check is in flight per unit: a preflight query on a busy unit waits for the
+//! check in flight (at most `limits.max_queued_queries` of them, then a `busy` error reply naming the check);
+//! history replies are paged; the telemetry queues drop (and count) rather than block zenoh; the store's write
+//! queue is bounded. An assessment that fails, even by a panic, is stored and published as an incomplete report
+//! with its reason.
 
 use crate::config::{BaselinePolicy, FleetConfig, RulSettings};
 use crate::store::{Store, StoreError};
-use crate::telemetry::Side;
-use crate::{error_json, zerr, Counters};
+use crate::telemetry::{Shape, Side};
+use crate::{error_json, lock, zerr, Counters};
 use eha_estimation::alerts::{Alert, AlertThresholds};
 use eha_estimation::cross_talk::CrossTalkSlope;
 use eha_estimation::estimator::{Estimator, LevelBias, LevelEstimate, Reference};
 use eha_estimation::{precursors, BaselineTrust};
 use eha_model::{Fault, Preflight};
 use eha_proto::{
-    keys, CheckRequest, FaultEstimate, FaultRul, HealthReport, HistoryQuery, MaintenanceAction, MaintenanceCommand,
-    MaintenanceRecord, Rul, TelemetryBatch,
+    keys, CheckRequest, ErrorReply, FaultEstimate, FaultRul, HealthReport, HistoryQuery, MaintenanceAction,
+    MaintenanceCommand, MaintenanceRecord, Rul, StoreStatus, TelemetryBatchView,
 };
 use eha_rul::unit::{assess as assess_life, current_life_start};
 use eha_rul::{FaultSeries, Observation};
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::future::Future;
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 use tokio::sync::oneshot;
 use zenoh::bytes::Encoding;
 use zenoh::sample::SampleKind;
@@ -76,13 +87,26 @@ struct Pending {
     waiters: Vec<oneshot::Sender<HealthReport>>,
 }
 
+/// The last flight cycle a unit was checked at (its latest complete report), with the report's wall-clock time and
+/// life: what a new check's cycle count is checked against.
+#[derive(Debug, Clone, Copy)]
+struct LastCycle {
+    cycle: u64,
+    at: SystemTime,
+    life: u32,
+}
+
 #[derive(Default)]
 struct State {
     units: BTreeSet<String>,
+    /// Units discovered on the bus (with `discover`), not in the fleet file: bounded by `max_units`.
+    discovered: BTreeSet<String>,
     next_check: HashMap<String, u64>,
     pending: HashMap<(String, u64), Pending>,
     /// Last complete report per unit: what an incomplete one carries over.
     last: HashMap<String, (f64, String)>,
+    /// Each unit's last checked flight cycle.
+    cycles: HashMap<String, LastCycle>,
     /// Complete reports per unit, by check id, without their precursors: the trend's data (the last
     /// [`TREND_WINDOW`]).
     /// Shared, so that an assessment takes the window without copying the reports.
@@ -93,6 +117,8 @@ struct State {
     cfg: Option<Arc<FleetConfig>>,
     /// Each unit's current life and the last check started before the maintenance that began it.
     lives: HashMap<String, (u32, u64)>,
+    /// Units with stored rows that could not be read at start, with what is wrong.
+    damaged: BTreeMap<String, Vec<String>>,
 }
 
 impl State {
@@ -112,6 +138,58 @@ impl State {
 
     fn baseline_policy(&self, unit: &str) -> BaselinePolicy {
         self.cfg.as_ref().map_or(BaselinePolicy::default(), |c| c.baseline_policy(unit))
+    }
+
+    /// Whether the node monitors `unit`: listed in the fleet file, or discovered (with `discover`).
+    fn monitors(&self, unit: &str) -> bool {
+        self.cfg.as_ref().is_some_and(|c| c.lists(unit)) || self.discovered.contains(unit)
+    }
+
+    /// Checks a check's flight cycle count against the unit's last one: not below it in the same life (only a
+    /// recorded maintenance starts a life whose count may restart), and not further ahead than the time since
+    /// allows at the fleet's cycle period plus `limits.max_cycle_lead` (for a unit never checked: ahead of the
+    /// fleet's most advanced unit). A refusal names the reason and why.
+    fn plausible_cycle(
+        &self,
+        unit: &str,
+        cycle: u64,
+        life: u32,
+        now: SystemTime,
+    ) -> Result<(), (&'static str, String)> {
+        let Some(cfg) = &self.cfg else { return Ok(()) };
+        let reach = |l: &LastCycle| {
+            let elapsed = now.duration_since(l.at).unwrap_or_default().as_secs_f64();
+            let flown = (elapsed / cfg.cycle_period_s).ceil();
+            l.cycle
+                .saturating_add(if flown.is_finite() { flown as u64 } else { u64::MAX })
+                .saturating_add(cfg.limits.max_cycle_lead)
+        };
+        match self.cycles.get(unit) {
+            Some(l) if l.life == life && cycle < l.cycle => Err((
+                "cycle_regressed",
+                format!(
+                    "`cycle` = {cycle} is below the unit's last checked cycle {} and no maintenance is recorded since \
+                     (record one on `maintenance` if the unit was replaced or reset)",
+                    l.cycle
+                ),
+            )),
+            Some(l) if cycle > reach(l) => Err((
+                "cycle_ahead",
+                format!(
+                    "`cycle` = {cycle} is beyond the {} cycles the unit can have flown since cycle {}",
+                    reach(l),
+                    l.cycle
+                ),
+            )),
+            Some(_) => Ok(()),
+            None => match self.cycles.values().map(reach).max() {
+                Some(max) if cycle > max => Err((
+                    "cycle_ahead",
+                    format!("`cycle` = {cycle} is beyond the fleet's most advanced unit's reach of {max} cycles"),
+                )),
+                _ => Ok(()),
+            },
+        }
     }
 }
 
@@ -154,11 +232,28 @@ fn remember(history: &mut BTreeMap<u64, Arc<HealthReport>>, report: &HealthRepor
     }
 }
 
-/// Telemetry batches the node can hold unprocessed per stream.
-const TELEMETRY_QUEUE: usize = 1 << 16;
-
 fn now_rfc3339() -> String {
-    humantime::format_rfc3339_millis(std::time::SystemTime::now()).to_string()
+    humantime::format_rfc3339_millis(SystemTime::now()).to_string()
+}
+
+/// The wall-clock time of a stored report (its `time`), or now if it does not parse.
+fn report_time(r: &HealthReport) -> SystemTime {
+    humantime::parse_rfc3339_weak(&r.time).unwrap_or_else(|_| SystemTime::now())
+}
+
+/// What every task of the node shares.
+#[derive(Clone)]
+struct Ctx {
+    session: zenoh::Session,
+    prefix: String,
+    state: Shared,
+    def: Arc<Preflight>,
+    shape: Arc<Shape>,
+    deps: Deps,
+    counters: Arc<Counters>,
+    timeout: Duration,
+    max_waiters: usize,
+    reads: Arc<tokio::sync::Semaphore>,
 }
 
 /// Runs the prognostics node until `shutdown` completes.
@@ -171,18 +266,32 @@ pub async fn run(
 ) -> anyhow::Result<()> {
     let prefix = cfg.prefix.clone();
     let def = Arc::new(Preflight::default());
+    // The shape of a check's telemetry, from the preflight definition: the monitoring model's responses to it.
+    let shape = {
+        let def = def.clone();
+        let expected = tokio::task::spawn_blocking(move || {
+            eha_estimation::preflight::run_monitor(&eha_model::Params::nominal(), &def)
+        })
+        .await??;
+        Arc::new(Shape::of(&expected))
+    };
     let state: Shared = Arc::new(Mutex::new(State::default()));
     {
         let resumed =
             deps.store.resume().map_err(|e| anyhow::anyhow!("resuming from {}: {e}", deps.store.path().display()))?;
-        let mut st = state.lock().unwrap();
+        let mut st = lock(&state);
         st.cfg = Some(Arc::new(cfg.clone()));
         for u in resumed {
             tracing::info!(unit = %u.unit, last_check = u.last_check, reports = u.reports.len(), "resumed");
+            if !u.damaged.is_empty() {
+                tracing::error!(unit = %u.unit, damaged = ?u.damaged, "stored rows of the unit are unreadable: skipped");
+                st.damaged.insert(u.unit.clone(), u.damaged.clone());
+            }
             st.next_check.insert(u.unit.clone(), u.last_check);
             let last_complete = u.reports.iter().rev().find(|r| r.complete);
             if let Some(r) = last_complete {
                 st.last.insert(u.unit.clone(), (r.health_index, r.alert.clone()));
+                st.cycles.insert(u.unit.clone(), LastCycle { cycle: r.cycle, at: report_time(r), life: r.life });
             }
             if let Some(m) = u.maintenance.last() {
                 st.lives.insert(u.unit.clone(), (m.life, m.after_check));
@@ -214,141 +323,269 @@ pub async fn run(
             }
         }
     }
+    let cx = Ctx {
+        session: session.clone(),
+        prefix: prefix.clone(),
+        state: state.clone(),
+        def,
+        shape,
+        deps: deps.clone(),
+        counters: counters.clone(),
+        timeout: Duration::from_secs_f64(cfg.check_timeout_s),
+        max_waiters: cfg.limits.max_queued_queries,
+        reads: Arc::new(tokio::sync::Semaphore::new(cfg.limits.max_concurrent_reads)),
+    };
     let alive =
         session.liveliness().declare_subscriber(keys::unit_token(&prefix, "*")).history(true).await.map_err(zerr)?;
-    // Deep queues: a fleet checking at once sends thousands of batches; zenoh's reception must never wait on us.
-    let plant = session
-        .declare_subscriber(keys::telemetry_all(&prefix, keys::Source::Plant))
-        .with(zenoh::handlers::FifoChannel::new(TELEMETRY_QUEUE))
-        .await
-        .map_err(zerr)?;
-    let monitor = session
-        .declare_subscriber(keys::telemetry_all(&prefix, keys::Source::Monitor))
-        .with(zenoh::handlers::FifoChannel::new(TELEMETRY_QUEUE))
-        .await
-        .map_err(zerr)?;
+    // Bounded queues that never block zenoh's reception: a fleet checking at once sends thousands of batches, and
+    // a flood from a hostile peer is dropped and counted, not queued without end.
+    let queue = cfg.limits.telemetry_queue;
+    let (_plant_sub, mut plant) =
+        crate::bounded_subscriber(&session, keys::telemetry_all(&prefix, keys::Source::Plant), queue, counters.clone())
+            .await?;
+    let (_monitor_sub, mut monitor) = crate::bounded_subscriber(
+        &session,
+        keys::telemetry_all(&prefix, keys::Source::Monitor),
+        queue,
+        counters.clone(),
+    )
+    .await?;
     let preflight_q = session.declare_queryable(keys::preflight_all(&prefix)).await.map_err(zerr)?;
     let history_q = session.declare_queryable(keys::health_history_all(&prefix)).await.map_err(zerr)?;
     let maintenance_q = session.declare_queryable(keys::maintenance_all(&prefix)).await.map_err(zerr)?;
+    let status_q = session.declare_queryable(keys::status(&prefix, "prognostics")).await.map_err(zerr)?;
     // The token last: a node that is alive has its history loaded and its subscribers and queryables declared.
     let _token = session.liveliness().declare_token(keys::node_token(&prefix, "prognostics")).await.map_err(zerr)?;
     let mut cycle = tokio::time::interval(Duration::from_secs_f64(cfg.cycle_period_s));
     cycle.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut sweep = tokio::time::interval(Duration::from_millis(100));
-    let timeout = Duration::from_secs_f64(cfg.check_timeout_s);
+    let mut store_watch = tokio::time::interval(Duration::from_secs(5));
+    let mut store_writable = true;
     tokio::pin!(shutdown);
     tracing::info!(%prefix, "prognostics node running");
     loop {
         tokio::select! {
             _ = &mut shutdown => break,
             _ = cycle.tick() => {
-                let units: Vec<String> = state.lock().unwrap().units.iter().cloned().collect();
+                let units: Vec<String> = lock(&state).units.iter().cloned().collect();
                 for unit in units {
-                    let busy = state.lock().unwrap().checking(&unit);
+                    let busy = lock(&state).checking(&unit);
                     if !busy {
-                        start_check(&session, &prefix, &state, &deps.store, &unit, None).await;
+                        start_check(&cx, &unit, None).await;
+                    }
+                }
+            }
+            _ = store_watch.tick() => {
+                // Said once per change, and visible in the status reply meanwhile.
+                let h = deps.store.health();
+                if h.writable != store_writable {
+                    store_writable = h.writable;
+                    if h.writable {
+                        tracing::info!("the history store is writable again: reports are published again");
+                    } else {
+                        tracing::error!(error = ?h.last_error, "the history store refuses writes: no report is published until it accepts them");
                     }
                 }
             }
             _ = sweep.tick() => {
                 let expired: Vec<((String, u64), Pending)> = {
-                    let mut st = state.lock().unwrap();
+                    let mut st = lock(&state);
                     let keys: Vec<(String, u64)> = st.pending.iter()
-                        .filter(|(_, p)| p.started.elapsed() > timeout).map(|(k, _)| k.clone()).collect();
+                        .filter(|(_, p)| p.started.elapsed() > cx.timeout).map(|(k, _)| k.clone()).collect();
                     keys.into_iter().filter_map(|k| st.pending.remove(&k).map(|p| (k, p))).collect()
                 };
                 for ((unit, check), p) in expired {
                     let reason = format!("telemetry incomplete after {:.1} s: plant {}; monitor {}",
-                        timeout.as_secs_f64(), describe(&p.plant), describe(&p.monitor));
-                    let report = incomplete(&state, &unit, check, p.plant.cycle, reason);
-                    publish(&session, &prefix, &state, &deps.store, report, p.waiters).await;
+                        cx.timeout.as_secs_f64(), describe(&p.plant, &cx.shape), describe(&p.monitor, &cx.shape));
+                    let report = incomplete(&state, &unit, check, p.plant.cycle().unwrap_or(0), reason);
+                    publish(&cx, report, p.waiters).await;
                 }
             }
             s = alive.recv_async() => {
                 let Ok(sample) = s else { break };
-                let key = sample.key_expr().as_str().to_owned();
-                let Some(unit) = key.rsplit('/').next().filter(|u| keys::validate_id("unit", u).is_ok()) else { continue };
-                let (new, busy) = {
-                    let mut st = state.lock().unwrap();
-                    let new = match sample.kind() {
-                        SampleKind::Put => st.units.insert(unit.to_owned()),
-                        SampleKind::Delete => { st.units.remove(unit); false }
-                    };
-                    (new, st.checking(unit))
+                let unit = match keys::unit_of_token(&prefix, sample.key_expr().as_str()) {
+                    Ok(u) => u,
+                    Err(e) => { counters.refuse("unknown_unit", e); continue; }
+                };
+                let decided = {
+                    let mut st = lock(&state);
+                    match sample.kind() {
+                        SampleKind::Put if !st.monitors(&unit) => {
+                            let listed = st.cfg.as_ref().map_or(0, |c| c.units.len());
+                            if cfg.discover && listed + st.discovered.len() < cfg.max_units {
+                                tracing::info!(%unit, "unit discovered on the bus");
+                                st.discovered.insert(unit.clone());
+                                Ok((st.units.insert(unit.clone()), st.checking(&unit)))
+                            } else if cfg.discover {
+                                Err("max_units reached")
+                            } else {
+                                Err("not in the fleet file (discover is off)")
+                            }
+                        }
+                        SampleKind::Put => Ok((st.units.insert(unit.clone()), st.checking(&unit))),
+                        SampleKind::Delete => {
+                            st.units.remove(&unit);
+                            Ok((false, st.checking(&unit)))
+                        }
+                    }
+                };
+                let (new, busy) = match decided {
+                    Ok(d) => d,
+                    Err(why) => {
+                        counters.refuse("unknown_unit", format_args!("unit token `{unit}`: {why}"));
+                        continue;
+                    }
                 };
                 // A unit that appears is checked at once, not at the next cycle: a unit first seen new gets its
                 // first check (and its baseline) before it has flown.
                 if new && !busy {
-                    start_check(&session, &prefix, &state, &deps.store, unit, None).await;
+                    start_check(&cx, &unit, None).await;
                 }
             }
-            s = plant.recv_async() => {
-                let Ok(sample) = s else { break };
-                on_batch(&session, &prefix, &state, &def, &deps, &counters, &sample, true).await;
+            s = plant.recv() => {
+                let Some(sample) = s else { break };
+                on_batch(&cx, &sample, true).await;
             }
-            s = monitor.recv_async() => {
-                let Ok(sample) = s else { break };
-                on_batch(&session, &prefix, &state, &def, &deps, &counters, &sample, false).await;
+            s = monitor.recv() => {
+                let Some(sample) = s else { break };
+                on_batch(&cx, &sample, false).await;
             }
             q = history_q.recv_async() => {
                 let Ok(query) = q else { break };
-                let store = deps.store.clone();
-                let prefix = prefix.clone();
-                let counters = counters.clone();
-                tokio::spawn(async move { serve_history(&prefix, &store, &counters, query).await });
+                let Ok(permit) = cx.reads.clone().try_acquire_owned() else {
+                    refuse(&query, &counters, "busy", ErrorReply::new("busy: too many history and maintenance queries at once; ask again")).await;
+                    continue;
+                };
+                let cx = cx.clone();
+                tokio::spawn(async move {
+                    serve_history(&cx, query).await;
+                    drop(permit);
+                });
             }
             q = maintenance_q.recv_async() => {
                 let Ok(query) = q else { break };
-                serve_maintenance(&prefix, &state, &deps.store, &counters, query).await;
+                serve_maintenance(&cx, query).await;
+            }
+            q = status_q.recv_async() => {
+                let Ok(query) = q else { break };
+                let status = node_status(&cx);
+                crate::reply_status(&query, &status).await;
             }
             q = preflight_q.recv_async() => {
                 let Ok(query) = q else { break };
-                let Some(unit) = query_unit(&prefix, &counters, &query).await else { continue };
-                if !state.lock().unwrap().units.contains(&unit) {
-                    refuse(&query, &counters, format!("unknown unit `{unit}`")).await;
-                    continue;
-                }
-                let (tx, rx) = oneshot::channel();
-                start_check(&session, &prefix, &state, &deps.store, &unit, Some(tx)).await;
-                tokio::spawn(async move {
-                    match tokio::time::timeout(timeout + Duration::from_secs(1), rx).await {
-                        Ok(Ok(report)) => {
-                            let _ = query.reply(query.key_expr().clone(), eha_proto::to_json(&report))
-                                .encoding(Encoding::APPLICATION_JSON).await;
-                        }
-                        _ => { let _ = query.reply_err(error_json("no report")).await; }
-                    }
-                });
+                serve_preflight(&cx, query).await;
             }
         }
     }
     Ok(())
 }
 
-fn describe(s: &Side) -> String {
-    if s.complete() {
+/// The node's status reply: counters by reason, the monitored units, the store's health and damaged units.
+fn node_status(cx: &Ctx) -> eha_proto::NodeStatus {
+    let (units, damaged) = {
+        let st = lock(&cx.state);
+        (st.units.iter().cloned().collect(), st.damaged.clone())
+    };
+    let h = cx.deps.store.health();
+    let mut status = cx.counters.status("prognostics", units);
+    status.store =
+        Some(StoreStatus { writable: h.writable, last_error: h.last_error, failed_writes: h.failed_writes, damaged });
+    status
+}
+
+/// Serves `<prefix>/<unit>/preflight`: starts a check on the unit and replies with its report; on a unit whose
+/// check is in flight, waits for that check's report instead (at most `limits.max_queued_queries` queries per
+/// check, then a `busy` error reply naming it).
+async fn serve_preflight(cx: &Ctx, query: zenoh::query::Query) {
+    let Some(unit) = query_unit(&cx.prefix, &cx.counters, &query).await else { return };
+    let (tx, rx) = oneshot::channel();
+    let joined = {
+        let mut st = lock(&cx.state);
+        if !st.units.contains(&unit) {
+            Err(ErrorReply::new(format!("unknown unit `{unit}`")))
+        } else {
+            match st.pending.iter_mut().find(|((u, _), _)| *u == unit) {
+                Some(((_, check), p)) if p.waiters.len() >= cx.max_waiters => {
+                    let error =
+                        format!("busy: check {check} of `{unit}` is in flight with {} queries waiting", cx.max_waiters);
+                    Err(ErrorReply { error, busy_check: Some(*check) })
+                }
+                Some((_, p)) => {
+                    p.waiters.push(tx);
+                    Ok(None)
+                }
+                None => Ok(Some(tx)),
+            }
+        }
+    };
+    match joined {
+        Err(reply) => {
+            let reason = if reply.busy_check.is_some() { "busy" } else { "unknown_unit" };
+            return refuse(&query, &cx.counters, reason, reply).await;
+        }
+        Ok(Some(tx)) => start_check(cx, &unit, Some(tx)).await,
+        Ok(None) => {}
+    }
+    let wait = cx.timeout + Duration::from_secs(1);
+    tokio::spawn(async move {
+        match tokio::time::timeout(wait, rx).await {
+            Ok(Ok(report)) => {
+                let _ = query
+                    .reply(query.key_expr().clone(), eha_proto::to_json(&report))
+                    .encoding(Encoding::APPLICATION_JSON)
+                    .await;
+            }
+            _ => {
+                let _ = query.reply_err(error_json("no report")).await;
+            }
+        }
+    });
+}
+
+fn describe(s: &Side, shape: &Shape) -> String {
+    if s.complete(shape) {
         "complete".into()
     } else {
-        s.missing()
+        s.missing(shape)
     }
 }
 
-/// Serves `<prefix>/<unit>/health/history`: the stored reports as a JSON array, oldest first.
-async fn serve_history(prefix: &str, store: &Store, counters: &Counters, query: zenoh::query::Query) {
-    let Some(unit) = query_unit(prefix, counters, &query).await else { return };
+/// Serves `<prefix>/<unit>/health/history`: the stored reports as a JSON array, oldest first, at most the query's
+/// page size; a reply that leaves matches out carries the next page's selector parameters in its attachment
+/// (`next=...`).
+async fn serve_history(cx: &Ctx, query: zenoh::query::Query) {
+    let Some(unit) = query_unit(&cx.prefix, &cx.counters, &query).await else { return };
     let q = match HistoryQuery::from_parameters(query.parameters().as_str()) {
         Ok(q) => q,
-        Err(e) => return refuse(&query, counters, e).await,
+        Err(e) => return refuse(&query, &cx.counters, "bad_query", ErrorReply::new(e)).await,
     };
-    let store = store.clone();
-    let u = unit.clone();
-    reply_stored(&query, keys::health_history(prefix, &unit), "history", move || store.history(&u, &q)).await;
+    let (store, u, page) = (cx.deps.store.clone(), unit.clone(), q);
+    let key = keys::health_history(&cx.prefix, &unit);
+    let read = tokio::task::spawn_blocking(move || store.history_page(&u, &page)).await;
+    match read {
+        Ok(Ok(page)) => {
+            let mut reply = query.reply(key, eha_proto::to_json(&page.reports)).encoding(Encoding::APPLICATION_JSON);
+            if let Some(next) = page.next {
+                reply = reply.attachment(format!("{}={}", eha_proto::NEXT_PAGE_ATTACHMENT, next.to_parameters()));
+            }
+            let _ = reply.await;
+            cx.counters.ok();
+        }
+        Ok(Err(e)) => {
+            tracing::error!(%key, error = %e, "history query failed");
+            let _ = query.reply_err(error_json(e)).await;
+        }
+        Err(e) => {
+            tracing::error!(%key, error = %e, "history read task failed");
+            let _ = query.reply_err(error_json("the history read failed")).await;
+        }
+    }
 }
 
-/// Refuses `query` with `message` (a bad request: counted as a rejection).
-async fn refuse(query: &zenoh::query::Query, counters: &Counters, message: impl std::fmt::Display) {
-    counters.reject();
-    let _ = query.reply_err(error_json(message)).await;
+/// Refuses `query` with `reply` (a bad request: counted under `reason`).
+async fn refuse(query: &zenoh::query::Query, counters: &Counters, reason: &'static str, reply: ErrorReply) {
+    counters.refuse(reason, format_args!("query `{}`: {}", query.key_expr(), reply.error));
+    let _ = query.reply_err(eha_proto::to_json(&reply)).await;
 }
 
 /// The unit of a per-unit query's key, or `None` once the query is refused for a bad one.
@@ -356,7 +593,7 @@ async fn query_unit(prefix: &str, counters: &Counters, query: &zenoh::query::Que
     match keys::unit_of(prefix, query.key_expr().as_str()) {
         Ok(u) => Some(u),
         Err(e) => {
-            refuse(query, counters, e).await;
+            refuse(query, counters, "bad_query", ErrorReply::new(e)).await;
             None
         }
     }
@@ -370,14 +607,19 @@ async fn reply_stored<T: serde::Serialize + Send + 'static>(
     what: &'static str,
     read: impl FnOnce() -> Result<T, StoreError> + Send + 'static,
 ) -> bool {
-    match tokio::task::spawn_blocking(read).await.expect("store read task") {
-        Ok(value) => {
+    match tokio::task::spawn_blocking(read).await {
+        Ok(Ok(value)) => {
             let _ = query.reply(key, eha_proto::to_json(&value)).encoding(Encoding::APPLICATION_JSON).await;
             true
         }
-        Err(e) => {
+        Ok(Err(e)) => {
             tracing::error!(%key, error = %e, "{what} query failed");
             let _ = query.reply_err(error_json(e)).await;
+            false
+        }
+        Err(e) => {
+            tracing::error!(%key, error = %e, "{what} read task failed");
+            let _ = query.reply_err(error_json(format!("the {what} read failed"))).await;
             false
         }
     }
@@ -386,39 +628,39 @@ async fn reply_stored<T: serde::Serialize + Send + 'static>(
 /// Serves `<prefix>/<unit>/maintenance`: with a [`MaintenanceCommand`] payload, records it (committed before the
 /// reply) and starts the unit's next life; without one, replies with the unit's records. A bad command is refused
 /// with the field named, and changes nothing.
-async fn serve_maintenance(
-    prefix: &str,
-    state: &Shared,
-    store: &Store,
-    counters: &Counters,
-    query: zenoh::query::Query,
-) {
-    let Some(unit) = query_unit(prefix, counters, &query).await else { return };
+async fn serve_maintenance(cx: &Ctx, query: zenoh::query::Query) {
+    let (state, store, counters) = (&cx.state, &cx.deps.store, &cx.counters);
+    let Some(unit) = query_unit(&cx.prefix, counters, &query).await else { return };
     let known = {
-        let st = state.lock().unwrap();
+        let st = lock(state);
         st.units.contains(&unit) || st.next_check.contains_key(&unit)
     };
     if !known {
-        return refuse(&query, counters, format!("unknown unit `{unit}`")).await;
+        return refuse(&query, counters, "unknown_unit", ErrorReply::new(format!("unknown unit `{unit}`"))).await;
     }
-    let key = keys::maintenance(prefix, &unit);
+    let key = keys::maintenance(&cx.prefix, &unit);
     let Some(payload) = query.payload().map(|p| p.to_bytes().into_owned()) else {
+        let Ok(permit) = cx.reads.clone().try_acquire_owned() else {
+            let msg = "busy: too many history and maintenance queries at once; ask again";
+            return refuse(&query, counters, "busy", ErrorReply::new(msg)).await;
+        };
         let (s, u) = (store.clone(), unit.clone());
         if reply_stored(&query, key, "maintenance", move || s.maintenance(&u)).await {
             counters.ok();
         }
+        drop(permit);
         return;
     };
     let command = eha_proto::from_json::<MaintenanceCommand>(&payload).and_then(|c| Ok((c.validate()?, c.note)));
     let (action, note) = match command {
         Ok(c) => c,
         Err(e) => {
-            tracing::warn!(%unit, error = %e, "maintenance command refused");
-            return refuse(&query, counters, format!("maintenance command: {e}")).await;
+            let reply = ErrorReply::new(format!("maintenance command: {e}"));
+            return refuse(&query, counters, "bad_command", reply).await;
         }
     };
     let record = {
-        let st = state.lock().unwrap();
+        let st = lock(state);
         MaintenanceRecord {
             unit: unit.clone(),
             life: st.lives.get(&unit).map_or(0, |l| l.0) + 1,
@@ -434,7 +676,7 @@ async fn serve_maintenance(
         return;
     }
     {
-        let mut st = state.lock().unwrap();
+        let mut st = lock(state);
         st.lives.insert(unit.clone(), (record.life, record.after_check));
         if action == MaintenanceAction::Replace {
             st.baselines.remove(&unit);
@@ -447,16 +689,9 @@ async fn serve_maintenance(
 
 /// Starts a check: its id and pending entry now (so the caller's "busy" test sees it at once), then, on its own
 /// task, the durable record of the id and the request. Many units starting together share one store commit.
-async fn start_check(
-    session: &zenoh::Session,
-    prefix: &str,
-    state: &Shared,
-    store: &Store,
-    unit: &str,
-    waiter: Option<oneshot::Sender<HealthReport>>,
-) {
+async fn start_check(cx: &Ctx, unit: &str, waiter: Option<oneshot::Sender<HealthReport>>) {
     let check = {
-        let mut st = state.lock().unwrap();
+        let mut st = lock(&cx.state);
         let n = st.next_check.entry(unit.to_owned()).or_insert(0);
         *n += 1;
         let check = *n;
@@ -472,12 +707,12 @@ async fn start_check(
         check
     };
     let (session, prefix, state, store, unit) =
-        (session.clone(), prefix.to_owned(), state.clone(), store.clone(), unit.to_owned());
+        (cx.session.clone(), cx.prefix.clone(), cx.state.clone(), cx.deps.store.clone(), unit.to_owned());
     tokio::spawn(async move {
         // Durable before the request goes out: after a restart the node never reuses a check id.
         if let Err(e) = store.record_check_started(&unit, check).await {
             tracing::error!(%unit, check, error = %e, "check not started: the store refused its id");
-            state.lock().unwrap().pending.remove(&(unit.clone(), check));
+            lock(&state).pending.remove(&(unit.clone(), check));
             return;
         }
         let req = eha_proto::encode(&CheckRequest::new(&unit, check));
@@ -487,85 +722,122 @@ async fn start_check(
     });
 }
 
-#[allow(clippy::too_many_arguments)]
-async fn on_batch(
-    session: &zenoh::Session,
-    prefix: &str,
-    state: &Shared,
-    def: &Arc<Preflight>,
-    deps: &Deps,
-    counters: &Counters,
-    sample: &zenoh::sample::Sample,
-    from_plant: bool,
-) {
-    let batch: TelemetryBatch = match eha_proto::decode(&sample.payload().to_bytes()) {
+/// One telemetry sample from the bus: decoded in place, tied to its key's unit, placed in its pending check if it
+/// fits the preflight's shape and the unit's flight cycle; refused and counted by reason otherwise. A check whose
+/// two sides are complete is assessed off the event loop.
+async fn on_batch(cx: &Ctx, sample: &zenoh::sample::Sample, from_plant: bool) {
+    let counters = &cx.counters;
+    let payload = sample.payload().to_bytes();
+    let key = sample.key_expr().as_str();
+    let batch: TelemetryBatchView<'_> = match eha_proto::decode(&payload) {
         Ok(b) => b,
-        Err(e) => {
-            counters.reject();
-            tracing::warn!(key = %sample.key_expr(), error = %e, "rejected telemetry batch");
-            return;
-        }
+        Err(e) => return counters.refuse("malformed", format_args!("telemetry on `{key}`: {e}")),
     };
+    match keys::unit_of(&cx.prefix, key) {
+        Ok(u) if u == batch.unit => {}
+        Ok(u) => {
+            return counters.refuse(
+                "unit_mismatch",
+                format_args!("telemetry on `{key}`: `unit` = `{}` is not the key's `{u}`", batch.unit),
+            )
+        }
+        Err(e) => return counters.refuse("malformed", format_args!("telemetry on `{key}`: {e}")),
+    }
     let ready = {
-        let mut st = state.lock().unwrap();
-        let key = (batch.unit.clone(), batch.check);
-        let Some(p) = st.pending.get_mut(&key) else {
-            tracing::debug!(unit = %batch.unit, check = batch.check, "batch of a check not pending (late or foreign)");
-            return;
+        let mut st = lock(&cx.state);
+        if !st.monitors(batch.unit) {
+            drop(st);
+            return counters
+                .refuse("unknown_unit", format_args!("telemetry of unit `{}` not in the fleet", batch.unit));
+        }
+        let pk = (batch.unit.to_owned(), batch.check);
+        let (life, _) = st.life_of(batch.unit, batch.check);
+        let first_plant = from_plant && st.pending.get(&pk).is_some_and(|p| p.plant.cycle().is_none());
+        if first_plant {
+            if let Err((reason, why)) = st.plausible_cycle(batch.unit, batch.cycle, life, SystemTime::now()) {
+                if let Some(p) = st.pending.get_mut(&pk) {
+                    // Recorded on the side, so that the incomplete report says why.
+                    p.plant.note_refusal(reason, why.clone());
+                }
+                drop(st);
+                return counters
+                    .refuse(reason, format_args!("telemetry of `{}` check {}: {why}", batch.unit, batch.check));
+            }
+        }
+        let Some(p) = st.pending.get_mut(&pk) else {
+            drop(st);
+            return counters.refuse(
+                "not_pending",
+                format_args!(
+                    "telemetry of `{}` check {}: no such check in flight (late or foreign)",
+                    batch.unit, batch.check
+                ),
+            );
         };
         let side = if from_plant { &mut p.plant } else { &mut p.monitor };
-        if !side.insert(batch) {
-            counters.reject();
-            tracing::warn!(key = %sample.key_expr(), "rejected telemetry batch inconsistent with its check");
-            return;
+        if let Err(e) = side.insert(&cx.shape, &batch) {
+            drop(st);
+            return counters
+                .refuse(e.reason, format_args!("telemetry of `{}` check {}: {}", batch.unit, batch.check, e.detail));
         }
         counters.ok();
-        if p.plant.complete() && p.monitor.complete() {
-            st.pending.remove(&key).map(|p| (key, p))
+        if p.plant.complete(&cx.shape) && p.monitor.complete(&cx.shape) {
+            st.pending.remove(&pk).map(|p| (pk, p))
         } else {
             None
         }
     };
     if let Some(((unit, check), p)) = ready {
         // Assessed and published off the event loop, which keeps draining the telemetry queues meanwhile.
-        let def = def.clone();
-        let deps = deps.clone();
-        let st = state.clone();
-        let st2 = state.clone();
-        let deps2 = deps.clone();
-        let session = session.clone();
-        let prefix = prefix.to_owned();
+        let cx = cx.clone();
         tokio::spawn(async move {
-            let report =
-                tokio::task::spawn_blocking(move || assess(&st, &def, &deps, &unit, check, &p.plant, &p.monitor))
-                    .await
-                    .expect("assessment task");
-            publish(&session, &prefix, &st2, &deps2.store, report, p.waiters).await;
+            let (cx2, u) = (cx.clone(), unit.clone());
+            let cycle = p.plant.cycle().unwrap_or(0);
+            let (plant, monitor) = (p.plant, p.monitor);
+            let assessed = tokio::task::spawn_blocking(move || assess(&cx2, &u, check, &plant, &monitor)).await;
+            let report = match assessed {
+                Ok(r) => r,
+                Err(e) => {
+                    // A panic in the estimation chain: the check is stored and published as incomplete, with why.
+                    let why = panic_message(e);
+                    tracing::error!(%unit, check, error = %why, "assessment failed");
+                    incomplete(&cx.state, &unit, check, cycle, format!("assessment failed: {why}"))
+                }
+            };
+            publish(&cx, report, p.waiters).await;
         });
     }
 }
 
-/// From a complete check to its health report.
-fn assess(
-    state: &Shared,
-    def: &Preflight,
-    deps: &Deps,
-    unit: &str,
-    check: u64,
-    plant: &Side,
-    monitor: &Side,
-) -> HealthReport {
-    let cycle = plant.cycle;
-    let (Some(actual), Some(expected)) = (plant.traces(def), monitor.traces(def)) else {
+/// What a failed blocking task said.
+fn panic_message(e: tokio::task::JoinError) -> String {
+    match e.try_into_panic() {
+        Ok(p) => p
+            .downcast_ref::<&str>()
+            .map(|s| (*s).to_owned())
+            .or_else(|| p.downcast_ref::<String>().cloned())
+            .map_or_else(|| "panic".to_owned(), |m| format!("panic: {m}")),
+        Err(e) => e.to_string(),
+    }
+}
+
+/// From a complete check to its health report; a check that cannot be assessed gives an incomplete one with why.
+fn assess(cx: &Ctx, unit: &str, check: u64, plant: &Side, monitor: &Side) -> HealthReport {
+    let (state, def, deps) = (&cx.state, &*cx.def, &cx.deps);
+    let cycle = plant.cycle().unwrap_or(0);
+    let (Some(actual), Some(expected)) = (plant.traces(&cx.shape, def), monitor.traces(&cx.shape, def)) else {
         return incomplete(state, unit, check, cycle, "telemetry does not match the preflight definition".into());
     };
     let p = match precursors::compute(&actual, &expected) {
         Ok(p) => p,
         Err(e) => return incomplete(state, unit, check, cycle, format!("precursors: {e}")),
     };
+    if let Some((name, v)) = p.names.iter().zip(&p.values).find(|(_, v)| !v.is_finite()) {
+        return incomplete(state, unit, check, cycle, format!("precursors: `{name}` = {v} is not finite"));
+    }
     // The unit's baseline, unless its cycle counter went back below it (a replaced unit) or its policy is none.
     let (base, policy, (life, stale), first) = {
-        let st = state.lock().unwrap();
+        let st = lock(state);
         let policy = st.baseline_policy(unit);
         let base = st.baselines.get(unit).cloned().filter(|b| cycle >= b.cycle && policy != BaselinePolicy::None);
         let (life, stale) = st.life_of(unit, check);
@@ -593,7 +865,7 @@ fn assess(
     let mut baseline_check = if distrusted {
         // The unit keeps no baseline from now on (the next reports and a restart see `baseline_check` null).
         tracing::warn!(unit, check, baseline = base.as_ref().map(|b| b.check), "baseline dropped");
-        state.lock().unwrap().baselines.remove(unit);
+        lock(state).baselines.remove(unit);
         None
     } else {
         base.as_ref().filter(|_| id.reference == Reference::Baseline).map(|b| b.check)
@@ -610,7 +882,7 @@ fn assess(
         }
     {
         // This check becomes the unit's baseline (unless a concurrent one already did).
-        let mut st = state.lock().unwrap();
+        let mut st = lock(state);
         let keep = st.baselines.get(unit).is_some_and(|b| cycle >= b.cycle);
         if !keep {
             tracing::info!(unit, check, cycle, "baseline taken");
@@ -649,9 +921,9 @@ fn assess(
         life,
     };
     let history: Vec<Arc<HealthReport>> =
-        state.lock().unwrap().history.get(unit).map(|h| h.values().cloned().collect()).unwrap_or_default();
+        lock(state).history.get(unit).map(|h| h.values().cloned().collect()).unwrap_or_default();
     remaining_life(&mut report, &history, deps);
-    state.lock().unwrap().last.insert(unit.to_owned(), (report.health_index, report.alert.clone()));
+    lock(state).last.insert(unit.to_owned(), (report.health_index, report.alert.clone()));
     report
 }
 
@@ -778,7 +1050,7 @@ fn raise(alert: &mut String, to: Alert) {
 }
 
 fn incomplete(state: &Shared, unit: &str, check: u64, cycle: u64, reason: String) -> HealthReport {
-    let st = state.lock().unwrap();
+    let st = lock(state);
     let (health_index, alert) = st.last.get(unit).cloned().unwrap_or((1.0, "nominal".to_owned()));
     let (life, _) = st.life_of(unit, check);
     drop(st);
@@ -803,26 +1075,34 @@ fn incomplete(state: &Shared, unit: &str, check: u64, cycle: u64, reason: String
 }
 
 /// Commits the report to the store, then publishes it. A report the store refuses is not published (and the
-/// waiting preflight queries get no report): what subscribers see is always in the history.
-async fn publish(
-    session: &zenoh::Session,
-    prefix: &str,
-    state: &Shared,
-    store: &Store,
-    report: HealthReport,
-    waiters: Vec<oneshot::Sender<HealthReport>>,
-) {
-    let trend = serde_json::json!({ "check": report.check, "cycle": report.cycle, "rul": report.rul,
-        "rul_reason": report.rul_reason, "health_index": report.health_index, "alert": report.alert });
-    if let Err(e) = store.append(&report, Some(trend.to_string())).await {
+/// waiting preflight queries get an error reply): what subscribers see is always in the history. A report with a
+/// number JSON cannot hold is stored and published as incomplete instead, with why.
+async fn publish(cx: &Ctx, mut report: HealthReport, waiters: Vec<oneshot::Sender<HealthReport>>) {
+    let (state, store) = (&cx.state, &cx.deps.store);
+    let trend = |r: &HealthReport| {
+        serde_json::json!({ "check": r.check, "cycle": r.cycle, "rul": r.rul, "rul_reason": r.rul_reason,
+            "health_index": r.health_index, "alert": r.alert })
+        .to_string()
+    };
+    let mut stored = store.append(&report, Some(trend(&report))).await;
+    if let Err(StoreError::Unencodable { reason, .. }) = &stored {
+        tracing::error!(unit = %report.unit, check = report.check, %reason, "report not encodable: stored as incomplete");
+        report = incomplete(state, &report.unit, report.check, report.cycle, format!("report not encodable: {reason}"));
+        stored = store.append(&report, Some(trend(&report))).await;
+    }
+    if let Err(e) = stored {
         tracing::error!(unit = %report.unit, check = report.check, error = %e, "report not stored, so not published");
         return;
     }
     if report.complete {
-        remember(state.lock().unwrap().history.entry(report.unit.clone()).or_default(), &report);
+        let mut st = lock(state);
+        remember(st.history.entry(report.unit.clone()).or_default(), &report);
+        let last = LastCycle { cycle: report.cycle, at: SystemTime::now(), life: report.life };
+        st.cycles.insert(report.unit.clone(), last);
     }
     let body = eha_proto::to_json(&report);
-    if let Err(e) = session.put(keys::health(prefix, &report.unit), body).encoding(Encoding::APPLICATION_JSON).await {
+    let key = keys::health(&cx.prefix, &report.unit);
+    if let Err(e) = cx.session.put(key, body).encoding(Encoding::APPLICATION_JSON).await {
         tracing::warn!(error = %e, "health report not published");
     }
     tracing::info!(unit = %report.unit, check = report.check, complete = report.complete, alert = %report.alert, "health");

@@ -1,10 +1,11 @@
 //! Telemetry throughput from a plant-like publisher to a prognostics-like subscriber on loopback, against raw zenoh
-//! puts of the same payload size measured in the same run.
+//! puts of the same payload size measured in the same run. The subscriber does what the prognostics node does to
+//! every batch before placing it: decodes it in place (`TelemetryBatchView`) and checks every sample is finite.
 //!
 //! `cargo run --release -p eha-nodes --example telemetry_throughput -- [SAMPLES_PER_BATCH] [BATCHES]`
 #![allow(missing_docs)]
 
-use eha_proto::{Sample, TelemetryBatch, PROTOCOL_VERSION};
+use eha_proto::{Sample, TelemetryBatch, TelemetryBatchView, PROTOCOL_VERSION};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -32,8 +33,10 @@ async fn run(n: u64, key: &str, payload: Vec<u8>, decode: bool, samples: u64) ->
             let now = Instant::now();
             f.lock().unwrap().get_or_insert(now);
             if decode {
-                let b: TelemetryBatch = eha_proto::decode(&s.payload().to_bytes()).expect("valid batch");
+                let bytes = s.payload().to_bytes();
+                let b: TelemetryBatchView<'_> = eha_proto::decode(&bytes).expect("valid batch");
                 assert_eq!(b.samples.len() as u64, samples);
+                assert!(b.samples.iter().all(|s| s.is_finite()));
             }
             g.fetch_add(1, Ordering::Relaxed);
             *l.lock().unwrap() = Some(now);
@@ -79,7 +82,7 @@ async fn main() {
     let raw = got_r as f64 / secs_r;
     println!("payload {size} B ({per} samples), {n} messages each");
     println!(
-        "telemetry (encode once, decode every batch): {got_t}/{n} received, {:.2} M samples/s, {:.0} msg/s",
+        "telemetry (encode once, decode and check every batch): {got_t}/{n} received, {:.2} M samples/s, {:.0} msg/s",
         ours / 1e6,
         got_t as f64 / secs_t
     );

@@ -424,4 +424,87 @@ mod tests {
         assert_eq!(v.samples.iter().collect::<Vec<_>>(), b.samples);
         assert!(SampleBytes::new(&[0u8; 17]).is_none());
     }
+
+    /// A mutation of a genuine batch an attacker could send.
+    fn mutate(b: &mut TelemetryBatch, kind: u8, v: u64) {
+        match kind % 11 {
+            0 => b.segments = v as u16,
+            1 => b.segment = v as u16 % 3,
+            2 => b.batches = v as u32 % 12,
+            3 => b.seq = v as u32 % 4,
+            4 => b.samples.truncate(v as usize % b.samples.len().max(1)),
+            5 => b.dt = f64::from_bits(v),
+            6 => b.t0 = f64::from_bits(v),
+            7 => b.cycle = v % 6,
+            8 => {
+                if let Some(s) = b.samples.first_mut() {
+                    s.xs = f32::from_bits(v as u32);
+                }
+            }
+            9 => b.samples.iter_mut().for_each(|s| s.com = v as f32),
+            _ => b.samples.push(Sample { com: 0.0, cor: 0.0, xs: 0.0, xj: 0.0 }),
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::test_runner::Config {
+            cases: 512,
+            failure_persistence: None,
+            rng_algorithm: proptest::test_runner::RngAlgorithm::ChaCha,
+            ..Default::default()
+        })]
+
+        /// Any interleaving of attacker batches with the genuine ones never panics, allocates only the definition's
+        /// sizes, and leaves the genuine samples complete and unchanged unless an attacker batch that fits the
+        /// definition came first.
+        #[test]
+        fn hostile_interleavings_never_panic_nor_change_the_genuine_samples(
+            attacks in proptest::collection::vec((0usize..5, proptest::prelude::any::<u8>(), proptest::prelude::any::<u64>()), 0..24),
+            order in proptest::collection::vec(proptest::prelude::any::<u16>(), 5),
+        ) {
+            let sh = shape();
+            let genuine: Vec<Vec<u8>> =
+                vec![batch(0, 3, 0, 4), batch(0, 3, 1, 4), batch(0, 3, 2, 4), batch(1, 2, 0, 4), batch(1, 2, 1, 4)];
+            let mut stream: Vec<(u16, Vec<u8>, bool)> = Vec::new();
+            for (g, o) in genuine.iter().zip(&order) {
+                stream.push((*o, g.clone(), false));
+            }
+            for (i, (which, kind, v)) in attacks.iter().enumerate() {
+                let mut b: TelemetryBatch = eha_proto::decode(&genuine[*which]).unwrap();
+                mutate(&mut b, *kind, *v);
+                let bytes = eha_proto::encode(&b);
+                // Whether the node could tell it from a genuine batch: it fits the definition, is not one of the
+                // genuine batches, and names the check's cycle.
+                let fits = !genuine.contains(&bytes)
+                    && b.cycle == 4
+                    && Side::default().check(&sh, &eha_proto::decode(&bytes).unwrap()).is_ok();
+                stream.push(((i as u16).wrapping_mul(7919), bytes, fits));
+            }
+            stream.sort_by_key(|(o, _, _)| *o);
+            let mut side = Side::default();
+            let mut fitting_attack_accepted = false;
+            for (_, bytes, fits) in &stream {
+                // Some mutations do not even decode (a sample count that is no whole number of samples is
+                // impossible here, but a NaN dt is fine); what decodes is offered to the side.
+                let Ok(view) = eha_proto::decode::<TelemetryBatchView<'_>>(bytes) else { continue };
+                let accepted = side.insert(&sh, &view).is_ok();
+                fitting_attack_accepted |= accepted && *fits;
+            }
+            for (seg, def) in side.segments.iter().zip(sh.segments()) {
+                proptest::prop_assert!(
+                    seg.held.is_empty() || seg.held.len() == def.samples,
+                    "buffers of the definition's size only"
+                );
+            }
+            let cycle_attack = side.cycle() != Some(4);
+            if !fitting_attack_accepted && !cycle_attack {
+                proptest::prop_assert!(side.complete(&sh));
+                for (seg, len) in side.segments.iter().zip([10usize, 7]) {
+                    for i in 0..len {
+                        proptest::prop_assert_eq!(seg.samples[i].com, i as f32);
+                    }
+                }
+            }
+        }
+    }
 }

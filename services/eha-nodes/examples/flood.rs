@@ -83,21 +83,23 @@ async fn main() {
             .unwrap(),
     );
     let units = ["u1", "u2", "u3", "u4"];
-    let mut cfg = FleetConfig::default();
-    cfg.prefix = "flood".into();
-    cfg.cycle_period_s = 3600.0;
-    cfg.check_timeout_s = 60.0;
-    cfg.units = units
-        .iter()
-        .enumerate()
-        .map(|(i, u)| UnitConfig {
-            id: (*u).into(),
-            seed: 100 + i as u64,
-            faults: Default::default(),
-            growth: Default::default(),
-            baseline: None,
-        })
-        .collect();
+    let cfg = FleetConfig {
+        prefix: "flood".into(),
+        cycle_period_s: 3600.0,
+        check_timeout_s: 60.0,
+        units: units
+            .iter()
+            .enumerate()
+            .map(|(i, u)| UnitConfig {
+                id: (*u).into(),
+                seed: 100 + i as u64,
+                faults: Default::default(),
+                growth: Default::default(),
+                baseline: None,
+            })
+            .collect(),
+        ..FleetConfig::default()
+    };
     let p = cfg.prefix.clone();
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let ep = vec![format!("tcp/127.0.0.1:{port}")];

@@ -6,6 +6,10 @@ use eha_model::{Fault, FaultLevels};
 use serde::Deserialize;
 use std::collections::BTreeMap;
 
+/// The largest `batch_samples`: a batch of it stays well under the nodes' largest message
+/// ([`crate::MAX_MESSAGE_BYTES`]).
+pub const MAX_BATCH_SAMPLES: usize = 100_000;
+
 /// The embedded default fleet.
 pub const FLEET_TOML: &str = include_str!("../../../configs/nodes/fleet.toml");
 
@@ -330,8 +334,11 @@ impl FleetConfig {
                 self.units.len()
             )));
         }
-        if self.batch_samples == 0 {
-            return Err(ConfigError("batch_samples must be > 0".into()));
+        if self.batch_samples == 0 || self.batch_samples > MAX_BATCH_SAMPLES {
+            return Err(ConfigError(format!(
+                "batch_samples = {} must be in 1..={MAX_BATCH_SAMPLES}",
+                self.batch_samples
+            )));
         }
         let mut seen = std::collections::BTreeSet::new();
         for u in &self.units {

@@ -21,7 +21,7 @@ pub mod store;
 pub mod telemetry;
 
 use std::collections::BTreeMap;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
 
@@ -39,6 +39,7 @@ pub fn zenoh_config(listen: &[String], connect: &[String], multicast_scouting: b
         set(&mut c, "connect/endpoints", serde_json::to_string(connect)?)?;
     }
     set(&mut c, "scouting/multicast/enabled", multicast_scouting.to_string())?;
+    set(&mut c, "transport/link/rx/max_message_size", MAX_MESSAGE_BYTES.to_string())?;
     Ok(c)
 }
 
@@ -129,27 +130,62 @@ impl Counters {
     }
 }
 
-/// A subscriber whose samples go to a bounded queue without ever blocking zenoh's reception: when the queue is full
-/// a sample is dropped and counted under `queue_full`. Returns the subscriber (undeclared when dropped) and the
-/// queue's receiving end.
+/// Bytes of payload a [`bounded_subscriber`] queue holds at most, whatever its count: a flood of large payloads
+/// is dropped (and counted) rather than held.
+pub const QUEUE_BYTES: usize = 256 << 20;
+
+/// The largest message a node accepts from zenoh (`transport/link/rx/max_message_size`), bytes: a telemetry batch
+/// of the largest `batch_samples` or a full history page fits many times; zenoh drops anything larger.
+pub const MAX_MESSAGE_BYTES: usize = 16 << 20;
+
+/// The receiving end of a [`bounded_subscriber`].
+pub(crate) struct Queue {
+    rx: tokio::sync::mpsc::Receiver<zenoh::sample::Sample>,
+    bytes: Arc<AtomicUsize>,
+}
+
+impl Queue {
+    /// The next sample, or None once the subscriber is gone.
+    pub(crate) async fn recv(&mut self) -> Option<zenoh::sample::Sample> {
+        let s = self.rx.recv().await?;
+        self.bytes.fetch_sub(s.payload().len(), Ordering::Relaxed);
+        Some(s)
+    }
+}
+
+/// A subscriber whose samples go to a bounded queue without ever blocking zenoh's reception: when the queue holds
+/// `capacity` samples or [`QUEUE_BYTES`] of payload, a sample is dropped and counted under `queue_full`. Returns
+/// the subscriber (undeclared when dropped) and the queue's receiving end.
 pub(crate) async fn bounded_subscriber(
     session: &zenoh::Session,
     key: String,
     capacity: usize,
     counters: Arc<Counters>,
-) -> anyhow::Result<(zenoh::pubsub::Subscriber<()>, tokio::sync::mpsc::Receiver<zenoh::sample::Sample>)> {
+) -> anyhow::Result<(zenoh::pubsub::Subscriber<()>, Queue)> {
     let (tx, rx) = tokio::sync::mpsc::channel(capacity.max(1));
+    let bytes = Arc::new(AtomicUsize::new(0));
+    let held = bytes.clone();
     let what = key.clone();
     let sub = session
         .declare_subscriber(key)
         .callback(move |s| {
-            if tx.try_send(s).is_err() {
+            let len = s.payload().len();
+            if held.fetch_add(len, Ordering::Relaxed) + len > QUEUE_BYTES {
+                held.fetch_sub(len, Ordering::Relaxed);
+                counters
+                    .refuse("queue_full", format_args!("`{what}`: queue holds {QUEUE_BYTES} bytes, sample dropped"));
+            } else if let Err(e) = tx.try_send(s) {
+                let s = match e {
+                    tokio::sync::mpsc::error::TrySendError::Full(s)
+                    | tokio::sync::mpsc::error::TrySendError::Closed(s) => s,
+                };
+                held.fetch_sub(s.payload().len(), Ordering::Relaxed);
                 counters.refuse("queue_full", format_args!("`{what}`: queue full, sample dropped"));
             }
         })
         .await
         .map_err(zerr)?;
-    Ok((sub, rx))
+    Ok((sub, Queue { rx, bytes }))
 }
 
 /// Replies to a node's status query (`<prefix>/status/<node>`) with `status` as JSON.

@@ -71,6 +71,7 @@ pub(crate) fn fleet_cfg() -> FleetConfig {
         discover: false,
         max_units: 256,
         limits: Default::default(),
+        fault_injection: true,
         units: vec![UnitConfig {
             id: "u1".into(),
             seed: 5,

@@ -30,9 +30,13 @@ pub struct DemoArgs {
     /// Wall-clock seconds per flight cycle.
     #[arg(long, default_value_t = 0.5)]
     cycle_period: f64,
-    /// Endpoint the plant node listens on (default: a free loopback port); give one to let outside clients in.
+    /// Endpoint the demo's router listens on (default: a free loopback port); give one to let outside clients in.
     #[arg(short = 'l', long = "listen", value_name = "ENDPOINT")]
     listen: Option<String>,
+    /// A zenoh configuration file for the demo's router session (the one outside clients reach: its endpoints,
+    /// TLS, access control); the demo's own nodes connect to it on an extra loopback endpoint.
+    #[arg(short = 'c', long = "zenoh-config", value_name = "FILE")]
+    zenoh_config: Option<PathBuf>,
     /// Keep the nodes running after the scripted cycles, until interrupted.
     #[arg(long)]
     serve: bool,
@@ -108,8 +112,31 @@ async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::e
     let connect = vec![endpoint.clone()];
     // A router session owns the endpoint: the nodes and outside clients all connect to it, and it routes
     // queries and samples between them (peers do not route for each other).
-    let mut router_cfg = eha_nodes::zenoh_config(&connect, &[], false)?;
-    router_cfg.insert_json5("mode", "\"router\"").map_err(|e| anyhow::anyhow!("zenoh config: {e}"))?;
+    let router_cfg = match &args.zenoh_config {
+        None => eha_nodes::zenoh_config_with(
+            None,
+            &eha_nodes::ZenohOverrides {
+                mode: Some("router".into()),
+                listen: connect.clone(),
+                connect: Vec::new(),
+                no_multicast_scouting: true,
+            },
+        )?,
+        Some(file) => {
+            // The file's endpoints, and the loopback one the demo's nodes use.
+            let mut c = eha_nodes::zenoh_config_with(
+                Some(file),
+                &eha_nodes::ZenohOverrides { mode: Some("router".into()), ..Default::default() },
+            )?;
+            let mut listen: Vec<String> =
+                serde_json::from_str(&c.get_json("listen/endpoints").unwrap_or_else(|_| "[]".into()))
+                    .unwrap_or_default();
+            listen.extend(connect.clone());
+            c.insert_json5("listen/endpoints", &serde_json::to_string(&listen)?)
+                .map_err(|e| anyhow::anyhow!("zenoh config: {e}"))?;
+            c
+        }
+    };
     let _router = eha_nodes::open(router_cfg).await?;
     let plant_s = eha_nodes::open(eha_nodes::zenoh_config(&[], &connect, false)?).await?;
     let mon_s = eha_nodes::open(eha_nodes::zenoh_config(&[], &connect, false)?).await?;

@@ -11,9 +11,17 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
-/// Zenoh connection options, in the style of zenoh's own examples.
+/// Zenoh connection options, in the style of zenoh's own tools: a configuration file, and the command-line
+/// options that override it.
 #[derive(Debug, Clone, Args)]
 pub struct ZenohArgs {
+    /// A zenoh configuration file (JSON5, as zenoh's own tools read it: mode, endpoints, TLS, access control...).
+    /// `-l`, `-e`, `--mode` and `--no-multicast-scouting` override it.
+    #[arg(short = 'c', long = "zenoh-config", value_name = "FILE", env = "EHA_ZENOH_CONFIG")]
+    pub zenoh_config: Option<PathBuf>,
+    /// Session mode: `peer`, `client` or `router` (default: the file's, else `peer`).
+    #[arg(long, value_name = "MODE", value_parser = ["peer", "client", "router"])]
+    pub mode: Option<String>,
     /// Endpoints to listen on, e.g. `tcp/0.0.0.0:7447`.
     #[arg(short = 'l', long = "listen", value_name = "ENDPOINT")]
     pub listen: Vec<String>,
@@ -27,7 +35,15 @@ pub struct ZenohArgs {
 
 impl ZenohArgs {
     pub(crate) fn config(&self) -> Result<zenoh::Config> {
-        eha_nodes::zenoh_config(&self.listen, &self.connect, !self.no_multicast_scouting)
+        eha_nodes::zenoh_config_with(
+            self.zenoh_config.as_deref(),
+            &eha_nodes::ZenohOverrides {
+                mode: self.mode.clone(),
+                listen: self.listen.clone(),
+                connect: self.connect.clone(),
+                no_multicast_scouting: self.no_multicast_scouting,
+            },
+        )
     }
 }
 
@@ -309,6 +325,88 @@ pub fn preflight(args: PreflightArgs) -> Result<()> {
     runtime()?.block_on(async {
         let session = eha_nodes::open(args.client.zenoh.config()?).await?;
         println!("{}", query_json(&session, &keys::preflight(&args.client.prefix, &args.unit), None).await?);
+        Ok(())
+    })
+}
+
+/// Arguments of `eha router`.
+#[derive(Debug, Args)]
+pub struct RouterArgs {
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
+
+/// `eha router`: a session in router mode (zenoh's own routing; with a configuration file, its TLS and access
+/// control) until interrupted. The nodes and the operator tools connect to it as clients, so any of them can restart
+/// without cutting the others off.
+pub fn router(args: RouterArgs) -> Result<()> {
+    let mut zenoh = args.zenoh.clone();
+    if zenoh.mode.is_none() && zenoh.zenoh_config.is_none() {
+        zenoh.mode = Some("router".into());
+    }
+    let config = zenoh.config()?;
+    let mode = config.get_json("mode").unwrap_or_default();
+    let listen = config.get_json("listen/endpoints").unwrap_or_default();
+    anyhow::ensure!(mode.contains("router"), "eha router: the zenoh configuration's mode is {mode}, not \"router\"");
+    runtime()?.block_on(async {
+        let session = eha_nodes::open(config).await?;
+        tracing::info!(zid = %session.zid(), %listen, "router running");
+        eprintln!("router {} listening on {listen}", session.zid());
+        ctrl_c().await;
+        session.close().await.map_err(|e| anyhow::anyhow!("closing the router session: {e}"))
+    })
+}
+
+/// Arguments of `eha status`.
+#[derive(Debug, Args)]
+pub struct StatusArgs {
+    #[command(flatten)]
+    client: ClientArgs,
+    /// Print the JSON replies instead of a summary per node.
+    #[arg(long)]
+    json: bool,
+}
+
+/// `eha status`: every node's status (`<prefix>/status/*`, one reply per node).
+pub fn status(args: StatusArgs) -> Result<()> {
+    runtime()?.block_on(async {
+        let session = eha_nodes::open(args.client.zenoh.config()?).await?;
+        let key = format!("{}/status/*", args.client.prefix);
+        let replies =
+            session.get(&key).timeout(Duration::from_secs(5)).await.map_err(|e| anyhow::anyhow!("query {key}: {e}"))?;
+        let mut n = 0;
+        while let Ok(reply) = replies.recv_async().await {
+            let Ok(sample) = reply.result() else { continue };
+            let bytes = sample.payload().to_bytes();
+            n += 1;
+            if args.json {
+                println!("{}", String::from_utf8_lossy(&bytes));
+                continue;
+            }
+            let s: eha_proto::NodeStatus = eha_proto::from_json(&bytes).context("a status reply")?;
+            let refused: Vec<String> = s.rejected.iter().map(|(k, v)| format!("{k} {v}")).collect();
+            println!(
+                "{:<12} handled {:>8}  units {:>4}  refused: {}",
+                s.node,
+                s.handled,
+                s.units.len(),
+                if refused.is_empty() { "none".to_owned() } else { refused.join(", ") }
+            );
+            if let Some(st) = &s.store {
+                let state = if st.writable {
+                    "writable".to_owned()
+                } else {
+                    format!("NOT WRITABLE ({})", st.last_error.as_deref().unwrap_or("?"))
+                };
+                println!(
+                    "{:<12} store {state}, {} failed writes, damaged units: {:?}",
+                    "",
+                    st.failed_writes,
+                    st.damaged.keys().collect::<Vec<_>>()
+                );
+            }
+        }
+        anyhow::ensure!(n > 0, "{key}: no node answered (are the nodes running and reachable?)");
         Ok(())
     })
 }

@@ -60,6 +60,7 @@ async fn main() {
         discover: false,
         max_units: 256,
         limits: Default::default(),
+        fault_injection: true,
         units: (0..units)
             .map(|i| UnitConfig {
                 id: format!("u{i}"),

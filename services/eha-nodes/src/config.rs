@@ -91,6 +91,14 @@ pub struct FleetConfig {
     /// Bounds on what peers can make the nodes hold or do.
     #[serde(default)]
     pub limits: Limits,
+    /// Whether the plant node serves fault commands (`<prefix>/<unit>/fault`). A simulator feature, on by default; a
+    /// site that feeds real telemetry turns it off, and the queryable is not declared.
+    #[serde(default = "yes")]
+    pub fault_injection: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 /// Bounds on what peers on the bus can make the nodes hold or do (`[limits]`); every queue and reply is bounded.

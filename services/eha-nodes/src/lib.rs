@@ -43,6 +43,58 @@ pub fn zenoh_config(listen: &[String], connect: &[String], multicast_scouting: b
     Ok(c)
 }
 
+/// What the command line sets over a zenoh configuration file.
+#[derive(Debug, Clone, Default)]
+pub struct ZenohOverrides {
+    /// `peer`, `client` or `router`.
+    pub mode: Option<String>,
+    /// Endpoints to listen on (replace the file's when given).
+    pub listen: Vec<String>,
+    /// Endpoints to connect to (replace the file's when given).
+    pub connect: Vec<String>,
+    /// Turns multicast scouting off.
+    pub no_multicast_scouting: bool,
+}
+
+/// A zenoh configuration from a zenoh configuration file (JSON5, zenoh's own format) or, without one, today's
+/// defaults (peer mode, multicast scouting on), with the command line's overrides on top. The nodes' largest
+/// message ([`MAX_MESSAGE_BYTES`]) is set unless the file sets its own.
+pub fn zenoh_config_with(file: Option<&std::path::Path>, o: &ZenohOverrides) -> anyhow::Result<zenoh::Config> {
+    let mut c = match file {
+        Some(p) => {
+            let c =
+                zenoh::Config::from_file(p).map_err(|e| anyhow::anyhow!("zenoh configuration {}: {e}", p.display()))?;
+            let text = std::fs::read_to_string(p).unwrap_or_default();
+            if !text.contains("max_message_size") {
+                let mut c = c;
+                set_json5(&mut c, "transport/link/rx/max_message_size", MAX_MESSAGE_BYTES.to_string())?;
+                c
+            } else {
+                c
+            }
+        }
+        None => zenoh_config(&[], &[], true)?,
+    };
+    if let Some(m) = &o.mode {
+        anyhow::ensure!(["peer", "client", "router"].contains(&m.as_str()), "--mode {m}: peer, client or router");
+        set_json5(&mut c, "mode", serde_json::to_string(m)?)?;
+    }
+    if !o.listen.is_empty() {
+        set_json5(&mut c, "listen/endpoints", serde_json::to_string(&o.listen)?)?;
+    }
+    if !o.connect.is_empty() {
+        set_json5(&mut c, "connect/endpoints", serde_json::to_string(&o.connect)?)?;
+    }
+    if o.no_multicast_scouting {
+        set_json5(&mut c, "scouting/multicast/enabled", "false".into())?;
+    }
+    Ok(c)
+}
+
+fn set_json5(c: &mut zenoh::Config, key: &str, value: String) -> anyhow::Result<()> {
+    c.insert_json5(key, &value).map_err(|e| anyhow::anyhow!("zenoh config `{key}`: {e}"))
+}
+
 /// The payload of a queryable's error reply: JSON [`eha_proto::ErrorReply`] (proto/PROTOCOL.md).
 pub(crate) fn error_json(message: impl std::fmt::Display) -> Vec<u8> {
     eha_proto::to_json(&eha_proto::ErrorReply::new(message))

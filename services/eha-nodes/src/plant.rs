@@ -1,6 +1,6 @@
 //! The plant-simulator node: a fleet of actuators whose faults grow per flight cycle.
 //!
-//! Serves `<prefix>/*/fault` (fault commands, JSON), answers `<prefix>/*/check/request` by running the preflight on
+//! Serves `<prefix>/*/fault` (fault commands, JSON; only with `fault_injection`, on by default), answers `<prefix>/*/check/request` by running the preflight on
 //! the unit's detailed model and publishing its LVDT spool and jack telemetry on `<prefix>/<unit>/telemetry/plant`
 //! in batches, and holds a liveliness token for itself and for each unit.
 //!
@@ -136,7 +136,11 @@ pub async fn run(
 ) -> anyhow::Result<()> {
     let prefix = cfg.prefix.clone();
     let preflight_def = Arc::new(Preflight::default());
-    let faults_q = session.declare_queryable(keys::fault_all(&prefix)).await.map_err(zerr)?;
+    // Fault injection is a simulator feature: a site that feeds real telemetry turns it off and nobody can reach it.
+    let faults_q = match cfg.fault_injection {
+        true => Some(session.declare_queryable(keys::fault_all(&prefix)).await.map_err(zerr)?),
+        false => None,
+    };
     let status_q = session.declare_queryable(keys::status(&prefix, "plant")).await.map_err(zerr)?;
     let (_checks_sub, mut checks) =
         crate::bounded_subscriber(&session, keys::check_request_all(&prefix), CHECK_QUEUE, counters.clone()).await?;
@@ -162,7 +166,7 @@ pub async fn run(
                     u.fly();
                 }
             }
-            q = faults_q.recv_async() => {
+            q = async { match &faults_q { Some(q) => q.recv_async().await, None => std::future::pending().await } } => {
                 let Ok(query) = q else { break };
                 let (reply, ok) = handle_fault_query(&prefix, &fleet, query.key_expr().as_str(),
                     query.payload().map(|p| p.to_bytes().into_owned()));

@@ -91,10 +91,14 @@ pub fn correlation_function(x_t: &[f64], y: &[f64], dt: f64, frequency: f64) -> 
     }
     check_finite("x_T", x_t)?;
     check_finite("y", y)?;
-    let lag = (1.0 / (4.0 * frequency) / dt).round() as usize;
-    if x_t.len() < lag + 2 {
-        return Err(DspError::TooShort { what: "x_T", len: x_t.len(), needed: lag + 2 });
+    // Compared before the cast: a tiny frequency or step gives a lag beyond any usize, where the saturating cast
+    // would make `lag + 2` overflow.
+    let lag = (1.0 / (4.0 * frequency) / dt).round();
+    let fits = lag + 2.0 <= x_t.len() as f64;
+    if !fits {
+        return Err(DspError::TooShort { what: "x_T", len: x_t.len(), needed: (lag as usize).saturating_add(2) });
     }
+    let lag = lag as usize;
     let n = x_t.len() - lag;
     Ok((0..n).map(|i| x_t[i + lag] * y[i]).sum::<f64>() / n as f64)
 }
@@ -208,6 +212,19 @@ mod tests {
         let e = correlation_function(&x, &y, dt, f).unwrap();
         assert!((e + 3.0).abs() < 1e-3, "E = {e}");
         assert!(matches!(correlation_function(&x[..10], &y[..10], dt, f), Err(DspError::TooShort { .. })));
+    }
+
+    #[test]
+    fn correlation_function_with_a_lag_beyond_any_length_is_too_short_not_an_overflow() {
+        let x = [1.0; 16];
+        for (dt, f) in [(1e-4, 1e-30), (1e-4, f64::MIN_POSITIVE), (1e-320, 5.0), (f64::MIN_POSITIVE, 1e-300)] {
+            assert!(
+                matches!(correlation_function(&x, &x, dt, f), Err(DspError::TooShort { needed, .. }) if needed > 16),
+                "dt {dt}, f {f}"
+            );
+        }
+        // A lag of zero (a frequency so high that 1/(4f) rounds to no sample) still correlates the samples in place.
+        assert_eq!(correlation_function(&x, &x, 1e-4, 1e300), Ok(1.0));
     }
 
     #[test]

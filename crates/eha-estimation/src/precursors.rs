@@ -52,11 +52,41 @@ pub struct Precursors {
 impl Precursors {
     /// The value of the precursor `name`.
     pub fn get(&self, name: &str) -> Option<f64> {
-        self.names.iter().position(|n| n == name).map(|i| self.values[i])
+        self.names.iter().position(|n| n == name).and_then(|i| self.values.get(i).copied())
     }
 }
 
+fn mismatch(check: &str, reason: String) -> EstimationError {
+    EstimationError::MismatchedRecords { check: check.into(), reason }
+}
+
+/// Checks the columns the precursors read of one record (`side`: `actual` or `monitor`): `com`, `xs` and `xj` as
+/// long as `t`, every sample finite, time strictly increasing. Records assembled from network payloads can break any
+/// of these, and the indexing below relies on them.
+fn check_record(check: &str, side: &str, t: &Trace) -> Result<(), EstimationError> {
+    let n = t.len();
+    for (name, column) in [("com", &t.com), ("xs", &t.xs), ("xj", &t.xj)] {
+        if column.len() != n {
+            return Err(mismatch(check, format!("the {side} `{name}` has {} samples, its `t` {n}", column.len())));
+        }
+    }
+    for (name, column) in [("t", &t.t), ("com", &t.com), ("xs", &t.xs), ("xj", &t.xj)] {
+        if let Some(i) = column.iter().position(|v| !v.is_finite()) {
+            return Err(mismatch(check, format!("the {side} `{name}[{i}]` is {}", column[i])));
+        }
+    }
+    if let Some(i) = t.t.windows(2).position(|w| !(w[1] - w[0] > 0.0 && (w[1] - w[0]).is_finite())) {
+        return Err(mismatch(
+            check,
+            format!("the {side} time does not increase at sample {} ({} then {} s)", i + 1, t.t[i], t.t[i + 1]),
+        ));
+    }
+    Ok(())
+}
+
 fn same_shape(check: &str, a: &Trace, m: &Trace) -> Result<(), EstimationError> {
+    check_record(check, "actual", a)?;
+    check_record(check, "monitor", m)?;
     if a.len() != m.len() || a.len() < 8 {
         return Err(EstimationError::MismatchedRecords {
             check: check.into(),
@@ -74,6 +104,12 @@ fn dsp<T>(precursor: &'static str, r: Result<T, eha_dsp::DspError>) -> Result<T,
 }
 
 /// Computes the precursors of `actual` against the monitoring model's `expected` responses to the same preflight.
+///
+/// Never panics, whatever the records (they may come from any peer on the bus): records that do not fit the
+/// computation (lengths, non-finite samples, time that does not increase, a ramp whose command does not move, sines
+/// or ramps that do not pair up) give [`EstimationError::MismatchedRecords`] naming the check, a computation that
+/// fails gives [`EstimationError::Dsp`] naming the precursor, and a precursor that comes out non-finite (samples so
+/// large that the sums overflow) gives [`EstimationError::OutOfRange`] naming it. Every value returned is finite.
 pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<Precursors, EstimationError> {
     let mut names = Vec::new();
     let mut values = Vec::new();
@@ -138,7 +174,7 @@ pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<P
                 reason: format!("frequencies {fa} vs {fm} Hz"),
             });
         }
-        same_shape("ol_sine", a, m)?;
+        same_shape(&format!("ol_sine {fa} Hz"), a, m)?;
         let dt = a.t[1] - a.t[0];
         let ea = dsp("e_tau", correlation_function(&a.xs, &a.xj, dt, *fa))?;
         let em = dsp("e_tau", correlation_function(&m.xs, &m.xj, dt, *fa))?;
@@ -186,22 +222,28 @@ pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<P
                 ),
             });
         }
-        same_shape("ramp", a, m)?;
-        let lag = |t: &Trace| ramp_shift(t, &|i| t.com[i] - t.xj[i]);
+        let check = format!("ramp {} m/s, load {} N, supply {}", ra.slope, ra.load, ra.supply);
+        same_shape(&check, a, m)?;
+        let (span_a, span_m) = (ramp_span(&check, "actual", a)?, ramp_span(&check, "monitor", m)?);
+        let lag = |t: &Trace, span: Span| ramp_shift(span, &|i| t.com[i] - t.xj[i]);
         // The openings at the ramp's own speed: a unit whose loop rings (a large clearance with a clogged filter
         // leaves a ~10 Hz oscillation undamped through the ramp) moves its jack a little faster or slower than the
         // ramp over the averaging window, and the mean opening follows the mean speed through the valve's flow
         // gain. Correcting by the monitoring model's opening per unit speed, (v_window - slope) * o_m / slope,
         // takes it out to first order (the gain's unit-to-unit error only scales the already small correction).
-        let raw_opening = |t: &Trace| ramp_shift(t, &|i| t.xs[i]);
-        let (oa, om) = (raw_opening(a), raw_opening(m));
+        let raw_opening = |t: &Trace, span: Span| ramp_shift(span, &|i| t.xs[i]);
+        let (oa, om) = (raw_opening(a, span_a), raw_opening(m, span_m));
         let gain = om / ra.slope;
-        let at_slope = |t: &Trace, o: f64| match window_speed(t) {
+        let at_slope = |t: &Trace, span: Span, o: f64| match window_speed(t, span) {
             Some(v) if gain.is_finite() => o - gain * (v - ra.slope),
             _ => o,
         };
-        let level = |t: &Trace| at_slope(t, ramp_level(t));
-        measured.push((*ra, [lag(a), at_slope(a, oa), level(a)], [lag(m), at_slope(m, om), level(m)]));
+        let level = |t: &Trace, span: Span| at_slope(t, span, ramp_level(t, span));
+        measured.push((
+            *ra,
+            [lag(a, span_a), at_slope(a, span_a, oa), level(a, span_a)],
+            [lag(m, span_m), at_slope(m, span_m, om), level(m, span_m)],
+        ));
     }
     let ratio = |a: f64, m: f64| (a / m).clamp(-RATIO_CAP, RATIO_CAP);
     // The opposite ramp of `r` under the same load and supply, and the unloaded pair at the same speed and the
@@ -264,34 +306,59 @@ pub fn compute(actual: &PreflightTraces, expected: &PreflightTraces) -> Result<P
             }
         }
     }
+    // Finite inputs can still overflow a sum (samples near f64::MAX) and leave an infinity or a NaN that no clamp
+    // removes: refused by name rather than passed on to the maps and the estimator.
+    let not_finite = |field: String, value: f64| EstimationError::OutOfRange {
+        field,
+        value,
+        reason: "a precursor must be finite: the records' magnitudes overflow its computation".into(),
+    };
+    if let Some((n, v)) = names.iter().zip(&values).find(|(_, v)| !v.is_finite()) {
+        return Err(not_finite(n.clone(), *v));
+    }
+    if let Some((f, e)) = e_raw.iter().find(|(_, e)| !e.is_finite()) {
+        return Err(not_finite(format!("e_tau_{f}hz"), *e));
+    }
     Ok(Precursors { names, values, e_raw })
 }
 
+/// A ramp's sample span from [`ramp_span`]: `(start, end)`.
+type Span = (usize, usize);
+
 /// Where a ramp's trace starts moving and where its command first reaches its final value (either sign): sample
-/// indices.
-fn ramp_span(t: &Trace) -> (usize, usize) {
+/// indices `(start, end)` with `0 < start < end <= len` (the windows of [`ramp_shift`], [`window_speed`] and
+/// [`ramp_level`] then stay inside the record). An error for a command that never leaves 0 (no ramp to measure) or
+/// is not 0 at the first sample (no hold before the ramp). `t` has passed [`check_record`] and has 8 samples or more.
+fn ramp_span(check: &str, side: &str, t: &Trace) -> Result<Span, EstimationError> {
     let n = t.len();
-    let start = t.com.iter().position(|c| *c != 0.0).unwrap_or(n);
+    let Some(start) = t.com.iter().position(|c| *c != 0.0) else {
+        return Err(mismatch(check, format!("the {side} command never leaves 0")));
+    };
+    if start == 0 {
+        return Err(mismatch(
+            check,
+            format!("the {side} command is not 0 at the first sample: no hold before the ramp"),
+        ));
+    }
     let last = t.com[n - 1].abs();
     let end = t.com.iter().position(|c| c.abs() >= last).unwrap_or(n).max(start + 2).min(n);
-    (start, end)
+    Ok((start, end))
 }
 
 fn mean_over(r: std::ops::Range<usize>, x: &dyn Fn(usize) -> f64) -> f64 {
     r.clone().map(x).sum::<f64>() / r.len().max(1) as f64
 }
 
-/// Mean of `x` over the second half of a ramp less its mean over the second half of the hold before it.
-fn ramp_shift(t: &Trace, x: &dyn Fn(usize) -> f64) -> f64 {
-    let (start, end) = ramp_span(t);
+/// Mean of `x` over the second half of a ramp (`span` from [`ramp_span`]) less its mean over the second half of the
+/// hold before it.
+fn ramp_shift((start, end): Span, x: &dyn Fn(usize) -> f64) -> f64 {
     mean_over((start + end) / 2..end, x) - mean_over(start / 2..start, x)
 }
 
 /// Mean jack speed over the second half of a ramp (the window of [`ramp_shift`]), m/s: from the transducer's means
 /// over the window's first and last tenths, which average its noise and quantisation. None for a window too short
-/// to have two separate tenths.
-fn window_speed(t: &Trace) -> Option<f64> {
-    let (start, end) = ramp_span(t);
+/// to have two separate tenths. `start < end` keeps both tenths inside `mid..end`.
+fn window_speed(t: &Trace, (start, end): Span) -> Option<f64> {
     let mid = (start + end) / 2;
     let m = ((end - mid) / 10).max(1);
     let dx = mean_over(end - m..end, &|i| t.xj[i]) - mean_over(mid..mid + m, &|i| t.xj[i]);
@@ -301,8 +368,7 @@ fn window_speed(t: &Trace) -> Option<f64> {
 
 /// Mean spool position over the second half of a ramp, m: with the load's share in it (the hold before a loaded
 /// ramp already carries the load, so [`ramp_shift`] removes it).
-fn ramp_level(t: &Trace) -> f64 {
-    let (start, end) = ramp_span(t);
+fn ramp_level(t: &Trace, (start, end): Span) -> f64 {
     mean_over((start + end) / 2..end, &|i| t.xs[i])
 }
 

@@ -104,6 +104,11 @@ impl Shape {
         }
     }
 
+    /// A shape of the given segments (for tools and fuzzing; the nodes take [`Shape::of`] the definition).
+    pub fn new(segments: Vec<SegmentShape>) -> Shape {
+        Shape { segments }
+    }
+
     /// The segments.
     pub fn segments(&self) -> &[SegmentShape] {
         &self.segments

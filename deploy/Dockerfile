@@ -3,7 +3,9 @@
 # and prepares the build context (deploy/.context/) this file is copied into.
 FROM scratch
 COPY rootfs/ /
-# The estimator and the failure maps are cached here (a volume in docker-compose.yml: trained once, ~2.5 min).
+# The default estimator is in the binary (models/estimator.bin, embedded at build time and checked against this
+# build by build-image.sh): the prognostics node starts without training. Only a non-default estimator
+# (EHA_ESTIMATOR_ARGS in docker-compose.yml) is trained at start, logging its progress, and cached here.
 ENV EHA_CACHE_DIR=/cache
 ENV RUST_LOG=info
 WORKDIR /data

@@ -2,6 +2,8 @@
 # Builds the eha-health Docker image from this checkout without pulling anything: the release binary is built on
 # this host (cargo), stripped of its debug information, and copied with the shared libraries `ldd` says it links
 # onto the empty base image (`FROM scratch`). The image runs on hosts with the same architecture (x86_64 here).
+# The binary embeds the shipped estimator (models/estimator.bin); the build stops if that file does not match this
+# checkout's inputs, since the prognostics node would then train at its first start instead of answering at once.
 #
 #   deploy/build-image.sh            # -> eha-health:latest (or $EHA_IMAGE)
 set -euo pipefail
@@ -10,6 +12,11 @@ image="${EHA_IMAGE:-eha-health:latest}"
 command -v docker >/dev/null || { echo "build-image: docker is required" >&2; exit 1; }
 cargo build --release --locked -p eha-cli
 bin=target/release/eha
+"$bin" train --check models/estimator.bin || {
+  echo "build-image: models/estimator.bin does not match this checkout (above); retrain it first:" >&2
+  echo "  cargo run --release -p eha-cli -- train --out models/estimator.bin" >&2
+  exit 1
+}
 ctx=deploy/.context
 rm -rf "$ctx"
 mkdir -p "$ctx/rootfs/usr/local/bin" "$ctx/rootfs/tmp" "$ctx/rootfs/data" "$ctx/rootfs/cache" "$ctx/rootfs/etc/eha"

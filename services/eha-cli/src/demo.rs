@@ -61,7 +61,10 @@ pub fn run(args: DemoArgs) -> Result<()> {
         )?,
     };
     cfg.cycle_period_s = args.cycle_period;
-    eprintln!("preparing the estimator (trained once, then cached in {})", args.artifacts.cache_dir.display());
+    eprintln!(
+        "loading the estimator (the one shipped with this build; other training options train one, cached in {})",
+        args.artifacts.cache_dir.display()
+    );
     let estimator = Arc::new(artifacts::estimator(&args.artifacts)?);
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     rt.block_on(demo(args, cfg, estimator))

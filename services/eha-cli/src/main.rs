@@ -12,8 +12,9 @@ mod maps_cmd;
 mod nodes_cmd;
 mod plot;
 mod sim;
+mod train;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use std::process::ExitCode;
 
 /// Health monitoring and prognostics for electrohydraulic flight-control actuators.
@@ -54,16 +55,31 @@ enum Cmd {
     Preflight(nodes_cmd::PreflightArgs),
     /// Record a maintenance (repair or replacement) of a unit on the prognostics node, or list its records.
     Maintenance(nodes_cmd::MaintenanceArgs),
+    /// Run a zenoh router (zenoh's own routing, in router mode) that the nodes and tools connect to as clients.
+    Router(nodes_cmd::RouterArgs),
+    /// Print each node's status: messages handled, refusals by reason, units, the history store's state.
+    Status(nodes_cmd::StatusArgs),
+    /// Train the estimator into a versioned file (by default the shipped models/estimator.bin), or check a file
+    /// against this build's inputs.
+    Train(train::TrainArgs),
 }
+
+/// The options `eha train` shares with the other commands but does not use (maps, cache, which estimator to
+/// load): hidden from its help.
+const TRAIN_HIDDEN: [&str; 5] = ["cache_dir", "estimator", "no_shipped_estimator", "resolution", "healthy_scatter"];
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn,zenoh=error".into()),
+            // A training's progress (`artifacts::TRAINING_LOG`) is shown by default: a service that trains says so.
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "warn,zenoh=error,eha::training=info".into()),
         )
         .with_writer(std::io::stderr)
         .init();
-    let cli = Cli::parse();
+    let command = Cli::command()
+        .mut_subcommand("train", |c| TRAIN_HIDDEN.iter().fold(c, |c, id| c.mut_arg(*id, |a| a.hide(true))));
+    let cli = Cli::from_arg_matches(&command.get_matches()).unwrap_or_else(|e| e.exit());
     let result = match cli.command {
         Cmd::Sim(args) => sim::run(args),
         Cmd::Maps(args) => maps_cmd::run(args),
@@ -79,6 +95,9 @@ fn main() -> ExitCode {
         Cmd::Inject(args) => nodes_cmd::inject(args),
         Cmd::Preflight(args) => nodes_cmd::preflight(args),
         Cmd::Maintenance(args) => nodes_cmd::maintenance(args),
+        Cmd::Router(args) => nodes_cmd::router(args),
+        Cmd::Status(args) => nodes_cmd::status(args),
+        Cmd::Train(args) => train::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -4,13 +4,14 @@
 # spool friction of 0.6 into u1 from a tools container and waits for the prognostics node to report it, kills the
 # prognostics process with SIGKILL (Docker restarts it) and checks that u1's stored history lost nothing and grows
 # again, then removes the containers and volumes. Prints each step's elapsed time; exits non-zero on the first
-# failure. Uses a small estimator (EHA_ESTIMATOR_ARGS) so that its first start trains in about a minute.
+# failure. Runs the shipped estimator (the one in the image): the first reports must come within two minutes, and
+# the prognostics node's log must show it loaded that estimator rather than trained one.
 #
 #   deploy/smoke.sh [--no-build]
 set -euo pipefail
 cd "$(dirname "$0")"
 project="${EHA_SMOKE_PROJECT:-ehasmoke}"
-export EHA_ESTIMATOR_ARGS="${EHA_ESTIMATOR_ARGS:---training 600 --surrogate-degree 3 --cross-talk-cases 100}"
+export EHA_ESTIMATOR_ARGS=""
 export EHA_PORT="${EHA_PORT:-17447}"
 dc() { docker-compose -p "$project" -f docker-compose.yml "$@"; }
 bus=(-e tcp/plant:7447 --no-multicast-scouting)
@@ -29,12 +30,15 @@ dc down -v >/dev/null 2>&1 || true
 dc up -d
 step "nodes started"
 
-# 1. Reports from all four units (the prognostics node trains its estimator first).
-reports=$(timeout 600 docker-compose -p "$project" -f docker-compose.yml run --rm -T cli watch --json --count 8 \
-  "${bus[@]}" 2>/dev/null) || fail "no health reports within 10 min"
-units=$(echo "$reports" | json 'print(" ".join(sorted({x["unit"] for x in r})))')
-[ "$units" = "u1 u2 u3 u4" ] || fail "reports from units [$units], expected u1 u2 u3 u4"
-step "health reports from $units"
+# 1. Complete reports from all four units, with the shipped estimator: no training.
+reports=$(timeout 120 docker-compose -p "$project" -f docker-compose.yml run --rm -T cli watch --json --count 8 \
+  "${bus[@]}" 2>/dev/null) || fail "no health reports within 2 min"
+units=$(echo "$reports" | json 'print(" ".join(sorted({x["unit"] for x in r if x["complete"]})))')
+[ "$units" = "u1 u2 u3 u4" ] || fail "complete reports from units [$units], expected u1 u2 u3 u4"
+logs=$(dc logs --no-color prognostics 2>&1)
+grep -q "estimator shipped with this build" <<<"$logs" || fail "the prognostics node did not load the shipped estimator"
+! grep -q "training the estimator" <<<"$logs" || fail "the prognostics node trained an estimator"
+step "complete health reports from $units (shipped estimator, no training)"
 
 # 2. A fault injected from the tools container reaches the plant, and the prognostics node reports it.
 cli inject --unit u1 --fault spool_friction=0.6 >/dev/null || fail "inject refused"

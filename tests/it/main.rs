@@ -2,7 +2,9 @@
 
 mod cli_identify;
 mod cli_sim;
+mod cli_train;
 mod hostile;
 mod nodes;
 mod processes;
+mod secure;
 mod util;

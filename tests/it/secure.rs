@@ -1,0 +1,226 @@
+//! The secure bus: a router over TLS with mutual authentication and the roles' access control
+//! (`deploy/secure/router.json5`), the nodes and the operator tools as its clients, each with its own certificate
+//! made by `deploy/secure/make-certs.sh`. Real sessions on loopback.
+
+// Each test holds the suite-wide serialisation guard (`util::serial`) for its whole duration, awaits included.
+#![allow(clippy::await_holding_lock)]
+
+use crate::nodes::{alive, fleet_cfg, prognostics_deps};
+use eha_nodes::{monitor, plant, prognostics, Counters};
+use eha_proto::{keys, HealthReport};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Duration;
+
+macro_rules! ztimeout {
+    ($f:expr) => {
+        tokio::time::timeout(Duration::from_secs(90), $f).await.expect("timed out")
+    };
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// The certificates of every role, made by the deployment's own script.
+pub(crate) fn make_certs(dir: &Path) {
+    let out = std::process::Command::new("bash")
+        .arg(repo().join("deploy/secure/make-certs.sh"))
+        .arg(dir)
+        .output()
+        .expect("bash runs make-certs.sh");
+    assert!(out.status.success(), "make-certs.sh: {}", String::from_utf8_lossy(&out.stderr));
+}
+
+/// A role's zenoh configuration from `deploy/secure/<role>.json5`, its certificates in `certs` and the router at
+/// `endpoint` (the router: listening there).
+pub(crate) fn role_config(role: &str, certs: &Path, endpoint: &str) -> zenoh::Config {
+    let text = std::fs::read_to_string(repo().join(format!("deploy/secure/{role}.json5"))).unwrap();
+    let text = text.replace("/certs/", &format!("{}/", certs.display()));
+    let mut c = zenoh::Config::from_json5(&text).unwrap_or_else(|e| panic!("{role}.json5: {e}"));
+    let key = if role == "router" { "listen/endpoints" } else { "connect/endpoints" };
+    c.insert_json5(key, &format!("[\"{endpoint}\"]")).unwrap();
+    c
+}
+
+/// A query that waits at most `secs` for a reply: Ok(reply), Err(error reply), or None when nothing answers (what a
+/// query the access control denies gets).
+async fn ask(s: &zenoh::Session, key: &str, payload: Option<&str>, secs: u64) -> Option<Result<String, String>> {
+    let mut get = s.get(key).timeout(Duration::from_secs(secs));
+    if let Some(p) = payload {
+        get = get.payload(p.to_owned());
+    }
+    let replies = get.await.unwrap();
+    let reply = replies.recv_async().await.ok()?;
+    Some(match reply.result() {
+        Ok(s) => Ok(String::from_utf8_lossy(&s.payload().to_bytes()).into_owned()),
+        Err(e) => Err(String::from_utf8_lossy(&e.payload().to_bytes()).into_owned()),
+    })
+}
+
+/// `ask` (each waiting up to 20 s: a preflight's check takes seconds), retried while the routes are learnt (at
+/// most 30 times).
+async fn ask_ready(s: &zenoh::Session, key: &str, payload: Option<&str>) -> Result<String, String> {
+    for _ in 0..30 {
+        match ask(s, key, payload, 20).await {
+            Some(Err(e)) if e.contains("unknown unit") => {}
+            Some(r) => return r,
+            None => {}
+        }
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
+    Err("no reply".into())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn roles_on_a_tls_router_do_what_they_may_and_nothing_else() {
+    let _serial = crate::util::serial();
+    let certs = tempfile::tempdir().unwrap();
+    make_certs(certs.path());
+    let port = crate::nodes::free_port();
+    let ep = format!("tls/localhost:{port}");
+    let _router = eha_nodes::open(role_config("router", certs.path(), &format!("tls/127.0.0.1:{port}"))).await.unwrap();
+
+    // Without a certificate of the authority: no session. (A client with TLS but no client certificate, and one
+    // whose certificate another authority signed.)
+    let mut anonymous = role_config("operator", certs.path(), &ep);
+    anonymous.insert_json5("transport/link/tls/enable_mtls", "false").unwrap();
+    anonymous.insert_json5("transport/link/tls/connect_certificate", "null").unwrap();
+    anonymous.insert_json5("transport/link/tls/connect_private_key", "null").unwrap();
+    assert!(zenoh::open(anonymous).await.is_err(), "a client without a certificate opens no session");
+    let other = tempfile::tempdir().unwrap();
+    make_certs(other.path());
+    let mut stranger = role_config("operator", other.path(), &ep);
+    stranger
+        .insert_json5("transport/link/tls/root_ca_certificate", &format!("\"{}/ca.pem\"", certs.path().display()))
+        .unwrap();
+    assert!(zenoh::open(stranger).await.is_err(), "a certificate of another authority opens no session");
+
+    // The nodes, each with its own role.
+    let mut cfg = fleet_cfg();
+    cfg.prefix = "eha".into();
+    let p = cfg.prefix.clone();
+    let open = |role: &str| eha_nodes::open(role_config(role, certs.path(), &ep));
+    let operator = open("operator").await.unwrap();
+    let viewer = open("viewer").await.unwrap();
+    let (stop, rx) = tokio::sync::watch::channel(false);
+    let until = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
+        let _ = rx.changed().await;
+    };
+    let prog_counters = Arc::new(Counters::default());
+    tokio::spawn(monitor::run(
+        open("monitor").await.unwrap(),
+        cfg.clone(),
+        Arc::new(Counters::default()),
+        until(rx.clone()),
+    ));
+    alive(&operator, &keys::node_token(&p, "monitor")).await;
+    let (deps, _data) = prognostics_deps(&cfg);
+    let store = deps.store.clone();
+    tokio::spawn(prognostics::run(
+        open("prognostics").await.unwrap(),
+        cfg.clone(),
+        deps,
+        prog_counters.clone(),
+        until(rx.clone()),
+    ));
+    alive(&operator, &keys::node_token(&p, "prognostics")).await;
+    let fleet = plant::fleet(&cfg).unwrap();
+    let (plant_stop, plant_rx) = tokio::sync::watch::channel(false);
+    let plant1 = tokio::spawn(plant::run(
+        open("plant").await.unwrap(),
+        cfg.clone(),
+        fleet.clone(),
+        Arc::new(Counters::default()),
+        until(plant_rx),
+    ));
+    alive(&operator, &keys::unit_token(&p, "u1")).await;
+
+    // The viewer reads the history and the health reports...
+    let viewer_health = viewer.declare_subscriber(keys::health(&p, "u1")).await.unwrap();
+    let history = ztimeout!(ask_ready(&viewer, &keys::health_history(&p, "u1"), None));
+    assert!(history.is_ok(), "a viewer reads the history: {history:?}");
+    // ... and its fault command, maintenance record, telemetry and health report go nowhere.
+    let before = fleet.lock().unwrap().get("u1").unwrap().faults;
+    let r = ask(&viewer, &keys::fault(&p, "u1"), Some(r#"{"set": {"torque_motor": 0.9}}"#), 3).await;
+    assert!(r.is_none(), "a viewer's fault command gets no answer: {r:?}");
+    assert_eq!(fleet.lock().unwrap().get("u1").unwrap().faults, before, "and changes nothing");
+    let r = ask(&viewer, &keys::maintenance(&p, "u1"), Some(r#"{"action": "replace"}"#), 3).await;
+    assert!(r.is_none(), "a viewer's maintenance record gets no answer: {r:?}");
+    assert!(store.maintenance("u1").unwrap().is_empty(), "and records nothing");
+    let operator_health = operator.declare_subscriber(keys::health(&p, "u1")).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let (handled, rejected) =
+        (prog_counters.handled.load(std::sync::atomic::Ordering::Relaxed), prog_counters.rejected());
+    viewer.put(keys::telemetry(&p, "u1", keys::Source::Plant), vec![0xffu8; 32]).await.unwrap();
+    viewer.put(keys::health(&p, "u1"), br#"{"forged": true}"#.to_vec()).await.unwrap();
+    operator.put(keys::telemetry(&p, "u1", keys::Source::Plant), vec![0xffu8; 32]).await.unwrap();
+    // Nor from the other nodes' roles: the monitor's on the plant's stream, the prognostics node's on either.
+    let other_monitor = open("monitor").await.unwrap();
+    other_monitor.put(keys::telemetry(&p, "u1", keys::Source::Plant), vec![0xffu8; 32]).await.unwrap();
+    other_monitor.put(keys::health(&p, "u1"), br#"{"forged": "monitor"}"#.to_vec()).await.unwrap();
+    let other_prognostics = open("prognostics").await.unwrap();
+    for source in [keys::Source::Plant, keys::Source::Monitor] {
+        other_prognostics.put(keys::telemetry(&p, "u1", source), vec![0xffu8; 32]).await.unwrap();
+    }
+    // A viewer cannot declare a unit alive either (a spoofed unit).
+    let _spoof = viewer.liveliness().declare_token(keys::unit_token(&p, "u9")).await.unwrap();
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let spoofed = operator.liveliness().get(keys::unit_token(&p, "u9")).timeout(Duration::from_secs(2)).await.unwrap();
+    assert!(spoofed.recv_async().await.is_err(), "a viewer's unit token is not seen");
+    assert_eq!(prog_counters.rejected(), rejected, "no telemetry but the plant's reaches the prognostics node");
+    assert_eq!(prog_counters.handled.load(std::sync::atomic::Ordering::Relaxed), handled);
+    while let Ok(Some(s)) = operator_health.try_recv() {
+        let r = serde_json::from_slice::<HealthReport>(&s.payload().to_bytes());
+        assert!(r.is_ok(), "no health report but the prognostics node's reaches a subscriber");
+    }
+    // The operator's injection lands and is reported.
+    let state = ztimeout!(ask_ready(&operator, &keys::fault(&p, "u1"), Some(r#"{"set": {"torque_motor": 0.8}}"#)));
+    assert!(state.as_deref().is_ok_and(|s| s.contains("\"torque_motor\":0.8")), "{state:?}");
+    let report: HealthReport =
+        serde_json::from_str(&ztimeout!(ask_ready(&operator, &keys::preflight(&p, "u1"), None)).unwrap()).unwrap();
+    assert!(report.complete, "{:?}", report.reason);
+    assert!(report.faults["torque_motor"].level > 0.5, "{:?}", report.faults["torque_motor"]);
+    // Every subscriber allowed to read health got it.
+    let seen: HealthReport =
+        serde_json::from_slice(&ztimeout!(viewer_health.recv_async()).unwrap().payload().to_bytes()).unwrap();
+    assert_eq!(seen.unit, "u1");
+
+    // The plant restarts behind the router: it rejoins, and the others never lost each other.
+    let _ = plant_stop.send(true);
+    ztimeout!(plant1).unwrap().unwrap();
+    tokio::spawn(plant::run(
+        open("plant").await.unwrap(),
+        cfg.clone(),
+        fleet.clone(),
+        Arc::new(Counters::default()),
+        until(rx.clone()),
+    ));
+    alive(&operator, &keys::unit_token(&p, "u1")).await;
+    let again: HealthReport =
+        serde_json::from_str(&ztimeout!(ask_ready(&operator, &keys::preflight(&p, "u1"), None)).unwrap()).unwrap();
+    assert!(again.complete && again.check > report.check, "{:?}", again.reason);
+    let _ = stop.send(true);
+}
+
+/// A site that feeds real telemetry turns fault injection off: the plant declares no fault queryable (a fault
+/// command finds no one and changes nothing), and still answers checks.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn without_fault_injection_the_plant_serves_no_fault_commands() {
+    let _serial = crate::util::serial();
+    let mut cfg = fleet_cfg();
+    cfg.fault_injection = false;
+    let n = crate::nodes::start(cfg).await;
+    let p = &n.cfg.prefix;
+    let before = n.fleet.lock().unwrap().get("u1").unwrap().faults;
+    let r = ask(&n.client, &keys::fault(p, "u1"), Some(r#"{"set": {"torque_motor": 0.9}}"#), 3).await;
+    assert!(r.is_none(), "no fault queryable answers: {r:?}");
+    assert_eq!(n.fleet.lock().unwrap().get("u1").unwrap().faults, before, "the unit's faults are unchanged");
+    // The check the prognostics node runs through the plant still completes.
+    let report: HealthReport = serde_json::from_str(
+        &ztimeout!(crate::nodes::query(&n.client, &keys::preflight(p, "u1"), None)).expect("a preflight report"),
+    )
+    .unwrap();
+    assert!(report.complete, "{:?}", report.reason);
+    let _ = n.stop.send(true);
+}

@@ -175,9 +175,12 @@ fn assert_pinned(label: &str, p: &Precursors, values: &[(&str, f64)], e_raw: &[(
     }
 }
 
+/// A pinned table: each precursor's value and E(tau) by frequency.
+type Pinned<'a> = (&'a [(&'a str, f64)], &'a [(f64, f64)]);
+
 #[test]
 fn genuine_precursors_are_pinned_bit_for_bit() {
-    let tables: [(&[(&str, f64)], &[(f64, f64)]); 3] = [(&NOMINAL, &NOMINAL_E), (&WORN, &WORN_E), (&SEIZED, &SEIZED_E)];
+    let tables: [Pinned<'_>; 3] = [(&NOMINAL, &NOMINAL_E), (&WORN, &WORN_E), (&SEIZED, &SEIZED_E)];
     for ((label, unit, faults, seed), (values, e_raw)) in pinned_cases().into_iter().zip(tables) {
         let (actual, expected) = if label == "NOMINAL" { nominal().clone() } else { pair(&unit, faults, seed) };
         let p = precursors::compute(&actual, &expected).unwrap();

@@ -10,7 +10,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 image="${EHA_IMAGE:-eha-health:latest}"
 command -v docker >/dev/null || { echo "build-image: docker is required" >&2; exit 1; }
-cargo build --release --locked -p eha-cli
+cargo build --release --locked --workspace --bins
 bin=target/release/eha
 "$bin" train --check models/estimator.bin || {
   echo "build-image: models/estimator.bin does not match this checkout (above); retrain it first:" >&2

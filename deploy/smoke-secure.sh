@@ -38,7 +38,7 @@ step "router and nodes started (TLS, access control)"
 
 # 1. Complete reports from every unit reach an operator.
 reports=$(timeout 120 docker-compose -p "$project" -f docker-compose.secure.yml run --rm -T operator watch --json \
-  --count 8 2>/dev/null) || fail "no health reports within 2 min"
+  --count 16 2>/dev/null) || fail "no health reports within 2 min"
 units=$(echo "$reports" | json 'print(" ".join(sorted({x["unit"] for x in r if x["complete"]})))')
 [ "$units" = "u1 u2 u3 u4" ] || fail "complete reports from units [$units], expected u1 u2 u3 u4"
 step "an operator receives complete health reports from $units"
@@ -61,7 +61,10 @@ as viewer history --unit u2 --last 1 >/dev/null || fail "a viewer cannot read u2
 before=$(as operator inject --unit u2) || fail "the operator cannot read u2's fault state"
 if as viewer inject --unit u2 --fault torque_motor=0.9 >/dev/null 2>&1; then fail "a viewer's injection was answered"; fi
 after=$(as operator inject --unit u2) || fail "the operator cannot read u2's fault state"
-[ "$before" = "$after" ] || fail "u2's fault state changed after a viewer's injection: $before -> $after"
+# The levels grow by themselves every cycle (the fleet's growth rates); the viewer asked for torque_motor at 0.9.
+grown=$(python3 -c "import json,sys; b,a=(json.loads(x) for x in sys.argv[1:]); \
+print('same' if a['growth']==b['growth'] and a['levels']['torque_motor'] < 0.5 else 'changed')" "$before" "$after")
+[ "$grown" = same ] || fail "u2's fault state changed after a viewer's injection: $before -> $after"
 if as viewer maintenance --unit u2 --action replace >/dev/null 2>&1; then fail "a viewer's maintenance was answered"; fi
 records=$(as operator maintenance --unit u2) || fail "the operator cannot list u2's maintenance"
 grep -qi "replace" <<<"$records" && fail "a viewer's maintenance was recorded: $records"

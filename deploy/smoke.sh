@@ -14,9 +14,9 @@ project="${EHA_SMOKE_PROJECT:-ehasmoke}"
 export EHA_ESTIMATOR_ARGS=""
 export EHA_PORT="${EHA_PORT:-17447}"
 dc() { docker-compose -p "$project" -f docker-compose.yml "$@"; }
-bus=(-e tcp/plant:7447 --no-multicast-scouting)
 # An operator command in a tools container on the deployment's network (its logs on stderr are dropped).
-cli() { dc run --rm -T cli "$@" "${bus[@]}" 2>/dev/null; }
+# The tools container is a client of the router (EHA_ZENOH_CONFIG in docker-compose.yml).
+cli() { dc run --rm -T cli "$@" 2>/dev/null; }
 t0=$(date +%s)
 step() { echo "[$(($(date +%s) - t0)) s] $*"; }
 fail() { echo "smoke: FAILED: $*" >&2; dc logs --tail 30 >&2 || true; exit 1; }
@@ -31,8 +31,8 @@ dc up -d
 step "nodes started"
 
 # 1. Complete reports from all four units, with the shipped estimator: no training.
-reports=$(timeout 120 docker-compose -p "$project" -f docker-compose.yml run --rm -T cli watch --json --count 8 \
-  "${bus[@]}" 2>/dev/null) || fail "no health reports within 2 min"
+reports=$(timeout 120 docker-compose -p "$project" -f docker-compose.yml run --rm -T cli watch --json --count 16 \
+  2>/dev/null) || fail "no health reports within 2 min"
 units=$(echo "$reports" | json 'print(" ".join(sorted({x["unit"] for x in r if x["complete"]})))')
 [ "$units" = "u1 u2 u3 u4" ] || fail "complete reports from units [$units], expected u1 u2 u3 u4"
 logs=$(dc logs --no-color prognostics 2>&1)

@@ -5,7 +5,7 @@
 // Each test holds the suite-wide serialisation guard (`util::serial`) for its whole duration, awaits included.
 #![allow(clippy::await_holding_lock)]
 
-use crate::nodes::{fleet_cfg, query, query_once, start, start_in, Nodes};
+use crate::nodes::{fleet_cfg, query, query_once, query_within, start, start_in, Nodes};
 use eha_estimation::preflight;
 use eha_model::{FaultLevels, Params, Preflight, Tolerances};
 use eha_proto::{keys, CheckRequest, HealthReport, NodeStatus, TelemetryBatch};
@@ -259,13 +259,17 @@ async fn floods_are_bounded_and_the_genuine_unit_keeps_being_checked() {
     let mut tasks = Vec::new();
     for _ in 0..60 {
         let (a, key) = (attacker.clone(), keys::preflight(&p, "u1"));
-        tasks.push(tokio::spawn(async move { query_once(&a, &key, None).await }));
+        // Waiting as long as a check can take on a loaded machine: what is asserted is the replies, not their time.
+        tasks.push(tokio::spawn(async move { query_within(&a, &key, None, 75).await }));
     }
     let (mut reports, mut busy) = (Vec::new(), Vec::new());
     for t in tasks {
         match ztimeout!(t).unwrap() {
             Ok(body) => reports.push(serde_json::from_str::<HealthReport>(&body).unwrap()),
-            Err(e) => busy.push(serde_json::from_str::<eha_proto::ErrorReply>(&e).unwrap()),
+            Err(e) => busy.push(
+                serde_json::from_str::<eha_proto::ErrorReply>(&e)
+                    .unwrap_or_else(|x| panic!("an error reply is an ErrorReply, not `{e}`: {x}")),
+            ),
         }
     }
     let checks: std::collections::BTreeSet<u64> = reports.iter().map(|r| r.check).collect();

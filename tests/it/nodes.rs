@@ -239,7 +239,17 @@ pub(crate) async fn query(session: &zenoh::Session, key: &str, payload: Option<&
 }
 
 pub(crate) async fn query_once(session: &zenoh::Session, key: &str, payload: Option<&str>) -> Result<String, String> {
-    let mut get = session.get(key).timeout(Duration::from_secs(20));
+    query_within(session, key, payload, 20).await
+}
+
+/// [`query_once`], waiting up to `secs` for the reply.
+pub(crate) async fn query_within(
+    session: &zenoh::Session,
+    key: &str,
+    payload: Option<&str>,
+    secs: u64,
+) -> Result<String, String> {
+    let mut get = session.get(key).timeout(Duration::from_secs(secs));
     if let Some(p) = payload {
         get = get.payload(p.to_owned());
     }

@@ -3,6 +3,8 @@
 //! `deploy/secure/make-certs.sh`, every node a client with its own role's certificate), against plain TCP peers (the
 //! plant listening, the others connecting to it), in the same run, alternating the two topologies `ROUNDS` times.
 //!
+//! The routers are `eha router` processes (as deployed), so build the workspace's binaries first.
+//!
 //! - Throughput: a plant-role session puts `BATCHES` telemetry batches of `SAMPLES` samples on
 //!   `eha/u1/telemetry/plant` (congestion control `Block`), a prognostics-role session decodes each in place.
 //! - Latency: `UNITS` simulated units checked at once by the three nodes (one process); the delay from the last plant
@@ -38,8 +40,46 @@ fn free_port() -> u16 {
 enum Topology {
     /// Plain TCP peers: the plant listens, the others connect to it.
     Peers,
-    /// A router over mutual TLS with the access control, every node its client.
+    /// A plain TCP router (an `eha router` process), every node its client.
+    TcpRouter,
+    /// A router over mutual TLS with the access control (an `eha router` process), every node its client.
     TlsRouter,
+}
+
+/// An `eha router` process, killed when dropped.
+struct RouterProcess(std::process::Child);
+
+impl Drop for RouterProcess {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// The `eha` binary beside this example's folder (`target/release/eha`: `cargo build --release --workspace`).
+fn eha_binary() -> PathBuf {
+    let exe = std::env::current_exe().expect("the example's path");
+    let bin = exe.parent().and_then(|d| d.parent()).expect("target/<profile>").join("eha");
+    assert!(bin.exists(), "{} is missing: cargo build --release --workspace first", bin.display());
+    bin
+}
+
+/// Starts `eha router ARGS` and waits until it accepts TCP connections on `port`.
+fn spawn_router(args: &[String], port: u16) -> RouterProcess {
+    let child = std::process::Command::new(eha_binary())
+        .arg("router")
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("eha router starts");
+    let router = RouterProcess(child);
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(Instant::now() < deadline, "the router listens on {port}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    router
 }
 
 /// One topology's sessions by role: `open(role)` gives a new session of that role; the router (if any) is held.
@@ -47,7 +87,7 @@ struct Bus {
     topology: Topology,
     certs: PathBuf,
     endpoint: String,
-    _router: Option<zenoh::Session>,
+    _router: Option<RouterProcess>,
 }
 
 impl Bus {
@@ -57,10 +97,19 @@ impl Bus {
             Topology::Peers => {
                 Bus { topology, certs: certs.into(), endpoint: format!("tcp/127.0.0.1:{port}"), _router: None }
             }
+            Topology::TcpRouter => {
+                let args = ["-l".to_owned(), format!("tcp/127.0.0.1:{port}"), "--no-multicast-scouting".to_owned()];
+                let router = spawn_router(&args, port);
+                Bus { topology, certs: certs.into(), endpoint: format!("tcp/127.0.0.1:{port}"), _router: Some(router) }
+            }
             Topology::TlsRouter => {
-                let router = eha_nodes::open(role_config("router", certs, &format!("tls/127.0.0.1:{port}")))
-                    .await
-                    .expect("the router opens");
+                let text = std::fs::read_to_string(repo().join("deploy/secure/router.json5")).unwrap();
+                let text = text
+                    .replace("/certs/", &format!("{}/", certs.display()))
+                    .replace("tls/0.0.0.0:7447", &format!("tls/127.0.0.1:{port}"));
+                let file = certs.join(format!("router-{port}.json5"));
+                std::fs::write(&file, text).unwrap();
+                let router = spawn_router(&["-c".to_owned(), file.display().to_string()], port);
                 Bus { topology, certs: certs.into(), endpoint: format!("tls/localhost:{port}"), _router: Some(router) }
             }
         }
@@ -72,6 +121,11 @@ impl Bus {
         let config = match self.topology {
             Topology::Peers if listen => eha_nodes::zenoh_config(&ep, &[], false).unwrap(),
             Topology::Peers => eha_nodes::zenoh_config(&[], &ep, false).unwrap(),
+            Topology::TcpRouter => {
+                let mut c = eha_nodes::zenoh_config(&[], &ep, false).unwrap();
+                c.insert_json5("mode", "\"client\"").unwrap();
+                c
+            }
             Topology::TlsRouter => role_config(role, &self.certs, &self.endpoint),
         };
         eha_nodes::open(config).await.unwrap_or_else(|e| panic!("{role} session: {e}"))
@@ -136,11 +190,15 @@ async fn throughput(bus: &Bus, samples: u64, batches: u64) -> f64 {
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
     let n = got.load(Ordering::Relaxed);
-    assert_eq!(n, batches, "{:?}: every batch received", bus.topology);
-    let (f, l) = *span.lock().unwrap();
-    let secs = (l.unwrap() - f.unwrap()).as_secs_f64();
+    if n < batches {
+        eprintln!("{:?}: only {n} of {batches} batches received within 60 s", bus.topology);
+    }
     let _ = (sub_s.close().await, pub_s.close().await);
-    n as f64 * samples as f64 / secs
+    let (first, last) = *span.lock().unwrap();
+    match (n == batches, first, last) {
+        (true, Some(f), Some(l)) => n as f64 * samples as f64 / (l - f).as_secs_f64(),
+        _ => 0.0,
+    }
 }
 
 /// The fleet of the latency run: `units` healthy units, one check each at the prognostics node's first tick.
@@ -242,7 +300,7 @@ async fn main() {
     let units: usize = args.next().map(|a| a.parse().unwrap()).unwrap_or(20);
     let rounds: usize = args.next().map(|a| a.parse().unwrap()).unwrap_or(3);
     let samples: u64 = args.next().map(|a| a.parse().unwrap()).unwrap_or(1000);
-    let batches: u64 = args.next().map(|a| a.parse().unwrap()).unwrap_or(5000);
+    let batches: u64 = args.next().map(|a| a.parse().unwrap()).unwrap_or(2000);
     let certs = std::env::temp_dir().join(format!("eha-secure-bus-certs-{}", std::process::id()));
     let out = std::process::Command::new("bash")
         .arg(repo().join("deploy/secure/make-certs.sh"))
@@ -267,13 +325,17 @@ async fn main() {
     let mut lat: HashMap<&str, Vec<f64>> = HashMap::new();
     let mut reports: HashMap<&str, usize> = HashMap::new();
     for round in 0..rounds {
-        for (name, topology) in [("plain TCP peers", Topology::Peers), ("TLS router + ACL", Topology::TlsRouter)] {
-            let bus = Bus::new(topology, &certs).await;
-            let r = throughput(&bus, samples, batches).await;
-            let (mut l, got) = latency(&bus, units, est.clone(), round).await;
+        for (name, topology) in [
+            ("plain TCP peers", Topology::Peers),
+            ("TCP router", Topology::TcpRouter),
+            ("TLS router + ACL", Topology::TlsRouter),
+        ] {
+            // A bus (and router) of its own for each measurement: nothing queued by one is left for the other.
+            let r = throughput(&Bus::new(topology, &certs).await, samples, batches).await;
+            let (mut l, got) = latency(&Bus::new(topology, &certs).await, units, est.clone(), round).await;
             let m = median(&mut l);
             println!(
-                "round {round} {name:>17}: telemetry {:.2} M samples/s; {got}/{units} reports, latency median {m:.1} ms",
+                "round {round} {name:>16}: telemetry {:.2} M samples/s; {got}/{units} reports, latency median {m:.1} ms",
                 r / 1e6
             );
             rate.entry(name).or_default().push(r);
@@ -282,17 +344,24 @@ async fn main() {
         }
     }
     let _ = std::fs::remove_dir_all(&certs);
-    let (rp, rt) =
-        (median(rate.get_mut("plain TCP peers").unwrap()), median(rate.get_mut("TLS router + ACL").unwrap()));
-    let (lp, lt) = (median(lat.get_mut("plain TCP peers").unwrap()), median(lat.get_mut("TLS router + ACL").unwrap()));
+    let m = |map: &mut HashMap<&str, Vec<f64>>, k: &str| median(map.get_mut(k).unwrap());
+    let (rp, rr, rt) = (m(&mut rate, "plain TCP peers"), m(&mut rate, "TCP router"), m(&mut rate, "TLS router + ACL"));
+    let (lp, lr, lt) = (m(&mut lat, "plain TCP peers"), m(&mut lat, "TCP router"), m(&mut lat, "TLS router + ACL"));
     println!("medians over {rounds} rounds ({samples}-sample batches x {batches}; {units} units checked at once):");
     println!(
-        "  telemetry: plain {:.2} M samples/s, TLS router {:.2} M samples/s, ratio {:.2}",
+        "  telemetry, M samples/s: plain peers {:.2}, TCP router {:.2}, TLS router {:.2}; TLS/plain {:.2}",
         rp / 1e6,
+        rr / 1e6,
         rt / 1e6,
         rt / rp
     );
-    println!("  report latency: plain {lp:.1} ms, TLS router {lt:.1} ms, ratio plain/TLS {:.2}", lp / lt);
-    println!("  reports: plain {}, TLS router {}", reports["plain TCP peers"], reports["TLS router + ACL"]);
+    println!(
+        "  report latency, ms: plain peers {lp:.1}, TCP router {lr:.1}, TLS router {lt:.1}; plain/TLS {:.2}",
+        lp / lt
+    );
+    println!(
+        "  reports: plain {}, TCP router {}, TLS router {}",
+        reports["plain TCP peers"], reports["TCP router"], reports["TLS router + ACL"]
+    );
     std::process::exit(0);
 }

@@ -21,8 +21,14 @@ macro_rules! ztimeout {
     };
 }
 
+/// A new peer session that has seen the nodes' liveliness tokens: a peer that has just opened does not know the
+/// nodes' queryables yet (declarations come after the connection), and a query sent then gets no reply at all.
 async fn client(n: &Nodes) -> zenoh::Session {
-    eha_nodes::open(eha_nodes::zenoh_config(&[], &n.connect, false).unwrap()).await.unwrap()
+    let s = eha_nodes::open(eha_nodes::zenoh_config(&[], &n.connect, false).unwrap()).await.unwrap();
+    for node in ["plant", "monitor", "prognostics"] {
+        crate::nodes::alive(&s, &keys::node_token(&n.cfg.prefix, node)).await;
+    }
+    s
 }
 
 async fn status(n: &Nodes, node: &str) -> NodeStatus {
@@ -242,7 +248,8 @@ async fn a_check_the_chain_cannot_assess_is_reported_incomplete_and_the_next_is_
 
 /// Floods that would make the node work or hold without bound: 60 preflight queries at once on one unit (at most
 /// `max_queued_queries` wait on its check in flight, the others get a `busy` reply naming it), 300 spoofed unit
-/// tokens (none monitored), a flood of check requests to the plant (one check per unit at a time), and a history
+/// tokens (none monitored), a flood of check requests to the plant (one check per unit running, the latest
+/// request waiting, the others superseded; the genuine check after it complete), and a history
 /// read page by page.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn floods_are_bounded_and_the_genuine_unit_keeps_being_checked() {
@@ -306,8 +313,16 @@ async fn floods_are_bounded_and_the_genuine_unit_keeps_being_checked() {
     };
     assert_eq!(s.units, ["u1"], "no spoofed unit is monitored");
     assert!(s.rejected["unknown_unit"] >= 300, "{:?}", s.rejected);
-    let plant = status(&n, "plant").await;
-    assert!(plant.rejected.get("busy").copied().unwrap_or(0) >= 1, "{:?}", plant.rejected);
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    let plant = loop {
+        let s = status(&n, "plant").await;
+        if s.rejected.get("superseded").copied().unwrap_or(0) >= 150 || std::time::Instant::now() > deadline {
+            break s;
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    };
+    // One check running and one waiting: the flood's other requests were superseded one by one.
+    assert!(plant.rejected.get("superseded").copied().unwrap_or(0) >= 150, "{:?}", plant.rejected);
     // The genuine unit is still checked, complete.
     let after: HealthReport =
         serde_json::from_str(&ztimeout!(query(&n.client, &keys::preflight(&p, "u1"), None)).unwrap()).unwrap();

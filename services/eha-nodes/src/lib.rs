@@ -17,6 +17,7 @@ pub mod config;
 pub mod monitor;
 pub mod plant;
 pub mod prognostics;
+pub mod slots;
 pub mod store;
 pub mod telemetry;
 

@@ -3,18 +3,19 @@
 
 use crate::config::FleetConfig;
 use crate::plant::{check_request, CHECK_QUEUE};
+use crate::slots::{Offer, Slots};
 use crate::{lock, telemetry, zerr, Counters};
 use eha_estimation::preflight;
 use eha_model::{Params, Preflight};
 use eha_proto::keys;
-use std::collections::BTreeSet;
 use std::future::Future;
 use std::sync::{Arc, Mutex};
 
 /// Runs the monitor node until `shutdown` completes.
 ///
 /// A check request is answered only for a unit of the fleet file (any valid unit with `discover`, up to
-/// `max_units` at a time) named by its key, and only when no answer for that unit is being streamed.
+/// `max_units` at a time) named by its key; one that comes while the unit's answer streams waits for it (see
+/// [`crate::slots`]).
 pub async fn run(
     session: zenoh::Session,
     cfg: FleetConfig,
@@ -30,7 +31,7 @@ pub async fn run(
     let status_q = session.declare_queryable(keys::status(&prefix, "monitor")).await.map_err(zerr)?;
     let (_checks_sub, mut checks) =
         crate::bounded_subscriber(&session, keys::check_request_all(&prefix), CHECK_QUEUE, counters.clone()).await?;
-    let in_flight: Arc<Mutex<BTreeSet<String>>> = Arc::default();
+    let slots = Arc::new(Mutex::new(Slots::new(cfg.max_units)));
     // The token last: a node that is alive is ready (the model computed, the requests subscribed).
     let _token = session.liveliness().declare_token(keys::node_token(&prefix, "monitor")).await.map_err(zerr)?;
     tokio::pin!(shutdown);
@@ -40,7 +41,7 @@ pub async fn run(
             _ = &mut shutdown => break,
             q = status_q.recv_async() => {
                 let Ok(query) = q else { break };
-                let units = lock(&in_flight).iter().cloned().collect();
+                let units = lock(&slots).running();
                 crate::reply_status(&query, &counters.status("monitor", units)).await;
             }
             s = checks.recv() => {
@@ -50,23 +51,30 @@ pub async fn run(
                     counters.refuse("unknown_unit", format_args!("check request for unit `{}` not in the fleet", req.unit));
                     continue;
                 }
-                {
-                    let mut busy = lock(&in_flight);
-                    if busy.contains(&req.unit) || busy.len() >= cfg.max_units {
-                        drop(busy);
-                        counters.refuse("busy", format_args!("check request {} of `{}`: an answer is in flight", req.check, req.unit));
+                counters.ok();
+                let req = match lock(&slots).offer(req) {
+                    Offer::Start(req) => req,
+                    Offer::Waiting { superseded } => {
+                        if let Some(old) = superseded {
+                            counters.refuse("superseded", format_args!("check request {} of `{}`: a newer one waits", old.check, old.unit));
+                        }
                         continue;
                     }
-                    busy.insert(req.unit.clone());
-                }
-                counters.ok();
-                let (session, prefix, expected, in_flight) = (session.clone(), prefix.clone(), expected.clone(), in_flight.clone());
+                    Offer::Full(req) => {
+                        counters.refuse("busy", format_args!("check request {} of `{}`: {} units are being answered", req.check, req.unit, cfg.max_units));
+                        continue;
+                    }
+                };
+                let (session, prefix, expected, slots) = (session.clone(), prefix.clone(), expected.clone(), slots.clone());
                 let batch = cfg.batch_samples;
                 tokio::spawn(async move {
-                    if let Err(e) = stream(&session, &prefix, &req, &expected, batch).await {
-                        tracing::warn!(unit = %req.unit, check = req.check, error = %format!("{e:#}"), "monitor answer not streamed");
+                    let mut next = Some(req);
+                    while let Some(req) = next {
+                        if let Err(e) = stream(&session, &prefix, &req, &expected, batch).await {
+                            tracing::warn!(unit = %req.unit, check = req.check, error = %format!("{e:#}"), "monitor answer not streamed");
+                        }
+                        next = lock(&slots).finish(&req.unit);
                     }
-                    lock(&in_flight).remove(&req.unit);
                 });
             }
         }

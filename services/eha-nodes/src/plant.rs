@@ -4,17 +4,19 @@
 //! the unit's detailed model and publishing its LVDT spool and jack telemetry on `<prefix>/<unit>/telemetry/plant`
 //! in batches, and holds a liveliness token for itself and for each unit.
 //!
-//! A check request is run only for a unit of the fleet named by its key, and only when that unit has no check in
-//! flight: a flood of requests makes the node simulate at most one check per unit at a time. Everything refused is
-//! counted by reason (the status reply, `<prefix>/status/plant`).
+//! A check request is run only for a unit of the fleet named by its key; one that comes while the unit's check is
+//! in flight waits for it, a newer one replacing it ([`crate::slots`]): a flood of requests makes the node simulate
+//! at most one check per unit at a time and keep one waiting. Everything refused or superseded is counted by reason
+//! (the status reply, `<prefix>/status/plant`).
 
 use crate::config::{levels, FleetConfig};
+use crate::slots::{Offer, Slots};
 use crate::{lock, telemetry, zerr, Counters};
 use anyhow::Context;
 use eha_estimation::preflight;
 use eha_model::{Fault, FaultLevels, Params, Preflight, Tolerances};
 use eha_proto::{keys, CheckRequest, FaultCommand, FaultState};
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 use std::future::Future;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -144,8 +146,8 @@ pub async fn run(
     let status_q = session.declare_queryable(keys::status(&prefix, "plant")).await.map_err(zerr)?;
     let (_checks_sub, mut checks) =
         crate::bounded_subscriber(&session, keys::check_request_all(&prefix), CHECK_QUEUE, counters.clone()).await?;
-    // Units with a check being simulated or streamed: one at a time per unit.
-    let in_flight: Arc<Mutex<BTreeSet<String>>> = Arc::default();
+    // One check simulated or streamed per unit, one waiting.
+    let slots = Arc::new(Mutex::new(Slots::new(usize::MAX)));
     // The tokens last: a unit that is alive answers check requests.
     let _node_token = session.liveliness().declare_token(keys::node_token(&prefix, "plant")).await.map_err(zerr)?;
     let mut unit_tokens = Vec::new();
@@ -187,27 +189,40 @@ pub async fn run(
             s = checks.recv() => {
                 let Some(sample) = s else { break };
                 let Some(req) = check_request(&prefix, &counters, &sample) else { continue };
-                let unit = lock(&fleet).get(&req.unit).cloned();
-                let Some(unit) = unit else {
+                if !lock(&fleet).contains_key(&req.unit) {
                     counters.refuse("unknown_unit", format_args!("check request for unit `{}` not in the fleet", req.unit));
-                    continue;
-                };
-                if !lock(&in_flight).insert(req.unit.clone()) {
-                    counters.refuse("busy", format_args!("check request {} of `{}`: a check is in flight", req.check, req.unit));
                     continue;
                 }
                 counters.ok();
-                let session = session.clone();
-                let prefix = prefix.clone();
-                let def = preflight_def.clone();
-                let (batch, scale) = (cfg.batch_samples, cfg.time_scale);
-                let in_flight = in_flight.clone();
-                tokio::spawn(async move {
-                    let id = req.unit.clone();
-                    if let Err(e) = run_check(session, &prefix, req, unit, def, batch, scale).await {
-                        tracing::error!(error = %format!("{e:#}"), "check failed");
+                let req = match lock(&slots).offer(req) {
+                    Offer::Start(req) => req,
+                    Offer::Waiting { superseded } => {
+                        if let Some(old) = superseded {
+                            counters.refuse("superseded", format_args!("check request {} of `{}`: a newer one waits", old.check, old.unit));
+                        }
+                        continue;
                     }
-                    lock(&in_flight).remove(&id);
+                    Offer::Full(req) => {
+                        counters.refuse("busy", format_args!("check request {} of `{}`: every unit slot is taken", req.check, req.unit));
+                        continue;
+                    }
+                };
+                let (session, prefix, def, fleet, slots) =
+                    (session.clone(), prefix.clone(), preflight_def.clone(), fleet.clone(), slots.clone());
+                let (batch, scale) = (cfg.batch_samples, cfg.time_scale);
+                tokio::spawn(async move {
+                    let mut next = Some(req);
+                    while let Some(req) = next {
+                        let id = req.unit.clone();
+                        // The unit as it is when its check starts (its faults and cycle move on between checks).
+                        let unit = lock(&fleet).get(&id).cloned();
+                        if let Some(unit) = unit {
+                            if let Err(e) = run_check(session.clone(), &prefix, req, unit, def.clone(), batch, scale).await {
+                                tracing::error!(error = %format!("{e:#}"), "check failed");
+                            }
+                        }
+                        next = lock(&slots).finish(&id);
+                    }
                 });
             }
         }

@@ -1,0 +1,109 @@
+//! Check requests per unit on the plant and monitor nodes: one check running and one waiting at most.
+//!
+//! A request that arrives while the unit's check is running waits for it to end instead of being dropped: a
+//! genuine prognostics node that asks just after someone else did (a second operator, a peer replaying requests)
+//! still gets its telemetry. A newer request replaces the waiting one (a preflight command supersedes the one
+//! before it, as on the aircraft), so a flood of requests costs one running and one waiting check, whatever its
+//! length, and the last request of the flood is the one served.
+
+use eha_proto::CheckRequest;
+use std::collections::BTreeMap;
+
+/// What [`Slots::offer`] made of a request.
+#[derive(Debug, PartialEq)]
+pub enum Offer {
+    /// No check was running for the unit: the caller runs this one now, then asks [`Slots::finish`] for the next.
+    Start(CheckRequest),
+    /// A check is running: the request waits.
+    Waiting {
+        /// The waiting request it replaced, if any.
+        superseded: Option<CheckRequest>,
+    },
+    /// The unit is new and `max_units` units already have a check: the request, given back, is dropped.
+    Full(CheckRequest),
+}
+
+/// The running and waiting checks of each unit (no I/O, no clock: the node owns the tasks).
+#[derive(Debug)]
+pub struct Slots {
+    max_units: usize,
+    /// Unit → its waiting request (None: only the running one).
+    units: BTreeMap<String, Option<CheckRequest>>,
+}
+
+impl Slots {
+    /// At most `max_units` units with a check running at a time.
+    pub fn new(max_units: usize) -> Self {
+        Self { max_units, units: BTreeMap::new() }
+    }
+
+    /// Takes a request for its unit.
+    pub fn offer(&mut self, req: CheckRequest) -> Offer {
+        if let Some(waiting) = self.units.get_mut(&req.unit) {
+            return Offer::Waiting { superseded: waiting.replace(req) };
+        }
+        if self.units.len() >= self.max_units {
+            return Offer::Full(req);
+        }
+        self.units.insert(req.unit.clone(), None);
+        Offer::Start(req)
+    }
+
+    /// The unit's running check has ended: its waiting request, which the caller runs next, or None (the unit is
+    /// then idle).
+    pub fn finish(&mut self, unit: &str) -> Option<CheckRequest> {
+        match self.units.get_mut(unit) {
+            Some(waiting) => {
+                let next = waiting.take();
+                if next.is_none() {
+                    self.units.remove(unit);
+                }
+                next
+            }
+            None => None,
+        }
+    }
+
+    /// Units with a check running, in order.
+    pub fn running(&self) -> Vec<String> {
+        self.units.keys().cloned().collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn req(unit: &str, check: u64) -> CheckRequest {
+        CheckRequest::new(unit, check)
+    }
+
+    #[test]
+    fn a_flood_keeps_one_running_and_the_last_waiting() {
+        let mut s = Slots::new(8);
+        assert_eq!(s.offer(req("u1", 1)), Offer::Start(req("u1", 1)));
+        assert_eq!(s.offer(req("u1", 2)), Offer::Waiting { superseded: None });
+        for c in 3..200 {
+            assert_eq!(s.offer(req("u1", c)), Offer::Waiting { superseded: Some(req("u1", c - 1)) });
+        }
+        assert_eq!(s.running(), ["u1"]);
+        assert_eq!(s.finish("u1"), Some(req("u1", 199)));
+        assert_eq!(s.running(), ["u1"], "the waiting check runs: the unit stays busy");
+        assert_eq!(s.finish("u1"), None);
+        assert!(s.running().is_empty());
+        assert_eq!(s.offer(req("u1", 200)), Offer::Start(req("u1", 200)));
+    }
+
+    #[test]
+    fn units_are_independent_and_bounded_in_number() {
+        let mut s = Slots::new(2);
+        assert!(matches!(s.offer(req("a", 1)), Offer::Start(_)));
+        assert!(matches!(s.offer(req("b", 1)), Offer::Start(_)));
+        assert_eq!(s.offer(req("c", 1)), Offer::Full(req("c", 1)));
+        assert_eq!(s.offer(req("a", 2)), Offer::Waiting { superseded: None }, "a known unit still queues");
+        assert_eq!(s.finish("b"), None);
+        assert!(matches!(s.offer(req("c", 1)), Offer::Start(_)));
+        assert_eq!(s.finish("nobody"), None);
+        assert_eq!(s.running(), ["a", "c"]);
+    }
+}

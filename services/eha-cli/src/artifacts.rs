@@ -140,7 +140,7 @@ pub struct ArtifactArgs {
     /// (63 nodes; 0, the default, for none; 16 is the setting measured): the relative model's mean error on jack
     /// friction there, where the seals' wear meets a little rounding of the valve's corners, taken out of its
     /// likelihood. It halves that mean error but not the remaining-life misses, which come from each unit's own
-    /// error (docs/2026-12-20-rul-research-notes.md, **The plane correction**), so it is off by default.
+    /// error (docs/validation/rul.md, "The plane correction"), so it is off by default.
     #[arg(long, default_value_t = DEFAULT_PLANE_UNITS)]
     pub plane_units: usize,
     /// Simulated units, each checked early and later in its wear, on which the estimates' cross-talk is measured

@@ -184,8 +184,8 @@ pub struct RulSettings {
     pub bias_corrected: Vec<String>,
     /// Whether the trend takes the estimates corrected by the estimator's measured cross-talk
     /// (`eha_estimation::cross_talk`): jack friction's estimate less the measured slope times the drift of the corner
-    /// rounding's estimate from its start of life, while the rounding's own trend says it stays put. Default true: on
-    /// `eha evaluate-rul` traces it raised α-λ at λ = 0.5 (docs/2026-12-20-rul-research-notes.md, **Cross-talk**).
+    /// rounding's estimate from its start of life, while the rounding's own trend says it stays put. Default true: it
+    /// raised the remaining life's accuracy on `eha evaluate-rul` traces (docs/validation/rul.md, cross-talk).
     pub cross_talk: bool,
 }
 

@@ -160,6 +160,17 @@ pub fn unit_of_token(prefix: &str, key: &str) -> Result<String, ProtoError> {
     Ok(unit.to_owned())
 }
 
+/// The node name of a node's liveliness token key `<prefix>/alive/node/<node>`, validated.
+pub fn node_of_token(prefix: &str, key: &str) -> Result<String, ProtoError> {
+    let head = format!("{prefix}/alive/node/");
+    let node = key.strip_prefix(&head).ok_or_else(|| ProtoError::Invalid {
+        field: "key".into(),
+        reason: format!("`{key}` is not a node token `{head}<node>`"),
+    })?;
+    validate_id("node", node)?;
+    Ok(node.to_owned())
+}
+
 /// The unit id of a per-unit key `<prefix>/<unit>/...`, validated.
 pub fn unit_of(prefix: &str, key: &str) -> Result<String, ProtoError> {
     let rest = key.strip_prefix(prefix).and_then(|r| r.strip_prefix('/')).ok_or_else(|| ProtoError::Invalid {

@@ -11,10 +11,12 @@
 
 pub mod keys;
 mod messages;
+mod names;
 #[cfg(test)]
 mod tests;
 
 pub use messages::*;
+pub use names::{AlertLevel, FaultName, Reference, FAULT_NAMES};
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;

@@ -1,13 +1,9 @@
 //! The messages. Postcard ones carry `version` first; JSON ones are documented field by field (docs/ for users of
 //! other languages: `proto/PROTOCOL.md`).
 
-use crate::{ProtoError, Versioned, PROTOCOL_VERSION};
+use crate::{AlertLevel, FaultName, ProtoError, Reference, Versioned, FAULT_NAMES, PROTOCOL_VERSION};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-
-/// The six public fault names, in canonical order (they match `eha_model::Fault::as_str`).
-pub const FAULT_NAMES: [&str; 6] =
-    ["spool_friction", "jack_friction", "radial_clearance", "corner_radius", "torque_motor", "filter_clogging"];
 
 /// Prognostics -> plant and monitor: run preflight check `check` on `unit` now.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -238,7 +234,8 @@ impl Versioned for TelemetryBatchView<'_> {
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FaultCommand {
-    /// New levels in [0, 1].
+    /// New levels in [0, 1], by fault name (names are checked by [`FaultCommand::validate`], which says which one
+    /// is wrong).
     #[serde(default)]
     pub set: BTreeMap<String, f64>,
     /// New growth rates, severity per flight cycle, in [0, 1].
@@ -251,7 +248,7 @@ impl FaultCommand {
     pub fn validate(&self) -> Result<(), ProtoError> {
         for (part, map) in [("set", &self.set), ("growth", &self.growth)] {
             for (name, v) in map {
-                if !FAULT_NAMES.contains(&name.as_str()) {
+                if FaultName::from_name(name).is_none() {
                     return Err(ProtoError::Invalid {
                         field: format!("{part}.{name}"),
                         reason: format!("unknown fault (expected one of {})", FAULT_NAMES.join(", ")),
@@ -267,6 +264,16 @@ impl FaultCommand {
         }
         Ok(())
     }
+
+    /// The validated levels and growth rates by fault: [`FaultCommand::validate`], then the names as faults.
+    #[allow(clippy::type_complexity)]
+    pub fn faults(&self) -> Result<(BTreeMap<FaultName, f64>, BTreeMap<FaultName, f64>), ProtoError> {
+        self.validate()?;
+        let typed = |m: &BTreeMap<String, f64>| {
+            m.iter().filter_map(|(n, v)| FaultName::from_name(n).map(|f| (f, *v))).collect::<BTreeMap<_, _>>()
+        };
+        Ok((typed(&self.set), typed(&self.growth)))
+    }
 }
 
 /// Plant -> operator (reply of the fault queryable, JSON): the unit's whole fault state.
@@ -277,9 +284,9 @@ pub struct FaultState {
     /// Flight cycles flown.
     pub cycle: u64,
     /// Level of each of the six faults.
-    pub levels: BTreeMap<String, f64>,
+    pub levels: BTreeMap<FaultName, f64>,
     /// Growth per flight cycle of each of the six faults.
-    pub growth: BTreeMap<String, f64>,
+    pub growth: BTreeMap<FaultName, f64>,
 }
 
 /// One fault's estimate in a health report.
@@ -304,9 +311,9 @@ pub struct Rul {
     /// Upper end of the 90 % interval, flight cycles; null when it lies beyond the prediction horizon.
     pub high: Option<f64>,
     /// The fault that drives it (the one with the earliest median).
-    pub fault: String,
+    pub fault: FaultName,
     /// Each resolvable fault's own remaining life and how its trend was modelled.
-    pub faults: BTreeMap<String, FaultRul>,
+    pub faults: BTreeMap<FaultName, FaultRul>,
 }
 
 /// One fault's remaining useful life within a [`Rul`].
@@ -505,13 +512,13 @@ pub struct HealthReport {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
     /// All six faults (empty when incomplete).
-    pub faults: BTreeMap<String, FaultEstimate>,
+    pub faults: BTreeMap<FaultName, FaultEstimate>,
     /// Alert of each fault.
-    pub alerts: BTreeMap<String, String>,
+    pub alerts: BTreeMap<FaultName, AlertLevel>,
     /// 1 = new, 0 = at the maintenance limit (1 minus the largest resolved fault level).
     pub health_index: f64,
-    /// `nominal`, `advisory`, `caution` or `warning`.
-    pub alert: String,
+    /// The unit's alert: the most severe of its faults' and its remaining life's.
+    pub alert: AlertLevel,
     /// Remaining useful life, or null before there is enough history.
     pub rul: Option<Rul>,
     /// Why `rul` is null.
@@ -519,11 +526,10 @@ pub struct HealthReport {
     pub rul_reason: Option<String>,
     /// The precursors the estimate was computed from.
     pub precursors: BTreeMap<String, f64>,
-    /// What the estimates are relative to: [`REFERENCE_BASELINE`] (the unit's own healthy baseline check) or
-    /// [`REFERENCE_POPULATION`] (the fleet of healthy units). Reports stored before this field existed read as
-    /// `population`.
-    #[serde(default = "population")]
-    pub reference: String,
+    /// What the estimates are relative to: the unit's own healthy baseline check or the population of healthy
+    /// units. Reports stored before this field existed read as `population`.
+    #[serde(default)]
+    pub reference: Reference,
     /// The check whose precursors are the unit's baseline, when it has one; a report whose `baseline_check` is its
     /// own `check` is the one that became the baseline.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -636,6 +642,11 @@ impl ErrorReply {
     pub fn new(message: impl std::fmt::Display) -> Self {
         ErrorReply { error: message.to_string(), busy_check: None }
     }
+
+    /// The JSON payload of an error reply saying `message`.
+    pub fn json(message: impl std::fmt::Display) -> Vec<u8> {
+        crate::to_json(&ErrorReply::new(message))
+    }
 }
 
 /// Each node -> operator (reply of `<prefix>/status/<node>`, JSON): what the node is doing and what it refused.
@@ -669,13 +680,4 @@ pub struct StoreStatus {
     /// Units with stored rows that could not be read at start, each with what is wrong: the node serves the rest.
     #[serde(default)]
     pub damaged: BTreeMap<String, Vec<String>>,
-}
-
-/// [`HealthReport::reference`]: estimates relative to the unit's own baseline check.
-pub const REFERENCE_BASELINE: &str = "baseline";
-/// [`HealthReport::reference`]: estimates relative to the population of healthy units.
-pub const REFERENCE_POPULATION: &str = "population";
-
-fn population() -> String {
-    REFERENCE_POPULATION.to_owned()
 }

@@ -213,11 +213,43 @@ fn history_pages_continue_after_the_last_check_with_the_same_parameters() {
 fn a_report_with_a_rul_round_trips_through_json() {
     let mut faults = BTreeMap::new();
     faults.insert(
-        "torque_motor".to_owned(),
+        FaultName::TorqueMotor,
         FaultRul { cycles: Some(41.0), low: Some(22.5), high: None, models: BTreeMap::from([("linear".into(), 1.0)]) },
     );
-    let rul = Rul { cycles: 41.0, low: 22.5, high: None, fault: "torque_motor".into(), faults };
+    let rul = Rul { cycles: 41.0, low: 22.5, high: None, fault: FaultName::TorqueMotor, faults };
     let text = String::from_utf8(crate::to_json(&rul)).unwrap();
     assert!(text.contains("\"high\":null"), "{text}");
     assert_eq!(crate::from_json::<Rul>(text.as_bytes()).unwrap(), rul);
+}
+
+/// The JSON of a report and of a fault state is the text it was when faults, alerts and references were strings:
+/// field order, key order (by name) and spelling.
+#[test]
+fn the_json_of_reports_and_fault_states_is_unchanged() {
+    let report = r#"{"unit":"u1","check":7,"cycle":70,"time":"2026-12-20T10:00:00.000Z","complete":true,"faults":{"corner_radius":{"level":0.0,"low":0.0,"high":0.1},"filter_clogging":{"level":0.0,"low":0.0,"high":0.1},"jack_friction":{"level":0.0,"low":0.0,"high":0.1},"radial_clearance":{"level":0.0,"low":0.0,"high":0.1},"spool_friction":{"level":0.4,"low":0.3,"high":0.5},"torque_motor":{"level":0.0,"low":0.0,"high":0.1}},"alerts":{"corner_radius":"nominal","filter_clogging":"nominal","jack_friction":"nominal","radial_clearance":"nominal","spool_friction":"caution","torque_motor":"nominal"},"health_index":0.6,"alert":"caution","rul":{"cycles":41.0,"low":22.5,"high":null,"fault":"spool_friction","faults":{"spool_friction":{"cycles":41.0,"low":22.5,"high":null,"models":{"linear":1.0}},"torque_motor":{"cycles":null,"low":null,"high":null,"models":{"stationary":1.0}}}},"precursors":{"c_xs":1.0},"reference":"baseline","baseline_check":2,"life":1}"#;
+    let r: HealthReport = from_json(report.as_bytes()).unwrap();
+    assert_eq!(r.alert, AlertLevel::Caution);
+    assert_eq!(r.alerts[&FaultName::SpoolFriction], AlertLevel::Caution);
+    assert_eq!(r.reference, Reference::Baseline);
+    assert_eq!(String::from_utf8(to_json(&r)).unwrap(), report);
+    let state = r#"{"unit":"u1","cycle":3,"levels":{"corner_radius":0.0,"filter_clogging":0.0,"jack_friction":0.0,"radial_clearance":0.0,"spool_friction":0.2,"torque_motor":0.0},"growth":{"corner_radius":0.0,"filter_clogging":0.0,"jack_friction":0.0,"radial_clearance":0.0,"spool_friction":0.01,"torque_motor":0.0}}"#;
+    let s: FaultState = from_json(state.as_bytes()).unwrap();
+    assert_eq!(s.levels[&FaultName::SpoolFriction], 0.2);
+    assert_eq!(String::from_utf8(to_json(&s)).unwrap(), state);
+    // A name that is not a fault, or an alert level that does not exist, is refused.
+    for bad in [
+        report.replace("\"alert\":\"caution\"", "\"alert\":\"red\""),
+        report.replace("\"corner_radius\":{", "\"corner\":{"),
+    ] {
+        assert!(from_json::<HealthReport>(bad.as_bytes()).is_err(), "{bad}");
+    }
+}
+
+#[test]
+fn node_and_unit_tokens_parse_back() {
+    assert_eq!(keys::node_of_token("eha", &keys::node_token("eha", "monitor")).unwrap(), "monitor");
+    assert_eq!(keys::unit_of_token("eha", &keys::unit_token("eha", "u7")).unwrap(), "u7");
+    assert!(keys::node_of_token("eha", "eha/alive/unit/u7").is_err());
+    assert!(keys::node_of_token("eha", "eha/alive/node/a/b").is_err());
+    assert_eq!(String::from_utf8(ErrorReply::json("bad `x`")).unwrap(), r#"{"error":"bad `x`"}"#);
 }

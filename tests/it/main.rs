@@ -4,6 +4,7 @@ mod cli_identify;
 mod cli_sim;
 mod cli_train;
 mod hostile;
+mod invariants;
 mod nodes;
 mod processes;
 mod secure;

@@ -10,7 +10,7 @@ use eha_estimation::preflight;
 use eha_model::{Fault, Params, Preflight, Tolerances};
 use eha_nodes::config::{FleetConfig, UnitConfig};
 use eha_nodes::{monitor, plant, prognostics, Counters};
-use eha_proto::{keys, FaultState, HealthReport, MaintenanceAction, MaintenanceRecord};
+use eha_proto::{keys, AlertLevel, FaultName, FaultState, HealthReport, MaintenanceAction, MaintenanceRecord};
 use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
@@ -120,10 +120,13 @@ impl Nodes {
         let until = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
             let _ = rx.changed().await;
         };
+        // Ready when its token appears (the old node's may still be seen a moment: wait for the new one's).
+        let token = keys::node_token(&self.cfg.prefix, "prognostics");
+        let tokens = self.client.liveliness().declare_subscriber(&token).await.unwrap();
         self.prog_stop = stop;
         self.prog_task =
             tokio::spawn(prognostics::run(session, self.cfg.clone(), deps, self.prog_counters.clone(), until(rx)));
-        tokio::time::sleep(Duration::from_millis(1500)).await;
+        while ztimeout!(tokens.recv_async()).unwrap().kind() != zenoh::sample::SampleKind::Put {}
     }
 }
 
@@ -269,11 +272,11 @@ async fn inject_a_fault_run_a_preflight_read_the_estimate() {
     // Current state, then a fault command.
     let state: FaultState =
         serde_json::from_str(&ztimeout!(query(&n.client, &keys::fault(p, "u1"), None)).unwrap()).unwrap();
-    assert_eq!(state.levels["torque_motor"], 0.0);
+    assert_eq!(state.levels[&FaultName::TorqueMotor], 0.0);
     // The healthy unit's first complete check (the node's own, at start, or this one) becomes its baseline.
     let first: HealthReport =
         serde_json::from_str(&ztimeout!(query(&n.client, &keys::preflight(p, "u1"), None)).unwrap()).unwrap();
-    assert!(first.complete && first.alert == "nominal", "{first:?}");
+    assert!(first.complete && first.alert == AlertLevel::Nominal, "{first:?}");
     let history: Vec<HealthReport> =
         serde_json::from_str(&ztimeout!(query(&n.client, &keys::health_history(p, "u1"), None)).unwrap()).unwrap();
     let base = history.iter().find(|r| r.complete).unwrap();
@@ -285,8 +288,8 @@ async fn inject_a_fault_run_a_preflight_read_the_estimate() {
         Some(r#"{"set": {"torque_motor": 0.8}, "growth": {"filter_clogging": 0.01}}"#)
     ));
     let state: FaultState = serde_json::from_str(&reply.unwrap()).unwrap();
-    assert_eq!(state.levels["torque_motor"], 0.8);
-    assert_eq!(state.growth["filter_clogging"], 0.01);
+    assert_eq!(state.levels[&FaultName::TorqueMotor], 0.8);
+    assert_eq!(state.growth[&FaultName::FilterClogging], 0.01);
     assert_eq!(state.levels.len(), 6);
 
     // A preflight on demand: the report is complete and finds the fault.
@@ -295,9 +298,9 @@ async fn inject_a_fault_run_a_preflight_read_the_estimate() {
         serde_json::from_str(&ztimeout!(query(&n.client, &keys::preflight(p, "u1"), None)).unwrap()).unwrap();
     assert!(report.complete, "{:?}", report.reason);
     assert_eq!(report.faults.len(), 6);
-    let tm = report.faults["torque_motor"];
+    let tm = report.faults[&FaultName::TorqueMotor];
     assert!(tm.level > 0.55 && tm.low <= 0.8 && 0.8 <= tm.high, "{tm:?}");
-    assert!(report.alert == "caution" || report.alert == "warning", "{}", report.alert);
+    assert!(report.alert >= AlertLevel::Caution, "{}", report.alert);
     assert!((0.0..=1.0).contains(&report.health_index));
     assert!(report.rul.is_none() && report.rul_reason.is_some());
     // Estimated relative to the baseline.
@@ -346,7 +349,13 @@ async fn malformed_payloads_are_rejected_counted_and_change_nothing() {
             .await
             .unwrap();
     }
-    tokio::time::sleep(Duration::from_millis(500)).await;
+    // Each node counts what it refused as it arrives: wait for the counts, not for a time.
+    let deadline = std::time::Instant::now() + Duration::from_secs(30);
+    while (n.plant_counters.rejected() < 5 + 2 || n.monitor_counters.rejected() < 2 || n.prog_counters.rejected() < 4)
+        && std::time::Instant::now() < deadline
+    {
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
     assert!(n.plant_counters.rejected() >= 5 + 2, "plant rejected {}", n.plant_counters.rejected());
     assert!(n.monitor_counters.rejected() >= 2, "monitor rejected {}", n.monitor_counters.rejected());
     assert!(n.prog_counters.rejected() >= 4, "prognostics rejected {}", n.prog_counters.rejected());
@@ -422,6 +431,7 @@ async fn a_plant_restarted_mid_check_gives_an_incomplete_check_then_a_complete_o
 
     // A new plant: the next check is complete.
     cfg.batch_samples = 300;
+    let unit_tokens = client.liveliness().declare_subscriber(keys::unit_token(&p, "u1")).await.unwrap();
     let plant_s = eha_nodes::open(connect(())).await.unwrap();
     tokio::spawn(plant::run(
         plant_s,
@@ -430,7 +440,8 @@ async fn a_plant_restarted_mid_check_gives_an_incomplete_check_then_a_complete_o
         Arc::new(Counters::default()),
         until(rx),
     ));
-    tokio::time::sleep(Duration::from_millis(1500)).await;
+    // The new plant is ready when its unit's token is declared again.
+    while ztimeout!(unit_tokens.recv_async()).unwrap().kind() != zenoh::sample::SampleKind::Put {}
     let next: HealthReport =
         serde_json::from_str(&ztimeout!(query(&client, &keys::preflight(&p, "u1"), None)).unwrap()).unwrap();
     assert!(next.complete, "{:?}", next.reason);
@@ -504,8 +515,8 @@ async fn a_unit_stated_new_takes_its_first_check_as_baseline_whatever_it_reads()
         let first = history.iter().find(|r| r.complete).expect("a complete check");
         let last = reports.last().unwrap();
         assert!(last.check > first.check);
-        assert_eq!(first.reference, "population", "{policy:?}");
-        let tm = |r: &HealthReport| r.faults["torque_motor"];
+        assert_eq!(first.reference, eha_proto::Reference::Population, "{policy:?}");
+        let tm = |r: &HealthReport| r.faults[&FaultName::TorqueMotor];
         match policy {
             BaselinePolicy::FirstHealthyCheck => {
                 for r in &history {
@@ -562,7 +573,7 @@ async fn a_maintenance_starts_a_new_life_and_a_replacement_a_new_baseline() {
     ztimeout!(query(&n.client, &keys::fault(&p, "u1"), Some(r#"{"set": {"torque_motor": 0.0}}"#))).unwrap();
     let repaired = ztimeout!(check(&n));
     assert_eq!((repaired.life, repaired.baseline_check), (1, Some(base)));
-    assert!(repaired.faults["torque_motor"].high < 0.3, "{:?}", repaired.faults["torque_motor"]);
+    assert!(repaired.faults[&FaultName::TorqueMotor].high < 0.3, "{:?}", repaired.faults[&FaultName::TorqueMotor]);
     let reason = repaired.rul_reason.clone().unwrap_or_default();
     assert!(reason.starts_with("1 complete checks in this life"), "{reason}");
     let history: Vec<HealthReport> =

@@ -150,10 +150,13 @@ async fn roles_on_a_tls_router_do_what_they_may_and_nothing_else() {
     assert!(store.maintenance("u1").unwrap().is_empty(), "and records nothing");
     let operator_health = operator.declare_subscriber(keys::health(&p, "u1")).await.unwrap();
     tokio::time::sleep(Duration::from_millis(300)).await;
-    let (handled, rejected) =
-        (prog_counters.handled.load(std::sync::atomic::Ordering::Relaxed), prog_counters.rejected());
-    viewer.put(keys::telemetry(&p, "u1", keys::Source::Plant), vec![0xffu8; 32]).await.unwrap();
-    viewer.put(keys::health(&p, "u1"), br#"{"forged": true}"#.to_vec()).await.unwrap();
+    // Forged telemetry that reached the node would be refused and counted (it is not a batch): the count stays. (What
+    // the node handled is not compared: the genuine check started when the unit appeared may still be streaming.)
+    let rejected = prog_counters.rejected();
+    // From another viewer session: a session's own subscribers get its puts locally, whatever the router allows.
+    let other_viewer = open("viewer").await.unwrap();
+    other_viewer.put(keys::telemetry(&p, "u1", keys::Source::Plant), vec![0xffu8; 32]).await.unwrap();
+    other_viewer.put(keys::health(&p, "u1"), br#"{"forged": true}"#.to_vec()).await.unwrap();
     operator.put(keys::telemetry(&p, "u1", keys::Source::Plant), vec![0xffu8; 32]).await.unwrap();
     // Nor from the other nodes' roles: the monitor's on the plant's stream, the prognostics node's on either.
     let other_monitor = open("monitor").await.unwrap();
@@ -169,7 +172,6 @@ async fn roles_on_a_tls_router_do_what_they_may_and_nothing_else() {
     let spoofed = operator.liveliness().get(keys::unit_token(&p, "u9")).timeout(Duration::from_secs(2)).await.unwrap();
     assert!(spoofed.recv_async().await.is_err(), "a viewer's unit token is not seen");
     assert_eq!(prog_counters.rejected(), rejected, "no telemetry but the plant's reaches the prognostics node");
-    assert_eq!(prog_counters.handled.load(std::sync::atomic::Ordering::Relaxed), handled);
     while let Ok(Some(s)) = operator_health.try_recv() {
         let r = serde_json::from_slice::<HealthReport>(&s.payload().to_bytes());
         assert!(r.is_ok(), "no health report but the prognostics node's reaches a subscriber");
@@ -180,7 +182,11 @@ async fn roles_on_a_tls_router_do_what_they_may_and_nothing_else() {
     let report: HealthReport =
         serde_json::from_str(&ztimeout!(ask_ready(&operator, &keys::preflight(&p, "u1"), None)).unwrap()).unwrap();
     assert!(report.complete, "{:?}", report.reason);
-    assert!(report.faults["torque_motor"].level > 0.5, "{:?}", report.faults["torque_motor"]);
+    assert!(
+        report.faults[&eha_proto::FaultName::TorqueMotor].level > 0.5,
+        "{:?}",
+        report.faults[&eha_proto::FaultName::TorqueMotor]
+    );
     // Every subscriber allowed to read health got it.
     let seen: HealthReport =
         serde_json::from_slice(&ztimeout!(viewer_health.recv_async()).unwrap().payload().to_bytes()).unwrap();

@@ -89,7 +89,9 @@ async fn wait_for_nodes(client: &zenoh::Session, prefix: &str, names: &[&str], l
         let mut alive = std::collections::BTreeSet::new();
         while let Ok(reply) = replies.recv_async().await {
             if let Ok(sample) = reply.result() {
-                alive.insert(sample.key_expr().as_str().rsplit('/').next().unwrap_or_default().to_owned());
+                if let Ok(node) = keys::node_of_token(prefix, sample.key_expr().as_str()) {
+                    alive.insert(node);
+                }
             }
         }
         let missing: Vec<&str> = names.iter().copied().filter(|n| !alive.contains(*n)).collect();
@@ -220,7 +222,7 @@ async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::e
                 .iter()
                 .filter(|f| truth(**f, r.cycle) > 0.0)
                 .map(|f| {
-                    let e = r.faults[f.as_str()];
+                    let e = r.faults[&eha_nodes::wire::fault_name(*f)];
                     format!(
                         "{} {:.2} [{:.2},{:.2}] (true {:.2})",
                         f.as_str(),
@@ -252,7 +254,7 @@ async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::e
                     .iter()
                     .filter(|r| r.complete)
                     .map(|r| {
-                        let e = r.faults[f.as_str()];
+                        let e = r.faults[&eha_nodes::wire::fault_name(*f)];
                         (r.cycle as f64, e.level, e.low, e.high, truth(*f, r.cycle))
                     })
                     .collect();
@@ -303,15 +305,9 @@ async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::e
                 ((*name).to_owned(), pts)
             })
             .collect();
-        let alert_code = |a: &str| match a {
-            "advisory" => 1.0,
-            "caution" => 2.0,
-            "warning" => 3.0,
-            _ => 0.0,
-        };
         panels.push((
             "unit alert (0 nominal, 1 advisory, 2 caution, 3 warning)".into(),
-            complete.iter().map(|r| (r.cycle as f64, alert_code(&r.alert))).collect(),
+            complete.iter().map(|r| (r.cycle as f64, f64::from(r.alert.code()))).collect(),
         ));
         plot::panels_svg(
             &format!("unit {}: precursors and alert", u.id),

@@ -156,7 +156,7 @@ pub fn health_line(r: &HealthReport) -> String {
             r.reason.as_deref().unwrap_or("")
         );
     }
-    let mut worst: Vec<(&String, &eha_proto::FaultEstimate)> = r.faults.iter().collect();
+    let mut worst: Vec<(&eha_proto::FaultName, &eha_proto::FaultEstimate)> = r.faults.iter().collect();
     worst.sort_by(|a, b| b.1.level.total_cmp(&a.1.level));
     let top: Vec<String> =
         worst.iter().take(2).map(|(n, e)| format!("{n} {:.2} [{:.2},{:.2}]", e.level, e.low, e.high)).collect();
@@ -371,7 +371,7 @@ pub struct StatusArgs {
 pub fn status(args: StatusArgs) -> Result<()> {
     runtime()?.block_on(async {
         let session = eha_nodes::open(args.client.zenoh.config()?).await?;
-        let key = format!("{}/status/*", args.client.prefix);
+        let key = keys::status(&args.client.prefix, "*");
         let replies =
             session.get(&key).timeout(Duration::from_secs(5)).await.map_err(|e| anyhow::anyhow!("query {key}: {e}"))?;
         let mut n = 0;

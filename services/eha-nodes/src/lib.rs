@@ -20,6 +20,7 @@ pub mod prognostics;
 pub mod slots;
 pub mod store;
 pub mod telemetry;
+pub mod wire;
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
@@ -94,11 +95,6 @@ pub fn zenoh_config_with(file: Option<&std::path::Path>, o: &ZenohOverrides) -> 
 
 fn set_json5(c: &mut zenoh::Config, key: &str, value: String) -> anyhow::Result<()> {
     c.insert_json5(key, &value).map_err(|e| anyhow::anyhow!("zenoh config `{key}`: {e}"))
-}
-
-/// The payload of a queryable's error reply: JSON [`eha_proto::ErrorReply`] (proto/PROTOCOL.md).
-pub(crate) fn error_json(message: impl std::fmt::Display) -> Vec<u8> {
-    eha_proto::to_json(&eha_proto::ErrorReply::new(message))
 }
 
 /// Opens a zenoh session.

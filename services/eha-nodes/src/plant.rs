@@ -39,8 +39,8 @@ pub struct Unit {
 
 impl Unit {
     fn state(&self, id: &str) -> FaultState {
-        let map = |v: &dyn Fn(Fault) -> f64| -> BTreeMap<String, f64> {
-            Fault::ALL.iter().map(|f| (f.as_str().to_owned(), v(*f))).collect()
+        let map = |v: &dyn Fn(Fault) -> f64| -> BTreeMap<eha_proto::FaultName, f64> {
+            Fault::ALL.iter().map(|f| (crate::wire::fault_name(*f), v(*f))).collect()
         };
         FaultState {
             unit: id.to_owned(),
@@ -282,7 +282,7 @@ pub fn handle_fault_query(
     key: &str,
     payload: Option<Vec<u8>>,
 ) -> (Result<Vec<u8>, Vec<u8>>, bool) {
-    let err = |msg: String| (Err(crate::error_json(msg)), false);
+    let err = |msg: String| (Err(eha_proto::ErrorReply::json(msg)), false);
     let unit = match keys::unit_of(prefix, key) {
         Ok(u) => u,
         Err(e) => return err(e.to_string()),

@@ -47,15 +47,15 @@
 use crate::config::{BaselinePolicy, FleetConfig, RulSettings};
 use crate::store::{Store, StoreError};
 use crate::telemetry::{Shape, Side};
-use crate::{error_json, lock, zerr, Counters};
+use crate::{lock, wire, zerr, Counters};
 use eha_estimation::alerts::{Alert, AlertThresholds};
 use eha_estimation::cross_talk::CrossTalkSlope;
 use eha_estimation::estimator::{Estimator, LevelBias, LevelEstimate, Reference};
 use eha_estimation::{precursors, BaselineTrust};
 use eha_model::{Fault, Preflight};
 use eha_proto::{
-    keys, CheckRequest, ErrorReply, FaultEstimate, FaultRul, HealthReport, HistoryQuery, MaintenanceAction,
-    MaintenanceCommand, MaintenanceRecord, Rul, StoreStatus, TelemetryBatchView,
+    keys, AlertLevel, CheckRequest, ErrorReply, FaultEstimate, FaultName, FaultRul, HealthReport, HistoryQuery,
+    MaintenanceAction, MaintenanceCommand, MaintenanceRecord, Rul, StoreStatus, TelemetryBatchView,
 };
 use eha_rul::unit::{assess as assess_life, current_life_start};
 use eha_rul::{FaultSeries, Observation};
@@ -104,7 +104,7 @@ struct State {
     next_check: HashMap<String, u64>,
     pending: HashMap<(String, u64), Pending>,
     /// Last complete report per unit: what an incomplete one carries over.
-    last: HashMap<String, (f64, String)>,
+    last: HashMap<String, (f64, AlertLevel)>,
     /// Each unit's last checked flight cycle.
     cycles: HashMap<String, LastCycle>,
     /// Complete reports per unit, by check id, without their precursors: the trend's data (the last
@@ -290,7 +290,7 @@ pub async fn run(
             st.next_check.insert(u.unit.clone(), u.last_check);
             let last_complete = u.reports.iter().rev().find(|r| r.complete);
             if let Some(r) = last_complete {
-                st.last.insert(u.unit.clone(), (r.health_index, r.alert.clone()));
+                st.last.insert(u.unit.clone(), (r.health_index, r.alert));
                 st.cycles.insert(u.unit.clone(), LastCycle { cycle: r.cycle, at: report_time(r), life: r.life });
             }
             if let Some(m) = u.maintenance.last() {
@@ -536,7 +536,7 @@ async fn serve_preflight(cx: &Ctx, query: zenoh::query::Query) {
                     .await;
             }
             _ => {
-                let _ = query.reply_err(error_json("no report")).await;
+                let _ = query.reply_err(ErrorReply::json("no report")).await;
             }
         }
     });
@@ -573,11 +573,11 @@ async fn serve_history(cx: &Ctx, query: zenoh::query::Query) {
         }
         Ok(Err(e)) => {
             tracing::error!(%key, error = %e, "history query failed");
-            let _ = query.reply_err(error_json(e)).await;
+            let _ = query.reply_err(ErrorReply::json(e)).await;
         }
         Err(e) => {
             tracing::error!(%key, error = %e, "history read task failed");
-            let _ = query.reply_err(error_json("the history read failed")).await;
+            let _ = query.reply_err(ErrorReply::json("the history read failed")).await;
         }
     }
 }
@@ -614,12 +614,12 @@ async fn reply_stored<T: serde::Serialize + Send + 'static>(
         }
         Ok(Err(e)) => {
             tracing::error!(%key, error = %e, "{what} query failed");
-            let _ = query.reply_err(error_json(e)).await;
+            let _ = query.reply_err(ErrorReply::json(e)).await;
             false
         }
         Err(e) => {
             tracing::error!(%key, error = %e, "{what} read task failed");
-            let _ = query.reply_err(error_json(format!("the {what} read failed"))).await;
+            let _ = query.reply_err(ErrorReply::json(format!("the {what} read failed"))).await;
             false
         }
     }
@@ -672,7 +672,7 @@ async fn serve_maintenance(cx: &Ctx, query: zenoh::query::Query) {
     };
     if let Err(e) = store.record_maintenance(&record).await {
         tracing::error!(%unit, error = %e, "maintenance not recorded");
-        let _ = query.reply_err(error_json(e)).await;
+        let _ = query.reply_err(ErrorReply::json(e)).await;
         return;
     }
     {
@@ -895,8 +895,8 @@ fn assess(cx: &Ctx, unit: &str, check: u64, plant: &Side, monitor: &Side) -> Hea
     let mut worst: f64 = 0.0;
     for f in Fault::ALL {
         let e = id.estimate[f.index()];
-        faults.insert(f.as_str().to_owned(), FaultEstimate { level: e.level, low: e.low, high: e.high });
-        alerts.insert(f.as_str().to_owned(), id.alerts[f.index()].as_str().to_owned());
+        faults.insert(wire::fault_name(f), FaultEstimate { level: e.level, low: e.low, high: e.high });
+        alerts.insert(wire::fault_name(f), wire::alert_level(id.alerts[f.index()]));
         if deps.estimator.identifiable_with(f, id.reference) {
             worst = worst.max(e.level);
         }
@@ -912,18 +912,18 @@ fn assess(cx: &Ctx, unit: &str, check: u64, plant: &Side, monitor: &Side) -> Hea
         faults,
         alerts,
         health_index,
-        alert: id.alert.as_str().to_owned(),
+        alert: wire::alert_level(id.alert),
         rul: None,
         rul_reason: None,
         precursors: p.names.iter().cloned().zip(p.values.iter().cloned()).collect(),
-        reference: id.reference.as_str().to_owned(),
+        reference: wire::reference_name(id.reference),
         baseline_check,
         life,
     };
     let history: Vec<Arc<HealthReport>> =
         lock(state).history.get(unit).map(|h| h.values().cloned().collect()).unwrap_or_default();
     remaining_life(&mut report, &history, deps);
-    lock(state).last.insert(unit.to_owned(), (report.health_index, report.alert.clone()));
+    lock(state).last.insert(unit.to_owned(), (report.health_index, report.alert));
     report
 }
 
@@ -946,11 +946,13 @@ fn remaining_life(report: &mut HealthReport, history: &[Arc<HealthReport>], deps
     let finite = |v: f64| v.is_finite().then_some(v);
     // Each fault's alert from its estimate, before the remaining life raises any.
     let own = report.alerts.clone();
-    let own_alert = |name: &str| own.get(name).and_then(|a| Alert::from_name(a)).unwrap_or(Alert::Nominal);
+    let own_alert = |f: FaultName| own.get(&f).map_or(Alert::Nominal, |a| wire::alert(*a));
     let mut per_fault = BTreeMap::new();
     for f in &outcome.faults {
+        // The series are named after the model's faults (`trend_series`).
+        let Some(name) = FaultName::from_name(&f.name) else { continue };
         per_fault.insert(
-            f.name.clone(),
+            name,
             FaultRul {
                 cycles: finite(f.life.median),
                 low: finite(f.life.median).and(finite(f.life.low)),
@@ -958,27 +960,23 @@ fn remaining_life(report: &mut HealthReport, history: &[Arc<HealthReport>], deps
                 models: f.life.models.iter().map(|(k, w)| (k.as_str().to_owned(), *w)).collect(),
             },
         );
-        if let Some(a) = deps.rul.alert(f.life.low, own_alert(&f.name)) {
-            raise(report.alerts.entry(f.name.clone()).or_insert_with(|| "nominal".into()), a);
+        if let Some(a) = deps.rul.alert(f.life.low, own_alert(name)) {
+            raise(report.alerts.entry(name).or_default(), a);
         }
     }
     match outcome.life {
         Some(l) => {
-            if let Some(a) = deps.rul.alert(l.low, own_alert(&l.driver)) {
+            let Some(driver) = FaultName::from_name(&l.driver) else {
+                report.rul_reason = Some(format!("remaining life driven by `{}`, not a fault", l.driver));
+                return;
+            };
+            if let Some(a) = deps.rul.alert(l.low, own_alert(driver)) {
                 raise(&mut report.alert, a);
             }
             report.rul =
-                Some(Rul { cycles: l.median, low: l.low, high: finite(l.high), fault: l.driver, faults: per_fault });
+                Some(Rul { cycles: l.median, low: l.low, high: finite(l.high), fault: driver, faults: per_fault });
         }
         None => report.rul_reason = outcome.reason,
-    }
-}
-
-fn reference_of(name: &str) -> Reference {
-    if name == eha_proto::REFERENCE_BASELINE {
-        Reference::Baseline
-    } else {
-        Reference::Population
     }
 }
 
@@ -986,14 +984,14 @@ fn reference_of(name: &str) -> Reference {
 /// against the reference of the latest complete report (the series' reference); None otherwise.
 pub fn trend_bias<'a>(reports: &[&HealthReport], estimator: &'a Estimator) -> Option<&'a LevelBias> {
     let latest = reports.iter().rev().find(|r| r.complete)?;
-    estimator.level_bias().filter(|b| b.reference == reference_of(&latest.reference))
+    estimator.level_bias().filter(|b| b.reference == wire::reference(latest.reference))
 }
 
 /// The cross-talk slopes the trend of `reports` is corrected by: the estimator's, when the latest complete report is
 /// against the unit's baseline (the slopes were measured so); None otherwise.
 pub fn trend_cross_talk<'a>(reports: &[&HealthReport], estimator: &'a Estimator) -> Option<&'a [CrossTalkSlope]> {
     let latest = reports.iter().rev().find(|r| r.complete)?;
-    estimator.cross_talk().filter(|_| reference_of(&latest.reference) == Reference::Baseline)
+    estimator.cross_talk().filter(|_| latest.reference == eha_proto::Reference::Baseline)
 }
 
 /// The series a unit's trend is fitted to: for each fault the checks resolve, its estimates over the complete
@@ -1007,17 +1005,17 @@ pub fn trend_series(reports: &[&HealthReport], estimator: &Estimator, bias_corre
     let life = &complete[current_life_start(&cycles)..];
     // Only the estimates of the latest report's life and reference are comparable with it.
     let (life_no, reference, baseline) =
-        life.last().map(|r| (r.life, r.reference.as_str(), r.baseline_check)).unwrap_or_default();
+        life.last().map(|r| (r.life, r.reference, r.baseline_check)).unwrap_or_default();
     let life: Vec<&HealthReport> = life
         .iter()
         .copied()
         .filter(|r| {
             r.life == life_no
                 && r.reference == reference
-                && (reference != eha_proto::REFERENCE_BASELINE || r.baseline_check == baseline)
+                && (reference != eha_proto::Reference::Baseline || r.baseline_check == baseline)
         })
         .collect();
-    let reference = reference_of(reference);
+    let reference = wire::reference(reference);
     let bias = trend_bias(reports, estimator);
     Fault::ALL
         .iter()
@@ -1029,7 +1027,7 @@ pub fn trend_series(reports: &[&HealthReport], estimator: &Estimator, bias_corre
                 obs: life
                     .iter()
                     .filter_map(|r| {
-                        let e = r.faults.get(f.as_str())?;
+                        let e = r.faults.get(&wire::fault_name(*f))?;
                         let mut e = LevelEstimate { level: e.level, low: e.low, high: e.high };
                         if let Some(b) = bias {
                             e = b.correct(*f, e);
@@ -1042,16 +1040,14 @@ pub fn trend_series(reports: &[&HealthReport], estimator: &Estimator, bias_corre
         .collect()
 }
 
-/// Raises the alert named `alert` to at least `to` (an unknown name counts as `nominal`).
-fn raise(alert: &mut String, to: Alert) {
-    if to > Alert::from_name(alert).unwrap_or(Alert::Nominal) {
-        *alert = to.as_str().to_owned();
-    }
+/// Raises `alert` to at least `to`.
+fn raise(alert: &mut AlertLevel, to: Alert) {
+    *alert = (*alert).max(wire::alert_level(to));
 }
 
 fn incomplete(state: &Shared, unit: &str, check: u64, cycle: u64, reason: String) -> HealthReport {
     let st = lock(state);
-    let (health_index, alert) = st.last.get(unit).cloned().unwrap_or((1.0, "nominal".to_owned()));
+    let (health_index, alert) = st.last.get(unit).copied().unwrap_or((1.0, AlertLevel::Nominal));
     let (life, _) = st.life_of(unit, check);
     drop(st);
     HealthReport {
@@ -1068,7 +1064,7 @@ fn incomplete(state: &Shared, unit: &str, check: u64, cycle: u64, reason: String
         rul: None,
         rul_reason: Some("check incomplete".into()),
         precursors: BTreeMap::new(),
-        reference: eha_proto::REFERENCE_POPULATION.to_owned(),
+        reference: eha_proto::Reference::Population,
         baseline_check: None,
         life,
     }

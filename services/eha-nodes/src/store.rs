@@ -1188,21 +1188,19 @@ fn apply(conn: &Connection, op: &Op) -> Result<(), rusqlite::Error> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use eha_proto::{FaultEstimate, Rul, FAULT_NAMES};
+    use eha_proto::{AlertLevel, FaultEstimate, FaultName, Rul};
 
     /// A complete report of `unit`, check `check`, at second `sec` of a day, with values that depend on the check.
     fn report(unit: &str, check: u64, sec: u32) -> HealthReport {
         let level = check as f64 / 1000.0 + 0.1 / 3.0;
-        let faults: BTreeMap<String, FaultEstimate> = FAULT_NAMES
-            .iter()
-            .map(|&n| (n.to_owned(), FaultEstimate { level, low: level * 0.9, high: level * 1.1 }))
-            .collect();
-        let alerts = FAULT_NAMES.iter().map(|&n| (n.to_owned(), "nominal".to_owned())).collect();
+        let faults: BTreeMap<FaultName, FaultEstimate> =
+            FaultName::ALL.iter().map(|&n| (n, FaultEstimate { level, low: level * 0.9, high: level * 1.1 })).collect();
+        let alerts = FaultName::ALL.iter().map(|&n| (n, AlertLevel::Nominal)).collect();
         let rul = check.is_multiple_of(2).then(|| Rul {
             cycles: 1234.5 + check as f64,
             low: 1000.25,
             high: if check.is_multiple_of(4) { None } else { Some(2000.0) },
-            fault: "spool_friction".into(),
+            fault: FaultName::SpoolFriction,
             faults: BTreeMap::new(),
         });
         HealthReport {
@@ -1215,11 +1213,15 @@ mod tests {
             faults,
             alerts,
             health_index: 1.0 - level,
-            alert: "nominal".into(),
+            alert: AlertLevel::Nominal,
             rul_reason: rul.is_none().then(|| "not enough history".into()),
             rul,
             precursors: [("p1".to_owned(), 0.125), ("p2".to_owned(), -3.5e-7)].into_iter().collect(),
-            reference: if check.is_multiple_of(3) { "baseline" } else { "population" }.into(),
+            reference: if check.is_multiple_of(3) {
+                eha_proto::Reference::Baseline
+            } else {
+                eha_proto::Reference::Population
+            },
             baseline_check: check.is_multiple_of(3).then_some(1),
             life: 0,
         }
@@ -1265,7 +1267,7 @@ mod tests {
         // A second append of the same (unit, check) replaces the first.
         let mut again = report("eha-a", 3, 3);
         again.health_index = 0.25;
-        again.alert = "caution".into();
+        again.alert = AlertLevel::Caution;
         store.append(&again, None).await.expect("replace");
         a[1] = again;
         assert_eq!(store.history("eha-a", &all()).expect("history a"), a);

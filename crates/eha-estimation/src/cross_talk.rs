@@ -1,9 +1,9 @@
 //! Cross-talk of the estimates on one unit: where the precursors trade two faults (a ridge of the likelihood), the
 //! estimator's error on one unit slides along that ridge as the unit wears, and the reading of a fault that truly
-//! stays put drifts with it. Measured on `eha evaluate-rul --trace` (seed 8): while jack friction grows beside a
-//! constant land-corner rounding, the change of jack friction's error from its start of life follows the drift of
-//! the rounding's estimate with a correlation of +0.84 (slope +3.3; rounding takes off the seals' signature that
-//! more friction puts on, so the two read low together).
+//! stays put drifts with it. On `eha evaluate-rul --trace`, while jack friction grows beside a constant land-corner
+//! rounding, the change of jack friction's error from its start of life follows the drift of the rounding's estimate
+//! closely, in the same direction (rounding takes off the seals' signature that more friction puts on, so the two
+//! read low together); the figures are in docs/validation/identification.md.
 //!
 //! [`CrossTalkSlope::measure`] measures that slope on simulated units, each estimated against its own baseline at an
 //! early check (the fault low) and a later one (the fault higher, every other fault the same): the regression of
@@ -13,7 +13,7 @@
 //! (`eha_rul::CrossTalk`). Pure: no I/O.
 
 use crate::error::EstimationError;
-use crate::estimator::{quiescent_levels, unit_precursors, Case, Estimator};
+use crate::estimator::{quiescent_levels, Case, Estimator, Simulation};
 use crate::preflight::PreflightTraces;
 use eha_model::{Fault, FaultLevels, Params, Preflight, Tolerances};
 use nalgebra::{Matrix3, Vector3};
@@ -43,7 +43,6 @@ pub struct DriftCase {
 /// 1/2, uniform under 0.15 (a monitored unit's quiescent faults, as in `simulate_monitored_cases`), the pair's first
 /// fault uniform on [0, 0.2] at the early check (a life's start in `eha evaluate-rul`) and on [that, 1] at the later
 /// one. Unit variability and each preflight's noise from `seed`. `progress` is called once per unit.
-#[allow(clippy::too_many_arguments)]
 pub fn simulate_drift_cases(
     nominal: &Params,
     tol: &Tolerances,
@@ -53,6 +52,7 @@ pub fn simulate_drift_cases(
     seed: u64,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<DriftCase>, EstimationError> {
+    let sim = Simulation { nominal, tol, preflight, expected };
     (0..n as u64)
         .into_par_iter()
         .map(|i| {
@@ -64,9 +64,7 @@ pub fn simulate_drift_cases(
             let mut late = early;
             late[d] = rng.gen_range(early[d]..1.0);
             let unit = nominal.with_variability(tol, rng.gen());
-            let run = |levels: [f64; 6], noise: u64| {
-                unit_precursors(&unit, &FaultLevels::from_array(levels)?, noise, preflight, expected)
-            };
+            let run = |levels: [f64; 6], noise: u64| sim.precursors(&unit, &FaultLevels::from_array(levels)?, noise);
             let baseline = run([0.0; 6], rng.gen())?;
             let (p_early, p_late) = (run(early, rng.gen())?, run(late, rng.gen())?);
             progress();

@@ -73,9 +73,10 @@ pub fn acceptance_precursors(
 }
 
 /// Highest upper bound of a resolvable fault's 95 % interval (against the population) for a check to become a
-/// unit's baseline, severity, for the faults whose intervals on new units stay under it: healthy units reach about
-/// 0.28 on those (unit-to-unit scatter); a unit already worn beyond about 0.2 is not taken as its own reference,
-/// which would hide that wear from every later estimate.
+/// unit's baseline, severity, for the faults whose intervals on new units stay under it: just above how high healthy
+/// units' intervals reach on those (unit-to-unit scatter), so that a new unit qualifies, yet low enough that a unit
+/// already clearly worn is not taken as its own reference, which would hide that wear from every later estimate (see
+/// docs/validation/identification.md).
 pub const BASELINE_MAX_HIGH: f64 = 0.3;
 
 /// The upper bound a resolvable fault's interval must stay under for a check to become a baseline, severity:
@@ -111,7 +112,7 @@ pub enum BaselineTrust {
     CrossChecked,
     /// Known healthy: the unit's acceptance preflight, or its first check when the operator states that the unit
     /// was new (or just overhauled) then. Not cross-checked: a unit whose own build reads as wear against the
-    /// population (a new unit's intervals reach about 0.28 there) would otherwise lose the very reference that
+    /// population (a new unit's intervals reach well above zero there) would otherwise lose the very reference that
     /// corrects that bias. Only a baseline the relative model cannot use at all is dropped.
     Asserted,
 }

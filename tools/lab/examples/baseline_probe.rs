@@ -3,7 +3,7 @@
 //! (`abs`) and of its change from the unit's healthy preflight (`rel`, another noise draw), both in units of the
 //! healthy spread across units.
 //!
-//! `cargo run --release -p eha-estimation --example baseline_probe`
+//! `cargo run --release -p eha-lab --example baseline_probe`
 use eha_estimation::{estimator, precursors, preflight};
 use eha_model::{FaultLevels, Params, Preflight, Tolerances};
 use rayon::prelude::*;

@@ -4,7 +4,7 @@
 //! to three faults uniform on [0, 1], the others absent or under 0.15, as a monitored unit goes through and as the
 //! table the `eha` commands store beside the surrogate).
 //!
-//! `cargo run --release -p eha-estimation --example bias_probe -- .eha-cache/estimator-<key>.json calib|monitor N SEED`
+//! `cargo run --release -p eha-lab --example bias_probe -- .eha-cache/estimator-<key>.json calib|monitor N SEED`
 use eha_estimation::estimator::{self, Estimator, LevelBias, MonitoredCase, Surrogate};
 use eha_estimation::preflight;
 use eha_model::{Params, Preflight, Tolerances};

@@ -4,19 +4,12 @@
 //! medians, then the precursors whose residual at the truth (in their noise model's standard deviations) is
 //! furthest from 0 on average: where the surrogate misses the physics, the estimate moves to make up for it.
 //!
-//! `cargo run --release -p eha-estimation --example corner_jack_probe -- .eha-cache/estimator-KEY.json 12`
+//! `cargo run --release -p eha-lab --example corner_jack_probe -- .eha-cache/estimator-KEY.json 12`
 //!
-//! On the default estimator (format 20, 12 units) jack friction reads +0.003 to +0.018 at a sharp corner and
-//! 0.03-0.12 low with any rounding from 0.03 to 0.25 (-0.07 to -0.12 at jack 0.6-0.9), the corner itself a little
-//! low too (0.036 at 0.06 with jack 0.9). The likelihood prefers the low reading: `posterior_probe` on units
-//! 300-303 at jack 0.9 and corner 0.06 gives a log-likelihood 0.6-4.7 higher at the estimate than at the truth, so
-//! it is the surrogate's misfit of these units' change from their baselines, not the posterior's shape. Ridges in
-//! the jack level along the slow ramps' turn (`jack = 2.5 corner + 0.1` and `1.5 corner + 0.1`, alone and times each
-//! other level) did not mend it: mean jack error over the rounded cells -0.068 without, -0.065 with. The plane
-//! correction (`PlaneCorrection`, format 21, opt-in) takes the error measured on a grid of other units out of the model:
-//! the column `plain` is the same estimator without it. `PLANE_UNITS=N` measures a correction anew on the loaded
-//! estimator (N units per node, the training's seed) instead of the one it carries.
-mod common;
+//! The plane correction (`PlaneCorrection`, format 21, opt-in) takes the error measured on a grid of other units out of
+//! the model: the column `plain` is the same estimator without it. `PLANE_UNITS=N` measures a correction anew on the
+//! loaded estimator (N units per node, the training's seed) instead of the one it carries.
+use eha_lab::bench as common;
 
 use eha_estimation::estimator::{self, Estimator};
 use eha_model::Tolerances;

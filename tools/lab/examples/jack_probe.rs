@@ -1,13 +1,8 @@
 //! How jack friction and land-corner rounding combine in the precursors: for one unit (`UNIT_SEED`), a grid of
 //! corner-radius levels (0 ... 0.9) by jack-friction levels (0 ... 1), printing the named precursors.
 //!
-//! `cargo run --release -p eha-estimation --example jack_probe -- 1001 hyst_xs_0.3mmps hyst_xs_5mmps lap_xs_12mmps_50pct`
-//!
-//! It shows why the unloaded ramps do not resolve jack friction on a rounded valve: on unit 1001 the slow ramp
-//! pair's opening (`hyst_xs_0.3mmps`) rises by 94 % from no jack friction to its limit on a sharp valve, by 37 % once
-//! the corner rounding passes 0.35. With `fric_load_3mmps_40kn` (the loaded pair) it shows what is left: the friction
-//! moves it by 0.24 per unit level on a sharp valve and still by 0.15-0.17 past corner 0.35, but the rounding's
-//! first tenths shift it down (0.216 at no fault, 0.200 at corner 0.1 with jack friction 0.4).
+//! `cargo run --release -p eha-lab --example jack_probe -- 1001 hyst_xs_0.3mmps hyst_xs_5mmps lap_xs_12mmps_50pct`
+
 use eha_estimation::{precursors, preflight};
 use eha_model::{FaultLevels, Params, Preflight, Tolerances};
 use rayon::prelude::*;

@@ -3,14 +3,9 @@
 //! median's mean error, the likelihood maximum's (a coordinate hill climb from the truth and from the median), and the
 //! norm of the mean standardised residual at the truth beside what noise alone gives (`sqrt(precursors / N)`).
 //!
-//! `cargo run --release -p eha-estimation --example map_probe -- ESTIMATOR_JSON 24`
-//!
-//! On the default estimator without its plane correction (24 units): the median / the maximum read jack friction
-//! +0.004 / -0.012 at jack 0.9 with a sharp corner, -0.105 / -0.099 beside 0.06 of rounding, -0.074 / -0.066 at jack
-//! 0.6 beside 0.1, -0.111 / -0.101 at 0.9 beside 0.15; the mean residual's norm is 1.4-2.0 against 1.14 for noise
-//! alone, as large at the sharp corner, where the reading is right, as beside the rounding. So the low reading is the
-//! model's mean (its maximum is low too), along a direction the residuals' norm does not single out.
-mod common;
+//! `cargo run --release -p eha-lab --example map_probe -- ESTIMATOR_JSON 24`
+
+use eha_lab::bench as common;
 
 use eha_estimation::estimator::Estimator;
 use rayon::prelude::*;

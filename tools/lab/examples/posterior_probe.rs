@@ -2,8 +2,8 @@
 //! noise model's standard deviations) at the truth and at the estimate, against the unit's baseline as the
 //! prognostics node estimates, with the log-likelihood of both.
 //!
-//! `cargo run --release -p eha-estimation --example posterior_probe -- .eha-cache/estimator-KEY.json 300 0,0.95,0,0.05,0,0`
-mod common;
+//! `cargo run --release -p eha-lab --example posterior_probe -- .eha-cache/estimator-KEY.json 300 0,0.95,0,0.05,0,0`
+use eha_lab::bench as common;
 
 use eha_estimation::estimator::Estimator;
 

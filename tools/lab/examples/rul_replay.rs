@@ -2,7 +2,7 @@
 //! settings, and scores it as `evaluate-rul` does (α = 0.2, β = 0.5): the trend settings can be compared on the same
 //! estimates without simulating the preflights again (seconds instead of minutes).
 //!
-//! `cargo run --release -p eha-rul --example rul_replay -- TRACE [FIELD=VALUE]...`
+//! `cargo run --release -p eha-lab --example rul_replay -- TRACE [FIELD=VALUE]...`
 //!
 //! FIELD is a `TrendConfig` field (`memory`, `systematic_scale`, `rate_prior_sd`, `level_prior_sd`, `sigma_floor`,
 //! `noise_shape`, `noise_scale`, `change_latest`, `change_min_obs`, `change_grid`, `exp_grid`, `exp_shape_max`,
@@ -30,7 +30,7 @@ use eha_rul::unit::assess;
 use eha_rul::{FaultSeries, Observation, UnitConfig};
 use std::io::BufRead;
 
-mod common;
+use eha_lab::trend_args as common;
 
 fn main() {
     let usage = "usage: rul_replay TRACE [FIELD=VALUE]...";

@@ -2,14 +2,14 @@
 //! mixture (model, grid point, log evidence, weight, parameters) with the remaining life: why a trend weighs its
 //! models as it does.
 //!
-//! `cargo run --release -p eha-rul --example trend_probe -- TRACE INDEX CYCLE FAULT [FIELD=VALUE]...`
+//! `cargo run --release -p eha-lab --example trend_probe -- TRACE INDEX CYCLE FAULT [FIELD=VALUE]...`
 //!
 //! INDEX is the trajectory's line in the trace (from 0), CYCLE the check's flight cycle (the history up to it is
 //! fitted), FAULT the fault's name; FIELD is a `TrendConfig` field, as for `rul_replay` (`models` included).
 use eha_rul::{Observation, Trend, TrendConfig};
 use std::io::BufRead;
 
-mod common;
+use eha_lab::trend_args as common;
 
 fn main() {
     let usage = "usage: trend_probe TRACE INDEX CYCLE FAULT [FIELD=VALUE]...";

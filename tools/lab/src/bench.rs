@@ -14,12 +14,22 @@ pub fn surrogate(path: &str) -> Surrogate {
 
 /// The nominal actuator, the default preflight and the monitoring model's traces of it.
 pub struct Bench {
+    /// The nominal actuator's parameters.
     pub nominal: Params,
+    /// The default preflight definition.
     pub pf: Preflight,
+    /// The monitoring model's responses to it.
     pub expected: PreflightTraces,
 }
 
+impl Default for Bench {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 impl Bench {
+    /// Runs the monitoring model on the default preflight.
     pub fn new() -> Self {
         let (nominal, pf) = (Params::nominal(), Preflight::default());
         let expected = preflight::run_monitor(&nominal, &pf).expect("monitoring-model preflight");

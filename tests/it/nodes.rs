@@ -660,3 +660,80 @@ fn the_trend_takes_the_named_faults_estimates_less_the_estimators_mean_error_at_
     assert_eq!(table.reference, Reference::Baseline);
     assert!(table.count.iter().flatten().sum::<usize>() >= 40, "every unit scores at least one growing fault");
 }
+
+/// Every reply of a query (until its final), as (key, Ok body | Err error body).
+async fn replies(
+    session: &zenoh::Session,
+    selector: &str,
+    payload: Option<&str>,
+) -> Vec<(String, Result<String, String>)> {
+    let mut get = session.get(selector).timeout(Duration::from_secs(20));
+    if let Some(p) = payload {
+        get = get.payload(p.to_owned());
+    }
+    let rx = get.await.unwrap();
+    let mut out = Vec::new();
+    while let Ok(r) = rx.recv_async().await {
+        out.push(match r.result() {
+            Ok(s) => (s.key_expr().to_string(), Ok(String::from_utf8_lossy(&s.payload().to_bytes()).into_owned())),
+            Err(e) => (String::new(), Err(String::from_utf8_lossy(&e.payload().to_bytes()).into_owned())),
+        });
+    }
+    out.sort_by(|a, b| a.0.cmp(&b.0));
+    out
+}
+
+/// Selectors as zenoh users write them: `<prefix>/*/fault`, `<prefix>/*/health/history?last=1`, `<prefix>/**` get
+/// one reply per unit, each on the unit's own key; a selector that names no unit gets no reply; a command sent to
+/// a wildcard is refused and applied to nobody.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn wildcard_selectors_get_one_reply_per_unit() {
+    let _serial = crate::util::serial();
+    let mut cfg = fleet_cfg();
+    let mut u2 = cfg.units[0].clone();
+    (u2.id, u2.seed) = ("u2".into(), u2.seed + 1);
+    cfg.units.push(u2);
+    let n = start(cfg).await;
+    let p = n.cfg.prefix.clone();
+    for u in ["u1", "u2"] {
+        first_report(&n, u).await;
+    }
+    let units = |r: &[(String, Result<String, String>)], key_of: fn(&str, &str) -> String| {
+        assert!(r.iter().all(|(_, b)| b.is_ok()), "{r:?}");
+        r.iter().map(|(k, _)| k.clone()).collect::<Vec<_>>() == [key_of(&p, "u1"), key_of(&p, "u2")]
+    };
+    let faults = replies(&n.client, &keys::fault_all(&p), None).await;
+    assert!(units(&faults, keys::fault), "{faults:?}");
+    let state: FaultState = serde_json::from_str(faults[1].1.as_ref().unwrap()).unwrap();
+    assert_eq!(state.unit, "u2");
+    let latest = replies(&n.client, &format!("{}?last=1", keys::health_history_all(&p)), None).await;
+    assert!(units(&latest, keys::health_history), "{latest:?}");
+    for (k, body) in &latest {
+        let page: Vec<HealthReport> = serde_json::from_str(body.as_ref().unwrap()).unwrap();
+        assert_eq!(page.len(), 1, "{k}");
+        assert!(k.contains(&format!("/{}/", page[0].unit)), "{k}: {}", page[0].unit);
+    }
+    let maintenance = replies(&n.client, &keys::maintenance_all(&p), None).await;
+    assert!(units(&maintenance, keys::maintenance), "{maintenance:?}");
+    // `<prefix>/**` reaches every queryable: among the replies, each unit's fault state and history.
+    let all: Vec<String> = replies(&n.client, &format!("{p}/**"), None).await.into_iter().map(|(k, _)| k).collect();
+    for u in ["u1", "u2"] {
+        assert!(all.contains(&keys::fault(&p, u)) && all.contains(&keys::health_history(&p, u)), "{all:?}");
+    }
+    assert!(!all.iter().any(|k| k.ends_with("/preflight")), "browsing starts no check: {all:?}");
+    // `<prefix>/*/preflight` checks every unit: one report each.
+    let checked = replies(&n.client, &keys::preflight_all(&p), None).await;
+    assert!(units(&checked, keys::preflight), "{checked:?}");
+    // No unit named: no reply.
+    assert!(replies(&n.client, &format!("{p}/zz$*/fault"), None).await.is_empty());
+    // A command to a wildcard: refused, nothing applied.
+    let before: Vec<_> = ["u1", "u2"].map(|u| n.fleet.lock().unwrap().get(u).unwrap().faults).into();
+    let r = replies(&n.client, &keys::fault_all(&p), Some(r#"{"set": {"torque_motor": 0.5}}"#)).await;
+    assert!(r.len() == 1 && r[0].1.as_ref().is_err_and(|e| e.contains("one unit")), "{r:?}");
+    let after: Vec<_> = ["u1", "u2"].map(|u| n.fleet.lock().unwrap().get(u).unwrap().faults).into();
+    assert_eq!(before, after, "nothing applied");
+    let r = replies(&n.client, &keys::maintenance_all(&p), Some(r#"{"action": "repair"}"#)).await;
+    assert!(r.len() == 1 && r[0].1.as_ref().is_err_and(|e| e.contains("one unit")), "{r:?}");
+    assert!(n.store.as_ref().unwrap().maintenance("u1").unwrap().is_empty());
+    let _ = n.stop.send(true);
+}

@@ -97,6 +97,25 @@ fn set_json5(c: &mut zenoh::Config, key: &str, value: String) -> anyhow::Result<
     c.insert_json5(key, &value).map_err(|e| anyhow::anyhow!("zenoh config `{key}`: {e}"))
 }
 
+/// Whether a query's key expression is a wildcard selector (`*`, `**`, `$*`): it names every unit it matches.
+pub(crate) fn is_wildcard(key: &str) -> bool {
+    key.contains('*')
+}
+
+/// The units, of `units`, whose key (`key_of(unit)`) the query's key expression matches, in order: a wildcard
+/// selector (`eha/*/fault`, `eha/**`) gets one reply per unit it names, each on the unit's own key.
+pub(crate) fn matching_units<'a>(
+    query: &zenoh::key_expr::KeyExpr<'_>,
+    units: impl IntoIterator<Item = &'a String>,
+    key_of: impl Fn(&str) -> String,
+) -> Vec<String> {
+    units
+        .into_iter()
+        .filter(|u| zenoh::key_expr::KeyExpr::try_from(key_of(u)).is_ok_and(|k| query.intersects(&k)))
+        .cloned()
+        .collect()
+}
+
 /// Opens a zenoh session.
 pub async fn open(config: zenoh::Config) -> anyhow::Result<zenoh::Session> {
     zenoh::open(config).await.map_err(|e| anyhow::anyhow!("opening the zenoh session: {e}"))

@@ -170,15 +170,17 @@ pub async fn run(
             }
             q = async { match &faults_q { Some(q) => q.recv_async().await, None => std::future::pending().await } } => {
                 let Ok(query) = q else { break };
-                let (reply, ok) = handle_fault_query(&prefix, &fleet, query.key_expr().as_str(),
+                let (replies, ok) = fault_replies(&prefix, &fleet, query.key_expr(),
                     query.payload().map(|p| p.to_bytes().into_owned()));
                 if ok { counters.ok() } else { counters.refuse("bad_command", format_args!("fault query on `{}`", query.key_expr())) }
-                let res = match reply {
-                    Ok(body) => query.reply(query.key_expr().clone(), body).encoding(Encoding::APPLICATION_JSON).await,
-                    Err(body) => query.reply_err(body).encoding(Encoding::APPLICATION_JSON).await,
-                };
-                if let Err(e) = res {
-                    tracing::warn!(error = %e, "fault reply failed");
+                for (key, reply) in replies {
+                    let res = match reply {
+                        Ok(body) => query.reply(key, body).encoding(Encoding::APPLICATION_JSON).await,
+                        Err(body) => query.reply_err(body).encoding(Encoding::APPLICATION_JSON).await,
+                    };
+                    if let Err(e) = res {
+                        tracing::warn!(error = %e, "fault reply failed");
+                    }
                 }
             }
             q = status_q.recv_async() => {
@@ -275,7 +277,36 @@ async fn run_check(
     Ok(())
 }
 
-/// The fault queryable's logic: a reply body (Ok = state, Err = error JSON) and whether the query was valid.
+/// One reply of a queryable: its key and its body (Ok = the answer, Err = an error reply's JSON).
+pub type Reply = (String, Result<Vec<u8>, Vec<u8>>);
+
+/// The fault queryable's replies, each a key and a body (Ok = state, Err = error JSON), and whether the query was
+/// valid: on a unit's key, [`handle_fault_query`]; on a wildcard selector (`<prefix>/*/fault`, `<prefix>/**`), each
+/// matching unit's state on its own key (none when it names no unit), and a fault command on one is refused (a
+/// command names one unit).
+pub fn fault_replies(
+    prefix: &str,
+    fleet: &Fleet,
+    key: &zenoh::key_expr::KeyExpr<'_>,
+    payload: Option<Vec<u8>>,
+) -> (Vec<Reply>, bool) {
+    if !crate::is_wildcard(key.as_str()) {
+        let (reply, ok) = handle_fault_query(prefix, fleet, key.as_str(), payload);
+        return (vec![(key.to_string(), reply)], ok);
+    }
+    if payload.is_some_and(|b| !b.is_empty()) {
+        let msg = format!("a fault command names one unit: `{key}` is a wildcard selector");
+        return (vec![(key.to_string(), Err(eha_proto::ErrorReply::json(msg)))], false);
+    }
+    let units = lock(fleet);
+    let matching = crate::matching_units(key, units.keys(), |u| keys::fault(prefix, u));
+    let replies =
+        matching.into_iter().map(|u| (keys::fault(prefix, &u), Ok(eha_proto::to_json(&units[&u].state(&u))))).collect();
+    (replies, true)
+}
+
+/// The fault queryable's logic on one unit's key: a reply body (Ok = state, Err = error JSON) and whether the query
+/// was valid.
 pub fn handle_fault_query(
     prefix: &str,
     fleet: &Fleet,

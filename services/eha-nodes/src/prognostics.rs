@@ -458,13 +458,22 @@ pub async fn run(
                 };
                 let cx = cx.clone();
                 tokio::spawn(async move {
-                    serve_history(&cx, query).await;
+                    for unit in query_units(&cx, &query, keys::health_history, false).await {
+                        serve_history(&cx, query.clone(), unit).await;
+                    }
                     drop(permit);
                 });
             }
             q = maintenance_q.recv_async() => {
                 let Ok(query) = q else { break };
-                serve_maintenance(&cx, query).await;
+                if crate::is_wildcard(query.key_expr().as_str()) && query.payload().is_some_and(|p| !p.is_empty()) {
+                    let msg = format!("a maintenance command names one unit: `{}` is a wildcard selector", query.key_expr());
+                    refuse(&query, &counters, "bad_command", ErrorReply::new(msg)).await;
+                    continue;
+                }
+                for unit in query_units(&cx, &query, keys::maintenance, false).await {
+                    serve_maintenance(&cx, query.clone(), unit).await;
+                }
             }
             q = status_q.recv_async() => {
                 let Ok(query) = q else { break };
@@ -473,7 +482,15 @@ pub async fn run(
             }
             q = preflight_q.recv_async() => {
                 let Ok(query) = q else { break };
-                serve_preflight(&cx, query).await;
+                // A check moves the actuators: a wildcard selector starts checks only when it names the preflight
+                // (`<prefix>/*/preflight`), not when it browses (`<prefix>/**` gets no reply here).
+                let key = query.key_expr().as_str();
+                if crate::is_wildcard(key) && !key.ends_with("/preflight") {
+                    continue;
+                }
+                for unit in query_units(&cx, &query, keys::preflight, true).await {
+                    serve_preflight(&cx, query.clone(), unit).await;
+                }
             }
         }
     }
@@ -496,8 +513,7 @@ fn node_status(cx: &Ctx) -> eha_proto::NodeStatus {
 /// Serves `<prefix>/<unit>/preflight`: starts a check on the unit and replies with its report; on a unit whose
 /// check is in flight, waits for that check's report instead (at most `limits.max_queued_queries` queries per
 /// check, then a `busy` error reply naming it).
-async fn serve_preflight(cx: &Ctx, query: zenoh::query::Query) {
-    let Some(unit) = query_unit(&cx.prefix, &cx.counters, &query).await else { return };
+async fn serve_preflight(cx: &Ctx, query: zenoh::query::Query, unit: String) {
     let (tx, rx) = oneshot::channel();
     let joined = {
         let mut st = lock(&cx.state);
@@ -527,11 +543,13 @@ async fn serve_preflight(cx: &Ctx, query: zenoh::query::Query) {
         Ok(None) => {}
     }
     let wait = cx.timeout + Duration::from_secs(1);
+    // On the unit's own key: the replies to a wildcard selector are one per unit.
+    let key = keys::preflight(&cx.prefix, &unit);
     tokio::spawn(async move {
         match tokio::time::timeout(wait, rx).await {
             Ok(Ok(report)) => {
                 let _ = query
-                    .reply(query.key_expr().clone(), eha_proto::to_json(&report))
+                    .reply(key, eha_proto::to_json(&report))
                     .encoding(Encoding::APPLICATION_JSON)
                     .await;
             }
@@ -553,8 +571,7 @@ fn describe(s: &Side, shape: &Shape) -> String {
 /// Serves `<prefix>/<unit>/health/history`: the stored reports as a JSON array, oldest first, at most the query's
 /// page size; a reply that leaves matches out carries the next page's selector parameters in its attachment
 /// (`next=...`).
-async fn serve_history(cx: &Ctx, query: zenoh::query::Query) {
-    let Some(unit) = query_unit(&cx.prefix, &cx.counters, &query).await else { return };
+async fn serve_history(cx: &Ctx, query: zenoh::query::Query, unit: String) {
     let q = match HistoryQuery::from_parameters(query.parameters().as_str()) {
         Ok(q) => q,
         Err(e) => return refuse(&query, &cx.counters, "bad_query", ErrorReply::new(e)).await,
@@ -586,6 +603,27 @@ async fn serve_history(cx: &Ctx, query: zenoh::query::Query) {
 async fn refuse(query: &zenoh::query::Query, counters: &Counters, reason: &'static str, reply: ErrorReply) {
     counters.refuse(reason, format_args!("query `{}`: {}", query.key_expr(), reply.error));
     let _ = query.reply_err(eha_proto::to_json(&reply)).await;
+}
+
+/// The units a per-unit query names: the one of a unit's key (none once the query is refused for a bad key), or
+/// each known unit a wildcard selector (`<prefix>/*/health/history`, `<prefix>/**`) matches on its key `key_of` —
+/// the monitored units, and with `alive_only` false also those the store knows —, possibly none: a query that names
+/// no known unit gets no reply.
+async fn query_units(
+    cx: &Ctx,
+    query: &zenoh::query::Query,
+    key_of: fn(&str, &str) -> String,
+    alive_only: bool,
+) -> Vec<String> {
+    if !crate::is_wildcard(query.key_expr().as_str()) {
+        return query_unit(&cx.prefix, &cx.counters, query).await.into_iter().collect();
+    }
+    let known: BTreeSet<String> = {
+        let st = lock(&cx.state);
+        let stored = st.next_check.keys().filter(|_| !alive_only);
+        st.units.iter().chain(stored).cloned().collect()
+    };
+    crate::matching_units(query.key_expr(), &known, |u| key_of(&cx.prefix, u))
 }
 
 /// The unit of a per-unit query's key, or `None` once the query is refused for a bad one.
@@ -628,9 +666,8 @@ async fn reply_stored<T: serde::Serialize + Send + 'static>(
 /// Serves `<prefix>/<unit>/maintenance`: with a [`MaintenanceCommand`] payload, records it (committed before the
 /// reply) and starts the unit's next life; without one, replies with the unit's records. A bad command is refused
 /// with the field named, and changes nothing.
-async fn serve_maintenance(cx: &Ctx, query: zenoh::query::Query) {
+async fn serve_maintenance(cx: &Ctx, query: zenoh::query::Query, unit: String) {
     let (state, store, counters) = (&cx.state, &cx.deps.store, &cx.counters);
-    let Some(unit) = query_unit(&cx.prefix, counters, &query).await else { return };
     let known = {
         let st = lock(state);
         st.units.contains(&unit) || st.next_check.contains_key(&unit)

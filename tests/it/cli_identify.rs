@@ -157,9 +157,38 @@ fn maps_inspect_and_evaluate_report_in_json() {
 fn evaluate_rul_scores_trajectories_with_the_saxena_metrics() {
     let _serial = crate::util::serial();
     let opts = small();
-    let oracle =
-        ["evaluate-rul", "--trajectories", "12", "--healthy", "3", "--oracle-noise", "0.005", "--format", "json"];
+    let dir = tempfile::tempdir().unwrap();
+    let trace = dir.path().join("trace.jsonl");
+    let trace_arg = trace.to_str().unwrap();
+    let oracle = [
+        "evaluate-rul",
+        "--trajectories",
+        "12",
+        "--healthy",
+        "3",
+        "--oracle-noise",
+        "0.005",
+        "--format",
+        "json",
+        "--trace",
+        trace_arg,
+    ];
     let v: serde_json::Value = serde_json::from_str(&eha_ok(&with(&oracle, &opts))).unwrap();
+    // The trace: one line per trajectory (the 12 failing ones and the 3 healthy units), each growing fault's law as
+    // data.
+    let lines: Vec<serde_json::Value> =
+        std::fs::read_to_string(&trace).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines.len(), 12 + 3);
+    assert_eq!(lines.iter().filter(|l| l["eol"].is_f64()).count(), 12, "the failing trajectories have an end of life");
+    for g in lines.iter().flat_map(|l| l["growing"].as_array().unwrap()) {
+        let law = &g["law"];
+        match law["kind"].as_str() {
+            Some("linear") => {}
+            Some("exponential") => assert!(law["k"].is_f64(), "{law}"),
+            Some("rate_change") => assert!(law["at"].is_f64() && law["factor"].is_f64(), "{law}"),
+            _ => panic!("a law is data: {law}"),
+        }
+    }
     let all = &v["all"];
     assert_eq!(all["trajectories"], 12);
     let al75 = all["lambda_0.75"]["alpha_lambda_median"].as_f64().unwrap();

@@ -144,7 +144,10 @@ fn parse_model(s: &str) -> Result<eha_rul::ModelKind, String> {
         .ok_or_else(|| format!("unknown model `{s}` (linear, exponential, rate_change, stationary)"))
 }
 
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// A growing fault's law, written in the trace as data: `{"kind": "linear"}`, `{"kind": "exponential", "k": 3.0}`,
+/// `{"kind": "rate_change", "at": 0.4, "factor": 2.5}`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
 enum Law {
     Linear,
     Exponential { k: f64 },
@@ -600,7 +603,7 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
                 .traj
                 .growing
                 .iter()
-                .map(|g| json!({"fault": g.fault.as_str(), "law": format!("{:?}", g.law), "l0": g.l0, "life": g.life}))
+                .map(|g| json!({"fault": g.fault.as_str(), "law": g.law, "l0": g.l0, "life": g.life}))
                 .collect();
             let t = |l| r.profile.alpha_lambda(l, args.alpha, args.beta);
             writeln!(

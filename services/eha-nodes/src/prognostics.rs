@@ -548,10 +548,7 @@ async fn serve_preflight(cx: &Ctx, query: zenoh::query::Query, unit: String) {
     tokio::spawn(async move {
         match tokio::time::timeout(wait, rx).await {
             Ok(Ok(report)) => {
-                let _ = query
-                    .reply(key, eha_proto::to_json(&report))
-                    .encoding(Encoding::APPLICATION_JSON)
-                    .await;
+                let _ = query.reply(key, eha_proto::to_json(&report)).encoding(Encoding::APPLICATION_JSON).await;
             }
             _ => {
                 let _ = query.reply_err(ErrorReply::json("no report")).await;

@@ -46,7 +46,7 @@ fn main() {
         let (k, v) = kv.split_once('=').expect(usage);
         if k == "truth" {
             truth_faults = if v == "all" {
-                FAULTS.iter().map(|f| f.to_string()).collect()
+                faults().iter().map(|f| f.to_string()).collect()
             } else {
                 v.split('+').map(str::to_string).collect()
             };
@@ -144,7 +144,7 @@ fn main() {
                     d.apply(k, c["reference"].as_str(), &mut v);
                 }
                 if truth_faults.contains(k) {
-                    let i = FAULTS.iter().position(|f| f == k).expect("a known fault");
+                    let i = faults().iter().position(|f| f == k).expect("a known fault");
                     let t = c["truth"][i].as_f64().expect("truth");
                     v[..3].copy_from_slice(&[t, t - 0.02, t + 0.02]);
                 }
@@ -211,23 +211,22 @@ fn main() {
         // The first fault to fail: the highest true level at the last check.
         let last = &r["checks"].as_array().expect("checks").last().expect("a check")["truth"];
         let first = (0..6).max_by(|&i, &j| last[i].as_f64().unwrap().total_cmp(&last[j].as_f64().unwrap()));
-        let e = by_fault.entry(FAULTS[first.expect("six levels")]).or_insert((0, 0, 0));
+        let e = by_fault.entry(faults()[first.expect("six levels")]).or_insert((0, 0, 0));
         *e = (e.0 + 1, e.1 + a5, e.2 + a75);
-        // The first fault to fail by its law: the growing fault of shortest life (`Linear`, `Exponential { .. }`,
-        // `RateChange { .. }` in the trace).
+        // The first fault to fail by its law: the growing fault of shortest life.
         let first_growth = r["growing"]
             .as_array()
             .expect("growing")
             .iter()
             .min_by(|a, b| a["life"].as_f64().unwrap().total_cmp(&b["life"].as_f64().unwrap()));
-        let law_text = first_growth.and_then(|g| g["law"].as_str());
-        let law = law_text.map_or("?", |l| l.split([' ', '{']).next().unwrap_or("?")).to_string();
+        let law_of = first_growth.map(|g| &g["law"]);
+        let law = law_of.and_then(|l| l["kind"].as_str()).unwrap_or("?").to_string();
         let e = by_law.entry(law).or_insert((0, 0, 0));
         *e = (e.0 + 1, e.1 + a5, e.2 + a75);
         // A first fault whose rate changes: where the change falls against the check tested at λ = 0.5 (after it,
         // nothing can foresee it; with fewer than `change_min_obs` checks after it, the trend's change-of-rate model
         // cannot place it there).
-        if let (Some(g), Some(at), Some(a)) = (first_growth, law_text.and_then(change_fraction), at_half) {
+        if let (Some(g), Some(at), Some(a)) = (first_growth, law_of.and_then(change_fraction), at_half) {
             let change = at * g["life"].as_f64().expect("life");
             let after = r["checks"]
                 .as_array()
@@ -343,15 +342,15 @@ impl Debias {
     }
 }
 
-/// The fraction of the life at which a `RateChange { at: .., factor: .. }` law (the trace's `Debug` form) changes.
-fn change_fraction(law: &str) -> Option<f64> {
-    let rest = law.strip_prefix("RateChange")?.split("at:").nth(1)?;
-    rest.split(',').next()?.trim().parse().ok()
+/// The fraction of the life at which a `rate_change` law changes (None for another law).
+fn change_fraction(law: &serde_json::Value) -> Option<f64> {
+    (law["kind"] == "rate_change").then(|| law["at"].as_f64()).flatten()
 }
 
 /// The prognostics node's default `rul.caution_cycles` (flight cycles).
 const CAUTION_CYCLES: f64 = 30.0;
 
-/// The six faults in the order of the trace's `truth` arrays.
-const FAULTS: [&str; 6] =
-    ["spool_friction", "jack_friction", "radial_clearance", "corner_radius", "torque_motor", "filter_clogging"];
+/// The six faults in the order of the trace's `truth` arrays (the model's canonical order).
+fn faults() -> [&'static str; 6] {
+    eha_model::Fault::ALL.map(eha_model::Fault::as_str)
+}

@@ -149,26 +149,30 @@ pub fn status(prefix: &str, node: &str) -> String {
     format!("{prefix}/status/{node}")
 }
 
+/// The id of a liveliness token key `<prefix>/alive/<kind>/<id>`, validated by `validate`.
+fn id_of_token(
+    prefix: &str,
+    kind: &str,
+    key: &str,
+    validate: fn(&str, &str) -> Result<(), ProtoError>,
+) -> Result<String, ProtoError> {
+    let head = format!("{prefix}/alive/{kind}/");
+    let id = key.strip_prefix(&head).ok_or_else(|| ProtoError::Invalid {
+        field: "key".into(),
+        reason: format!("`{key}` is not a {kind} token `{head}<{kind}>`"),
+    })?;
+    validate(kind, id)?;
+    Ok(id.to_owned())
+}
+
 /// The unit id of a unit's liveliness token key `<prefix>/alive/unit/<unit>`, validated.
 pub fn unit_of_token(prefix: &str, key: &str) -> Result<String, ProtoError> {
-    let head = format!("{prefix}/alive/unit/");
-    let unit = key.strip_prefix(&head).ok_or_else(|| ProtoError::Invalid {
-        field: "key".into(),
-        reason: format!("`{key}` is not a unit token `{head}<unit>`"),
-    })?;
-    validate_unit("unit", unit)?;
-    Ok(unit.to_owned())
+    id_of_token(prefix, "unit", key, validate_unit)
 }
 
 /// The node name of a node's liveliness token key `<prefix>/alive/node/<node>`, validated.
 pub fn node_of_token(prefix: &str, key: &str) -> Result<String, ProtoError> {
-    let head = format!("{prefix}/alive/node/");
-    let node = key.strip_prefix(&head).ok_or_else(|| ProtoError::Invalid {
-        field: "key".into(),
-        reason: format!("`{key}` is not a node token `{head}<node>`"),
-    })?;
-    validate_id("node", node)?;
-    Ok(node.to_owned())
+    id_of_token(prefix, "node", key, validate_id)
 }
 
 /// The unit id of a per-unit key `<prefix>/<unit>/...`, validated.

@@ -3,7 +3,7 @@
 
 use crate::config::FleetConfig;
 use crate::plant::{check_request, CHECK_QUEUE};
-use crate::slots::{Offer, Slots};
+use crate::slots::{self, Slots};
 use crate::{lock, telemetry, zerr, Counters};
 use eha_estimation::preflight;
 use eha_model::{Params, Preflight};
@@ -52,30 +52,17 @@ pub async fn run(
                     continue;
                 }
                 counters.ok();
-                let req = match lock(&slots).offer(req) {
-                    Offer::Start(req) => req,
-                    Offer::Waiting { superseded } => {
-                        if let Some(old) = superseded {
-                            counters.refuse("superseded", format_args!("check request {} of `{}`: a newer one waits", old.check, old.unit));
-                        }
-                        continue;
-                    }
-                    Offer::Full(req) => {
-                        counters.refuse("busy", format_args!("check request {} of `{}`: {} units are being answered", req.check, req.unit, cfg.max_units));
-                        continue;
-                    }
-                };
-                let (session, prefix, expected, slots) = (session.clone(), prefix.clone(), expected.clone(), slots.clone());
+                let Some(req) = slots::admit(&slots, &counters, req) else { continue };
+                let (session, prefix, expected) = (session.clone(), prefix.clone(), expected.clone());
                 let batch = cfg.batch_samples;
-                tokio::spawn(async move {
-                    let mut next = Some(req);
-                    while let Some(req) = next {
+                tokio::spawn(slots::run_in_turn(slots.clone(), req, move |req| {
+                    let (session, prefix, expected) = (session.clone(), prefix.clone(), expected.clone());
+                    async move {
                         if let Err(e) = stream(&session, &prefix, &req, &expected, batch).await {
                             tracing::warn!(unit = %req.unit, check = req.check, error = %format!("{e:#}"), "monitor answer not streamed");
                         }
-                        next = lock(&slots).finish(&req.unit);
                     }
-                });
+                }));
             }
         }
     }

@@ -10,7 +10,7 @@
 //! (the status reply, `<prefix>/status/plant`).
 
 use crate::config::{levels, FleetConfig};
-use crate::slots::{Offer, Slots};
+use crate::slots::{self, Slots};
 use crate::{lock, telemetry, zerr, Counters};
 use anyhow::Context;
 use eha_estimation::preflight;
@@ -196,36 +196,20 @@ pub async fn run(
                     continue;
                 }
                 counters.ok();
-                let req = match lock(&slots).offer(req) {
-                    Offer::Start(req) => req,
-                    Offer::Waiting { superseded } => {
-                        if let Some(old) = superseded {
-                            counters.refuse("superseded", format_args!("check request {} of `{}`: a newer one waits", old.check, old.unit));
-                        }
-                        continue;
-                    }
-                    Offer::Full(req) => {
-                        counters.refuse("busy", format_args!("check request {} of `{}`: every unit slot is taken", req.check, req.unit));
-                        continue;
-                    }
-                };
-                let (session, prefix, def, fleet, slots) =
-                    (session.clone(), prefix.clone(), preflight_def.clone(), fleet.clone(), slots.clone());
+                let Some(req) = slots::admit(&slots, &counters, req) else { continue };
+                let (session, prefix, def, fleet) = (session.clone(), prefix.clone(), preflight_def.clone(), fleet.clone());
                 let (batch, scale) = (cfg.batch_samples, cfg.time_scale);
-                tokio::spawn(async move {
-                    let mut next = Some(req);
-                    while let Some(req) = next {
-                        let id = req.unit.clone();
-                        // The unit as it is when its check starts (its faults and cycle move on between checks).
-                        let unit = lock(&fleet).get(&id).cloned();
-                        if let Some(unit) = unit {
-                            if let Err(e) = run_check(session.clone(), &prefix, req, unit, def.clone(), batch, scale).await {
-                                tracing::error!(error = %format!("{e:#}"), "check failed");
-                            }
+                tokio::spawn(slots::run_in_turn(slots.clone(), req, move |req| {
+                    // The unit as it is when its check starts (its faults and cycle move on between checks).
+                    let unit = lock(&fleet).get(&req.unit).cloned();
+                    let (session, prefix, def) = (session.clone(), prefix.clone(), def.clone());
+                    async move {
+                        let Some(unit) = unit else { return };
+                        if let Err(e) = run_check(session, &prefix, req, unit, def, batch, scale).await {
+                            tracing::error!(error = %format!("{e:#}"), "check failed");
                         }
-                        next = lock(&slots).finish(&id);
                     }
-                });
+                }));
             }
         }
     }

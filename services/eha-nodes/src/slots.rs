@@ -6,8 +6,11 @@
 //! before it, as on the aircraft), so a flood of requests costs one running and one waiting check, whatever its
 //! length, and the last request of the flood is the one served.
 
+use crate::{lock, Counters};
 use eha_proto::CheckRequest;
 use std::collections::BTreeMap;
+use std::future::Future;
+use std::sync::{Arc, Mutex};
 
 /// What [`Slots::offer`] made of a request.
 #[derive(Debug, PartialEq)]
@@ -67,6 +70,44 @@ impl Slots {
     /// Units with a check running, in order.
     pub fn running(&self) -> Vec<String> {
         self.units.keys().cloned().collect()
+    }
+}
+
+/// Takes a request the node accepted into `slots`, counting what does not start now: the waiting request it
+/// replaced (`superseded`), or the request itself when every unit slot is taken (`busy`). Some(request) when it is
+/// to run now, through [`run_in_turn`].
+pub(crate) fn admit(slots: &Mutex<Slots>, counters: &Counters, req: CheckRequest) -> Option<CheckRequest> {
+    let mut s = lock(slots);
+    match s.offer(req) {
+        Offer::Start(req) => Some(req),
+        Offer::Waiting { superseded: Some(old) } => {
+            counters
+                .refuse("superseded", format_args!("check request {} of `{}`: a newer one waits", old.check, old.unit));
+            None
+        }
+        Offer::Waiting { superseded: None } => None,
+        Offer::Full(req) => {
+            let max = s.max_units;
+            counters.refuse(
+                "busy",
+                format_args!("check request {} of `{}`: {max} units have a check", req.check, req.unit),
+            );
+            None
+        }
+    }
+}
+
+/// Runs `first`, then each request that waited for the unit meanwhile, until none waits.
+pub(crate) async fn run_in_turn<F, Fut>(slots: Arc<Mutex<Slots>>, first: CheckRequest, mut run: F)
+where
+    F: FnMut(CheckRequest) -> Fut,
+    Fut: Future<Output = ()>,
+{
+    let mut next = Some(first);
+    while let Some(req) = next {
+        let unit = req.unit.clone();
+        run(req).await;
+        next = lock(&slots).finish(&unit);
     }
 }
 

@@ -35,7 +35,11 @@
 
 use anyhow::{bail, Context, Result};
 use eha_estimation::cross_talk;
-use eha_estimation::estimator::{self, Estimator, Surrogate, SURROGATE_FORMAT};
+use eha_estimation::estimator::{self, Estimator, Surrogate, SIMULATING, SURROGATE_FORMAT};
+pub use eha_estimation::estimator::{
+    TrainingPlan, ABSENT_SHARE, DEFAULT_BIAS_CASES, DEFAULT_CALIBRATION, DEFAULT_CROSS_TALK_CASES, DEFAULT_DEGREE,
+    DEFAULT_PLANE_UNITS, DEFAULT_TRAINING, SEEDS,
+};
 use eha_estimation::maps::{self, MapSet};
 use eha_estimation::precursors;
 use eha_estimation::preflight::{self, PreflightTraces};
@@ -49,27 +53,6 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
-
-/// Default training units of the estimator's surrogate.
-pub const DEFAULT_TRAINING: usize = 6000;
-/// Default held-out calibration preflights.
-pub const DEFAULT_CALIBRATION: usize = 400;
-/// Default simulated monitored units of the mean-error table.
-pub const DEFAULT_BIAS_CASES: u64 = 2000;
-/// Default units per node of the plane correction (none).
-pub const DEFAULT_PLANE_UNITS: usize = 0;
-/// Default units of the cross-talk measurement.
-pub const DEFAULT_CROSS_TALK_CASES: usize = 600;
-/// Default polynomial degree of the surrogate.
-pub const DEFAULT_DEGREE: u32 = 4;
-/// Probability that a fault is absent from a training or calibration unit (each fault drawn independently; the
-/// healthy calibration units have none).
-pub const ABSENT_SHARE: f64 = 0.4;
-
-/// The seed of each simulated set of a training: separate seeds, so no set shares a unit with another, and none
-/// with `eha evaluate`'s cases (ARCHITECTURE.md: training 1, calibration 2, the mean-error table 4, the cross-talk
-/// 6).
-pub const SEEDS: PlanSeeds = PlanSeeds { training: 1, calibration: 2, healthy: 3, monitored: 4, plane: 5, drift: 6 };
 
 /// The reference unit of an estimator file ([`ReferenceUnit`]): its manufacturing and noise seed.
 pub const REFERENCE_SEED: u64 = 7;
@@ -210,147 +193,6 @@ impl ArtifactArgs {
     /// Whether progress goes to a bar (else to the log, every [`PROGRESS_LOG_PERIOD`]).
     pub(crate) fn bar_shown(&self) -> bool {
         !self.quiet && std::io::stderr().is_terminal()
-    }
-}
-
-/// The seeds of a training's simulated sets ([`SEEDS`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub struct PlanSeeds {
-    /// The training set's.
-    pub training: u64,
-    /// The calibration set's.
-    pub calibration: u64,
-    /// The healthy calibration units'.
-    pub healthy: u64,
-    /// The monitored units' of the mean-error table.
-    pub monitored: u64,
-    /// The plane correction's units'.
-    pub plane: u64,
-    /// The cross-talk's drifting units'.
-    pub drift: u64,
-}
-
-/// What a training simulates and fits: with the inputs ([`input_digests`]) it determines the estimator.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TrainingPlan {
-    /// Training units (`--training`), each checked faulty and healthy.
-    pub training: u64,
-    /// Calibration units (`--calibration`).
-    pub calibration: u64,
-    /// Healthy calibration units, each checked twice (half the calibration units).
-    pub healthy: u64,
-    /// Monitored units of the mean-error table (`--bias-cases`).
-    pub bias_cases: u64,
-    /// Units per node of the plane correction (`--plane-units`).
-    pub plane_units: u64,
-    /// Units of the cross-talk measurement (`--cross-talk-cases`).
-    pub cross_talk_cases: u64,
-    /// Polynomial degree of the surrogate (`--surrogate-degree`).
-    pub degree: u32,
-    /// Probability that a fault is absent from a training or calibration unit ([`ABSENT_SHARE`]).
-    pub absent_share: f64,
-    /// Seeds of the simulated sets.
-    pub seeds: PlanSeeds,
-}
-
-impl TrainingPlan {
-    /// The plan of the shipped estimator: the default options.
-    pub fn shipped() -> Self {
-        TrainingPlan {
-            training: DEFAULT_TRAINING as u64,
-            calibration: DEFAULT_CALIBRATION as u64,
-            healthy: (DEFAULT_CALIBRATION / 2) as u64,
-            bias_cases: DEFAULT_BIAS_CASES,
-            plane_units: DEFAULT_PLANE_UNITS as u64,
-            cross_talk_cases: DEFAULT_CROSS_TALK_CASES as u64,
-            degree: DEFAULT_DEGREE,
-            absent_share: ABSENT_SHARE,
-            seeds: SEEDS,
-        }
-    }
-
-    /// The canonical text of the plan, hashed into the cache key.
-    fn canonical(&self) -> String {
-        let s = &self.seeds;
-        format!(
-            "train={} calib={} healthy={} bias={} plane={} cross={} degree={} absent={} seeds={},{},{},{},{},{} \
-             format={}",
-            self.training,
-            self.calibration,
-            self.healthy,
-            self.bias_cases,
-            self.plane_units,
-            self.cross_talk_cases,
-            self.degree,
-            self.absent_share,
-            s.training,
-            s.calibration,
-            s.healthy,
-            s.monitored,
-            s.plane,
-            s.drift,
-            SURROGATE_FORMAT
-        )
-    }
-
-    /// The plan's fields as `(option, value)`: the command-line option where there is one.
-    fn fields(&self) -> Vec<(&'static str, String)> {
-        let s = &self.seeds;
-        vec![
-            ("--training", self.training.to_string()),
-            ("--calibration", self.calibration.to_string()),
-            ("healthy calibration units", self.healthy.to_string()),
-            ("--bias-cases", self.bias_cases.to_string()),
-            ("--plane-units", self.plane_units.to_string()),
-            ("--cross-talk-cases", self.cross_talk_cases.to_string()),
-            ("--surrogate-degree", self.degree.to_string()),
-            ("share of absent faults", self.absent_share.to_string()),
-            ("training seed", s.training.to_string()),
-            ("calibration seed", s.calibration.to_string()),
-            ("healthy units' seed", s.healthy.to_string()),
-            ("mean-error table's seed", s.monitored.to_string()),
-            ("plane correction's seed", s.plane.to_string()),
-            ("cross-talk's seed", s.drift.to_string()),
-        ]
-    }
-
-    /// The options that give this plan, beyond the defaults (empty for the shipped plan), e.g. ` --training 600`.
-    pub fn options(&self) -> String {
-        let shipped = TrainingPlan::shipped().fields();
-        self.fields()
-            .into_iter()
-            .zip(shipped)
-            .filter(|((name, v), (_, d))| name.starts_with("--") && v != d)
-            .map(|((name, v), _)| format!(" {name} {v}"))
-            .collect()
-    }
-
-    /// The fields where `self` differs from `other` (the file's), as `--training 240 (the file's: 6000)`.
-    fn differences(&self, other: &TrainingPlan) -> Vec<String> {
-        self.fields()
-            .into_iter()
-            .zip(other.fields())
-            .filter(|((_, a), (_, b))| a != b)
-            .map(|((name, a), (_, b))| format!("{name} {a} (the file's: {b})"))
-            .collect()
-    }
-
-    /// Simulated preflights of a training (each unit's check and baseline; the cross-talk's units three: a
-    /// baseline, an early and a late check) and the identifications of its calibration. The plane correction and
-    /// the cross-talk apply only to an estimator with a relative model, which is assumed here.
-    fn work(&self) -> (u64, u64) {
-        let plane = self.plane_units * (estimator::PLANE_AXES.0.len() * estimator::PLANE_AXES.1.len()) as u64;
-        let preflights =
-            2 * (self.training + self.calibration + self.healthy + self.bias_cases + plane) + 3 * self.cross_talk_cases;
-        // calibrate: each reference twice over the calibration units, the healthy reach over the units' baselines
-        // and the healthy units' checks; then the mean-error table, the plane and the cross-talk's two checks.
-        let identifications = 4 * self.calibration
-            + self.calibration
-            + 2 * self.healthy
-            + self.bias_cases
-            + plane
-            + 2 * self.cross_talk_cases;
-        (preflights, identifications)
     }
 }
 
@@ -840,7 +682,15 @@ impl Progress {
     }
 }
 
-const SIMULATING: &str = "simulating preflights";
+impl estimator::TrainingProgress for Progress {
+    fn preflights(&self, n: u64) {
+        self.inc(n);
+    }
+
+    fn phase(&self, name: &'static str) {
+        Progress::phase(self, name);
+    }
+}
 
 /// The training's bar; its estimate of the time left counts the preflights only (the calibration follows).
 fn preflight_bar_style() -> ProgressStyle {
@@ -905,7 +755,8 @@ pub fn train(plan: &TrainingPlan, bar: bool, why: &str) -> Result<Trained> {
                 }
             });
         }
-        let r = fit_and_calibrate(plan, &nominal, &tol, &pf, &expected, &progress);
+        let r = estimator::train(plan, estimator_key(plan), &nominal, &tol, &pf, &expected, &progress)
+            .map(|e| e.surrogate().clone());
         drop(stop);
         r
     });
@@ -924,65 +775,6 @@ pub fn train(plan: &TrainingPlan, bar: bool, why: &str) -> Result<Trained> {
     tracing::info!(target: TRAINING_LOG, "estimator trained in {}: {} bytes", minutes(progress.start.elapsed().as_secs_f64()),
         bytes.len());
     Ok(Trained { estimator: file.estimator, bytes, header: file.header, preflights })
-}
-
-/// The simulations, the fit and the calibrations of a training.
-fn fit_and_calibrate(
-    plan: &TrainingPlan,
-    nominal: &Params,
-    tol: &Tolerances,
-    pf: &Preflight,
-    expected: &PreflightTraces,
-    progress: &Progress,
-) -> Result<Surrogate> {
-    let seeds = &plan.seeds;
-    let case = || progress.inc(2);
-    let (n, absent) = (|v: u64| v as usize, plan.absent_share);
-    let cases = estimator::simulate_cases(nominal, tol, pf, expected, n(plan.training), seeds.training, absent, &case)
-        .context("simulating the training set")?;
-    let calib =
-        estimator::simulate_cases(nominal, tol, pf, expected, n(plan.calibration), seeds.calibration, absent, &case)
-            .context("simulating the calibration set")?;
-    // Healthy units checked twice (check and baseline): how high healthy intervals reach, for the alerts.
-    let healthy = estimator::simulate_cases(nominal, tol, pf, expected, n(plan.healthy), seeds.healthy, 1.0, &case)
-        .context("simulating the healthy calibration units")?;
-    let monitored =
-        estimator::simulate_monitored_cases(nominal, tol, pf, expected, n(plan.bias_cases), seeds.monitored, &case)
-            .context("simulating the monitored units of the bias table")?;
-    progress.phase("fitting the surrogate");
-    let s = Surrogate::fit(&estimator::TrainingSet::from_cases(&cases), plan.degree, estimator_key(plan))
-        .context("fitting the surrogate")?;
-    let mut est = Estimator::new(s)?;
-    // The plane correction is of the relative model: a training set too small for one has none to correct.
-    if plan.plane_units > 0 && est.has_relative() {
-        progress.phase(SIMULATING);
-        let plane =
-            estimator::simulate_plane_cases(nominal, tol, pf, expected, n(plan.plane_units), seeds.plane, &case)
-                .context("simulating the units of the plane correction")?;
-        progress.phase("measuring the plane correction");
-        est = est.correct_plane(&plane).context("measuring the relative model's reading in the plane")?;
-    }
-    let drift = if plan.cross_talk_cases > 0 && est.has_relative() {
-        progress.phase(SIMULATING);
-        let drift_case = || progress.inc(3);
-        cross_talk::simulate_drift_cases(nominal, tol, pf, expected, n(plan.cross_talk_cases), seeds.drift, &drift_case)
-            .context("simulating the units of the cross-talk")?
-    } else {
-        Vec::new()
-    };
-    progress.phase("calibrating the intervals and the healthy reach");
-    let est = est.calibrate(&calib, &healthy).context("calibrating the intervals and the healthy reach")?;
-    progress.phase("measuring the mean error by level");
-    let mut est = est.calibrate_bias(&monitored).context("measuring the estimates' mean error by level")?;
-    if !drift.is_empty() {
-        progress.phase("measuring the cross-talk");
-        est = est.calibrate_cross_talk(&drift).context("measuring the estimates' cross-talk")?;
-        for c in est.cross_talk().unwrap_or_default() {
-            tracing::info!(fault = %c.fault, other = %c.other, slope = c.slope,
-                correlation = c.correlation, units = c.cases, "cross-talk measured");
-        }
-    }
-    Ok(est.surrogate().clone())
 }
 
 #[cfg(test)]

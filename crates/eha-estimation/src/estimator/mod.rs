@@ -45,6 +45,7 @@
 mod calibration;
 mod corrections;
 mod noise;
+mod plan;
 mod relative;
 mod sampler;
 mod surrogate;
@@ -56,6 +57,11 @@ pub use corrections::{
     PLANE_FAULTS,
 };
 pub use noise::{NoiseModel, NOISE_CASES_PER_TERM, NOISE_DEGREE};
+pub use plan::{
+    train, PlanSeeds, TrainingError, TrainingPlan, TrainingProgress, ABSENT_SHARE, DEFAULT_BIAS_CASES,
+    DEFAULT_CALIBRATION, DEFAULT_CROSS_TALK_CASES, DEFAULT_DEGREE, DEFAULT_PLANE_UNITS, DEFAULT_TRAINING, SEEDS,
+    SIMULATING,
+};
 pub use relative::{RelativeModel, INTERACTION_DEGREE, MAX_COMPONENTS};
 pub use surrogate::{
     hinge, hinged, min_training_cases, transform, transformed, uses, Surrogate, HINGE_KNOTS, HINGE_WIDTH, MAX_DEGREE,

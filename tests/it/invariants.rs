@@ -59,7 +59,13 @@ fn offending(dirs: &[&str], needles: &[&str]) -> Vec<String> {
 /// printing in their library code.
 #[test]
 fn the_pure_cores_do_no_io_and_read_no_clock() {
-    let cores = ["crates/eha-model/src", "crates/eha-dsp/src", "crates/eha-estimation/src", "crates/eha-rul/src"];
+    let cores = [
+        "crates/eha-model/src",
+        "crates/eha-dsp/src",
+        "crates/eha-estimation/src",
+        "crates/eha-rul/src",
+        "crates/eha-prognostics/src",
+    ];
     let io = [
         "std::fs",
         "File::",
@@ -92,6 +98,41 @@ fn only_proto_knows_keys_and_fault_names() {
     let needles: Vec<&str> = needles.iter().map(String::as_str).collect();
     let found = offending(&services, &needles);
     assert!(found.is_empty(), "a key or a fault name outside eha-proto:\n{}", found.join("\n"));
+}
+
+/// The chain from a unit's checks to its remaining life is written once, in eha-prognostics: the node, the demo,
+/// `eha evaluate-rul` and the lab's replay call it, and none of them applies a baseline rule, a trend correction, the
+/// trend or the alert rule itself.
+#[test]
+fn the_prognostics_chain_is_written_once() {
+    let callers = ["services/eha-nodes/src", "services/eha-cli/src", "tools/lab/examples/rul_replay.rs"];
+    let rules = [
+        "identify_checked",
+        "BaselineTrust",
+        "unit::assess",
+        "correct_cross_talk",
+        "correct_by_curve",
+        ".correct(",
+        "current_life_start",
+        "Trend::fit",
+    ];
+    let found: Vec<String> = callers
+        .iter()
+        .flat_map(|c| {
+            let path = root().join(c);
+            if path.is_file() {
+                let dir = path.parent().unwrap().strip_prefix(root()).unwrap().display().to_string();
+                let name = path.file_name().unwrap().to_owned();
+                offending(&[dir.as_str()], &rules)
+                    .into_iter()
+                    .filter(move |l| l.contains(name.to_str().unwrap()))
+                    .collect::<Vec<_>>()
+            } else {
+                offending(&[c], &rules)
+            }
+        })
+        .collect();
+    assert!(found.is_empty(), "a rule of the chain outside eha-prognostics:\n{}", found.join("\n"));
 }
 
 /// The checks find what they look for (a check that cannot fail proves nothing).

@@ -9,7 +9,8 @@ use eha_estimation::estimator::{self, Estimator, LevelBias, Reference, Surrogate
 use eha_estimation::preflight;
 use eha_model::{Fault, Params, Preflight, Tolerances};
 use eha_nodes::config::{FleetConfig, UnitConfig};
-use eha_nodes::{monitor, plant, prognostics, Counters};
+use eha_nodes::{monitor, plant, prognostics, wire, Counters};
+use eha_prognostics::{CheckRecord, Prognosis, RulSettings};
 use eha_proto::{keys, AlertLevel, FaultName, FaultState, HealthReport, MaintenanceAction, MaintenanceRecord};
 use std::sync::{Arc, OnceLock};
 use std::time::Duration;
@@ -578,8 +579,9 @@ async fn a_maintenance_starts_a_new_life_and_a_replacement_a_new_baseline() {
     assert!(reason.starts_with("1 complete checks in this life"), "{reason}");
     let history: Vec<HealthReport> =
         serde_json::from_str(&ztimeout!(query(&n.client, &keys::health_history(&p, "u1"), None)).unwrap()).unwrap();
-    let refs: Vec<&HealthReport> = history.iter().collect();
-    let series = prognostics::trend_series(&refs, &small_estimator(), &[]);
+    let records: Vec<CheckRecord> = history.iter().filter_map(wire::record).collect();
+    let refs: Vec<&CheckRecord> = records.iter().collect();
+    let series = eha_prognostics::assess(&refs, &Prognosis::new(&small_estimator(), &n.cfg.rul)).series;
     assert!(series.iter().all(|s| s.obs.len() == 1), "only the repaired check is in the trend: {series:?}");
 
     // A replacement: life 2, and a new baseline at its first healthy check.
@@ -633,10 +635,14 @@ fn the_trend_takes_the_named_faults_estimates_less_the_estimators_mean_error_at_
     let resolvable: Vec<Fault> =
         Fault::ALL.into_iter().filter(|f| est.identifiable_with(*f, Reference::Baseline)).collect();
     assert!(resolvable.len() >= 2, "{resolvable:?}");
-    let reports: Vec<HealthReport> = (1..=3).map(|c| report_at(c, "baseline")).collect();
-    let refs: Vec<&HealthReport> = reports.iter().collect();
+    let records: Vec<CheckRecord> = (1..=3).filter_map(|c| wire::record(&report_at(c, "baseline"))).collect();
+    let refs: Vec<&CheckRecord> = records.iter().collect();
+    let settings = |faults: &[Fault]| RulSettings {
+        bias_corrected: faults.iter().map(|f| f.as_str().to_owned()).collect(),
+        ..RulSettings::default()
+    };
     for corrected in [resolvable[0], resolvable[1]] {
-        let series = prognostics::trend_series(&refs, &est, &[corrected]);
+        let series = eha_prognostics::assess(&refs, &Prognosis::new(&est, &settings(&[corrected]))).series;
         // At 0.5: halfway between 0.05 and 0.15, except where bin 4 is skipped (spool friction: flat 0.15 from 0.55
         // down to the last counted centre below, 0.35, so 0.05 + (0.15 - 0.05) * (0.5 - 0.35) / 0.2 = 0.125).
         let b = if corrected == Fault::SpoolFriction { 0.125 } else { 0.10 };
@@ -650,15 +656,75 @@ fn the_trend_takes_the_named_faults_estimates_less_the_estimators_mean_error_at_
         }
     }
     // Estimates against the population are not those the table was measured on: left alone.
-    let reports: Vec<HealthReport> = (1..=3).map(|c| report_at(c, "population")).collect();
-    let refs: Vec<&HealthReport> = reports.iter().collect();
-    let series = prognostics::trend_series(&refs, &est, &Fault::ALL);
+    let records: Vec<CheckRecord> = (1..=3).filter_map(|c| wire::record(&report_at(c, "population"))).collect();
+    let refs: Vec<&CheckRecord> = records.iter().collect();
+    let series = eha_prognostics::assess(&refs, &Prognosis::new(&est, &settings(&Fault::ALL))).series;
     assert!(series.iter().flat_map(|s| &s.obs).all(|o| o.level == 0.5), "{series:?}");
     // And the small estimator's own table was measured against baselines on its 40 monitored units.
     let own = small_estimator();
     let table = own.level_bias().expect("calibrated");
     assert_eq!(table.reference, Reference::Baseline);
     assert!(table.count.iter().flatten().sum::<usize>() >= 40, "every unit scores at least one growing fault");
+}
+
+/// The node runs the chain `eha evaluate-rul` scores: replaying the precursors a unit's reports store, in order,
+/// through `eha_prognostics::Unit` (what `evaluate-rul` runs its trajectories through) gives every complete report's
+/// reference, baseline, estimates, alerts and remaining life, on a unit whose fault grows until the trend gives one.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_nodes_reports_are_what_the_chain_gives_for_the_same_checks() {
+    let _serial = crate::util::serial();
+    let mut cfg = fleet_cfg();
+    // A flight cycle per second: the node checks the unit at each (as fast as the simulation goes).
+    cfg.cycle_period_s = 1.0;
+    let n = start(cfg).await;
+    let p = n.cfg.prefix.clone();
+    let health = n.client.declare_subscriber(keys::health(&p, "u1")).await.unwrap();
+    ztimeout!(query(&n.client, &keys::fault(&p, "u1"), Some(r#"{"growth": {"torque_motor": 0.05}}"#))).unwrap();
+    let with_rul = ztimeout!(async {
+        loop {
+            let s = health.recv_async().await.unwrap();
+            let r: HealthReport = serde_json::from_slice(&s.payload().to_bytes()).unwrap();
+            if r.rul.is_some() {
+                break r;
+            }
+        }
+    });
+    let history: Vec<HealthReport> =
+        serde_json::from_str(&ztimeout!(query(&n.client, &keys::health_history(&p, "u1"), None)).unwrap()).unwrap();
+    let _ = n.stop.send(true);
+    assert!(history.iter().any(|r| r.check == with_rul.check), "the report with a remaining life is stored");
+    let est = small_estimator();
+    let prognosis = Prognosis::new(&est, &n.cfg.rul);
+    let mut unit = eha_prognostics::Unit::new(n.cfg.baseline_policy("u1"), None);
+    let mut compared = 0;
+    for r in history.iter().filter(|r| r.complete) {
+        let pre = eha_estimation::Precursors {
+            names: r.precursors.keys().cloned().collect(),
+            values: r.precursors.values().copied().collect(),
+            e_raw: Vec::new(),
+        };
+        let (step, a) =
+            unit.check(&est, &AlertThresholds::default(), &prognosis, &pre, (r.check, r.cycle, r.life), false).unwrap();
+        let stored = wire::record(r).unwrap();
+        let what = format!("check {}", r.check);
+        assert_eq!(
+            (step.record.reference, step.record.baseline_check),
+            (stored.reference, stored.baseline_check),
+            "{what}"
+        );
+        assert_eq!(step.record.estimates, stored.estimates, "{what}");
+        let alerts: Vec<AlertLevel> = a.alerts.iter().map(|x| wire::alert_level(*x)).collect();
+        let published: Vec<AlertLevel> = Fault::ALL.iter().map(|f| r.alerts[&wire::fault_name(*f)]).collect();
+        assert_eq!((alerts, wire::alert_level(a.alert)), (published, r.alert), "{what}");
+        let life =
+            a.life.as_ref().unwrap().life.as_ref().map(|l| (l.median, l.low, l.high.is_finite().then_some(l.high)));
+        assert_eq!(life, r.rul.as_ref().map(|x| (x.cycles, x.low, x.high)), "{what}");
+        if r.rul.is_none() {
+            assert_eq!(a.life.as_ref().unwrap().reason, r.rul_reason, "{what}");
+        }
+        compared += 1;
+    }
+    assert!(compared >= 6, "{compared} complete checks");
 }
 
 /// Every reply of a query (until its final), as (key, Ok body | Err error body).

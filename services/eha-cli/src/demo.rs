@@ -109,7 +109,7 @@ async fn wait_for_nodes(client: &zenoh::Session, prefix: &str, names: &[&str], l
 }
 
 async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::estimator::Estimator>) -> Result<()> {
-    let estimator_ref = estimator.clone();
+    let prognosis = eha_prognostics::Prognosis::new(&estimator, &cfg.rul);
     let endpoint = match &args.listen {
         Some(e) => e.clone(),
         None => format!("tcp/127.0.0.1:{}", std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port()),
@@ -241,12 +241,11 @@ async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::e
             eprintln!("history of {}: {e:#}; drawing the reports received instead", u.id);
             rs.clone()
         });
-        let refs: Vec<&HealthReport> = stored.iter().collect();
-        let corrected_faults = cfg.rul.bias_corrected_faults();
-        let series = eha_nodes::prognostics::trend_series(&refs, &estimator_ref, &corrected_faults);
-        let bias = eha_nodes::prognostics::trend_bias(&refs, &estimator_ref);
-        let slopes = eha_nodes::prognostics::trend_cross_talk(&refs, &estimator_ref);
-        let outcome = eha_rul::unit::assess(&series, &cfg.rul.unit_config_with(slopes)).ok();
+        let records: Vec<eha_prognostics::CheckRecord> = stored.iter().filter_map(eha_nodes::wire::record).collect();
+        let refs: Vec<&eha_prognostics::CheckRecord> = records.iter().collect();
+        let assessment = eha_prognostics::assess(&refs, &prognosis);
+        let series = &assessment.series;
+        let outcome = assessment.life.as_ref().ok();
         let hist: Vec<plot::FaultPanel> = Fault::ALL
             .iter()
             .map(|f| {
@@ -258,7 +257,7 @@ async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::e
                         (r.cycle as f64, e.level, e.low, e.high, truth(*f, r.cycle))
                     })
                     .collect();
-                let trend = outcome.as_ref().and_then(|o| o.faults.iter().find(|t| t.name == f.as_str())).map(|t| {
+                let trend = outcome.and_then(|o| o.faults.iter().find(|t| t.name == f.as_str())).map(|t| {
                     let last = t.trend.last_cycle;
                     let first =
                         series.iter().find(|s| s.name == t.name).and_then(|s| s.obs.first()).map_or(0.0, |o| o.cycle);
@@ -285,7 +284,7 @@ async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::e
                 });
                 // The points are the reports' estimates; a corrected fault's trend is fitted to them less the
                 // estimator's mean error at their level, which the title says.
-                let corrected = bias.is_some() && corrected_faults.contains(f);
+                let corrected = assessment.bias_corrected.contains(f);
                 let title = if corrected && trend.is_some() {
                     format!("{} (trend: bias-corrected)", f.as_str())
                 } else {

@@ -1,7 +1,5 @@
 //! Node configurations (TOML, `deny_unknown_fields`) and the built-in default fleet (`configs/nodes/fleet.toml`).
 
-use eha_estimation::alerts::Alert;
-use eha_estimation::cross_talk::CrossTalkSlope;
 use eha_model::{Fault, FaultLevels};
 use serde::Deserialize;
 use std::collections::BTreeMap;
@@ -32,22 +30,7 @@ pub struct UnitConfig {
     pub baseline: Option<BaselinePolicy>,
 }
 
-/// When the prognostics node takes a unit's baseline, the check later estimates are relative to.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum BaselinePolicy {
-    /// The unit's first complete check that looks healthy (`eha_estimation::qualifies_as_baseline`): for units
-    /// first monitored new or just overhauled. A unit already slightly worn then would have that wear hidden.
-    #[default]
-    FirstHealthyCheck,
-    /// The unit's first complete check (of each life, and after a replacement), whatever it reads: for units the
-    /// operator knows were new or just overhauled when first monitored. The baseline is trusted, not cross-checked
-    /// against the population (`eha_estimation::BaselineTrust::Asserted`), so a new unit whose own build reads as a
-    /// little wear against the population keeps its reference. Wrong for a unit already worn then: its wear is hidden.
-    FirstCheck,
-    /// Never: every estimate against the population of healthy units (units of unknown history).
-    None,
-}
+pub use eha_prognostics::{BaselinePolicy, RulSettings};
 
 /// The whole configuration of the three nodes (each reads the parts it needs).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -162,123 +145,6 @@ fn default_max_units() -> usize {
     256
 }
 
-/// Remaining-useful-life settings (`[rul]`), flight cycles.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct RulSettings {
-    /// Complete checks in the unit's current life before a remaining life is given.
-    pub min_reports: usize,
-    /// Flight cycles the history must span before a remaining life is given.
-    pub min_span_cycles: f64,
-    /// `caution` when the lower end of the remaining life's 90 % interval is at or under this many flight cycles.
-    pub caution_cycles: f64,
-    /// `warning` when the lower end is at or under this many flight cycles.
-    pub warning_cycles: f64,
-    /// Remaining lives beyond this many flight cycles are "not within the horizon".
-    pub horizon_cycles: f64,
-    /// Faults whose estimates the trend takes with the estimator's fleet-wide mean error at their level subtracted
-    /// (the table measured beside the estimator, `eha_estimation::estimator::LevelBias`); fault names. The
-    /// reports keep the estimator's own estimates. Default: spool friction, whose error curve is the same from
-    /// unit to unit; subtracting it raised α-λ at λ = 0.5 by 0.015-0.055 on three `eha evaluate-rul` seeds, while
-    /// subtracting every fault's curve lost λ = 0.75 (jack friction's error depends on the unit's build).
-    pub bias_corrected: Vec<String>,
-    /// Whether the trend takes the estimates corrected by the estimator's measured cross-talk
-    /// (`eha_estimation::cross_talk`): jack friction's estimate less the measured slope times the drift of the corner
-    /// rounding's estimate from its start of life, while the rounding's own trend says it stays put. Default true: it
-    /// raised the remaining life's accuracy on `eha evaluate-rul` traces (docs/validation/rul.md, cross-talk).
-    pub cross_talk: bool,
-}
-
-impl Default for RulSettings {
-    fn default() -> Self {
-        let u = eha_rul::UnitConfig::default();
-        RulSettings {
-            min_reports: u.min_reports,
-            min_span_cycles: u.min_span_cycles,
-            caution_cycles: 30.0,
-            warning_cycles: 10.0,
-            horizon_cycles: u.trend.horizon_cycles,
-            bias_corrected: vec![Fault::SpoolFriction.as_str().to_owned()],
-            cross_talk: true,
-        }
-    }
-}
-
-impl RulSettings {
-    /// The pure crate's settings.
-    pub fn unit_config(&self) -> eha_rul::UnitConfig {
-        let mut u = eha_rul::UnitConfig {
-            min_reports: self.min_reports,
-            min_span_cycles: self.min_span_cycles,
-            ..Default::default()
-        };
-        u.trend.horizon_cycles = self.horizon_cycles;
-        u
-    }
-
-    /// [`RulSettings::unit_config`] with the cross-talk corrections of `slopes` (the estimator's, measured against
-    /// units' baselines: pass None for estimates against the population), when `cross_talk` is on.
-    pub fn unit_config_with(&self, slopes: Option<&[CrossTalkSlope]>) -> eha_rul::UnitConfig {
-        let mut u = self.unit_config();
-        if self.cross_talk {
-            u.cross_talk = slopes
-                .unwrap_or_default()
-                .iter()
-                .map(|c| eha_rul::CrossTalk { fault: c.fault.clone(), other: c.other.clone(), slope: c.slope })
-                .collect();
-        }
-        u
-    }
-
-    /// The faults of `bias_corrected` (names that are no fault are skipped: [`FleetConfig`] validation rejects them).
-    pub fn bias_corrected_faults(&self) -> Vec<Fault> {
-        self.bias_corrected.iter().filter_map(|n| n.parse().ok()).collect()
-    }
-
-    /// The alert a remaining life with a 90 % interval down to `low_cycles` raises for a fault whose own estimate
-    /// raises `fault_alert` (for the unit's life: the driving fault's): `warning` / `caution` when `low_cycles` is
-    /// at or under `warning_cycles` / `caution_cycles` and the fault already shows wear (`advisory` or above). The
-    /// trend of a fault whose estimates are all `nominal` extrapolates their scatter: on healthy units a jack
-    /// friction wandering in [0, 0.6] gave lower ends of 11-23 cycles with medians of 70-3800
-    /// (`eha evaluate-rul`, 5 of 40 healthy trajectories), which is not a reason to plan a replacement.
-    pub fn alert(&self, low_cycles: f64, fault_alert: Alert) -> Option<Alert> {
-        if fault_alert == Alert::Nominal {
-            None
-        } else if low_cycles <= self.warning_cycles {
-            Some(Alert::Warning)
-        } else if low_cycles <= self.caution_cycles {
-            Some(Alert::Caution)
-        } else {
-            None
-        }
-    }
-
-    fn validate(&self) -> Result<(), ConfigError> {
-        self.unit_config().validate().map_err(|e| ConfigError(format!("rul: {e}")))?;
-        for (name, v) in [("rul.caution_cycles", self.caution_cycles), ("rul.warning_cycles", self.warning_cycles)] {
-            if !(v >= 0.0 && v.is_finite()) {
-                return Err(ConfigError(format!("{name} = {v} must be >= 0")));
-            }
-        }
-        for (i, name) in self.bias_corrected.iter().enumerate() {
-            if name.parse::<Fault>().is_err() {
-                let names: Vec<&str> = Fault::ALL.iter().map(|f| f.as_str()).collect();
-                return Err(ConfigError(format!(
-                    "rul.bias_corrected[{i}] = `{name}` is not a fault (one of {})",
-                    names.join(", ")
-                )));
-            }
-        }
-        if self.warning_cycles > self.caution_cycles {
-            return Err(ConfigError(format!(
-                "rul.warning_cycles = {} must not exceed rul.caution_cycles = {}",
-                self.warning_cycles, self.caution_cycles
-            )));
-        }
-        Ok(())
-    }
-}
-
 fn default_prefix() -> String {
     eha_proto::keys::DEFAULT_PREFIX.into()
 }
@@ -333,7 +199,7 @@ impl FleetConfig {
         if !(self.time_scale >= 0.0 && self.time_scale.is_finite()) {
             return Err(ConfigError(format!("time_scale = {} must be >= 0", self.time_scale)));
         }
-        self.rul.validate()?;
+        self.rul.validate().map_err(|e| ConfigError(e.to_string()))?;
         self.limits.validate()?;
         if self.max_units == 0 || self.max_units < self.units.len() {
             return Err(ConfigError(format!(
@@ -390,39 +256,11 @@ mod tests {
     }
 
     #[test]
-    fn the_estimators_cross_talk_reaches_the_trend_unless_switched_off() {
-        let slopes = [CrossTalkSlope {
-            fault: "jack_friction".into(),
-            other: "corner_radius".into(),
-            slope: 2.5,
-            correlation: 0.8,
-            cases: 300,
-        }];
-        let on = RulSettings::default();
-        let u = on.unit_config_with(Some(&slopes));
-        assert_eq!(u.cross_talk.len(), 1);
-        assert_eq!(
-            (u.cross_talk[0].fault.as_str(), u.cross_talk[0].other.as_str()),
-            ("jack_friction", "corner_radius")
-        );
-        assert_eq!(u.cross_talk[0].slope, 2.5);
-        assert!(on.unit_config_with(None).cross_talk.is_empty(), "estimates against the population: none");
+    fn the_fleet_file_switches_the_trends_cross_talk_correction() {
+        assert!(FleetConfig::from_toml_str(FLEET_TOML).unwrap().rul.cross_talk);
         let toml = FLEET_TOML.replace("cross_talk = true", "cross_talk = false");
         assert_ne!(toml, FLEET_TOML, "the fleet file sets rul.cross_talk");
-        let off = FleetConfig::from_toml_str(&toml).unwrap().rul;
-        assert!(off.unit_config_with(Some(&slopes)).cross_talk.is_empty());
-    }
-
-    #[test]
-    fn a_short_remaining_life_alarms_only_for_a_fault_that_shows_wear() {
-        let r = RulSettings::default();
-        assert_eq!((r.caution_cycles, r.warning_cycles), (30.0, 10.0));
-        assert_eq!(r.bias_corrected_faults(), vec![Fault::SpoolFriction]);
-        assert_eq!(r.alert(5.0, Alert::Nominal), None, "the trend of nominal estimates extrapolates their scatter");
-        assert_eq!(r.alert(5.0, Alert::Advisory), Some(Alert::Warning));
-        assert_eq!(r.alert(10.0, Alert::Advisory), Some(Alert::Warning));
-        assert_eq!(r.alert(20.0, Alert::Caution), Some(Alert::Caution));
-        assert_eq!(r.alert(30.5, Alert::Warning), None);
+        assert!(!FleetConfig::from_toml_str(&toml).unwrap().rul.cross_talk);
     }
 
     #[test]

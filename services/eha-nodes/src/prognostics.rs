@@ -1,14 +1,17 @@
 //! The prognostics node: triggers a preflight on every unit once per flight cycle and on demand
 //! (`<prefix>/<unit>/preflight`), assembles the plant and monitor telemetry of each check (in any order; a check
-//! missing data when `check_timeout_s` expires is reported incomplete, never used), computes the precursors,
-//! identifies the six faults, fits each resolvable fault's degradation trend over the unit's history, predicts the
-//! remaining useful life and publishes a health report on `<prefix>/<unit>/health`.
+//! missing data when `check_timeout_s` expires is reported incomplete, never used), computes the precursors, runs
+//! the unit's prognostics chain (`eha_prognostics::identify`, then `eha_prognostics::assess` over the unit's records:
+//! the six faults' estimates, each resolvable fault's trend, the remaining useful life and its alerts) and publishes
+//! a health report on `<prefix>/<unit>/health`. The rules below are the chain's; the node holds the unit's state
+//! (records, baseline, life) in its store and memory.
 //!
 //! **Baseline.** The first complete check of a unit that looks healthy against the population of healthy units
 //! (six `nominal` alerts, every resolvable fault's interval under `eha_estimation::BASELINE_MAX_HIGH`, see
 //! `eha_estimation::qualifies_as_baseline`) becomes the unit's *baseline*: every later check is estimated relative to it (see
 //! `eha_estimation::estimator`), which removes the unit's own build from the estimates. The report says which
-//! (`reference`, `baseline_check`); the trend only uses reports on the unit's current baseline. The fleet file's
+//! (`reference`, `baseline_check`); the trend only uses reports on the unit's current baseline (a dropped or new
+//! baseline restarts it). The fleet file's
 //! `baseline` policy (per unit or for all) can turn this off (`none`) for units of unknown history, or state that the
 //! unit is new when first monitored (`first_check`): then its first complete check is the baseline whatever it reads
 //! against the population (a new unit's own build can read as a little wear there), and that baseline is trusted
@@ -48,17 +51,15 @@ use crate::config::{BaselinePolicy, FleetConfig, RulSettings};
 use crate::store::{Store, StoreError};
 use crate::telemetry::{Shape, Side};
 use crate::{lock, wire, zerr, Counters};
-use eha_estimation::alerts::{Alert, AlertThresholds};
-use eha_estimation::cross_talk::CrossTalkSlope;
-use eha_estimation::estimator::{Estimator, LevelBias, LevelEstimate, Reference};
-use eha_estimation::{precursors, BaselineTrust};
+use eha_estimation::alerts::AlertThresholds;
+use eha_estimation::estimator::Estimator;
+use eha_estimation::precursors;
 use eha_model::{Fault, Preflight};
+use eha_prognostics::{Baseline, BaselineChange, CheckInput, CheckRecord, Prognosis};
 use eha_proto::{
-    keys, AlertLevel, CheckRequest, ErrorReply, FaultEstimate, FaultName, FaultRul, HealthReport, HistoryQuery,
-    MaintenanceAction, MaintenanceCommand, MaintenanceRecord, Rul, StoreStatus, TelemetryBatchView,
+    keys, AlertLevel, CheckRequest, ErrorReply, FaultEstimate, FaultRul, HealthReport, HistoryQuery, MaintenanceAction,
+    MaintenanceCommand, MaintenanceRecord, Rul, StoreStatus, TelemetryBatchView,
 };
-use eha_rul::unit::{assess as assess_life, current_life_start};
-use eha_rul::{FaultSeries, Observation};
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::future::Future;
 use std::sync::{Arc, Mutex};
@@ -107,10 +108,9 @@ struct State {
     last: HashMap<String, (f64, AlertLevel)>,
     /// Each unit's last checked flight cycle.
     cycles: HashMap<String, LastCycle>,
-    /// Complete reports per unit, by check id, without their precursors: the trend's data (the last
-    /// [`TREND_WINDOW`]).
-    /// Shared, so that an assessment takes the window without copying the reports.
-    history: HashMap<String, BTreeMap<u64, Arc<HealthReport>>>,
+    /// What the chain keeps of each unit's complete reports, by check id: the trend's data (the last
+    /// [`TREND_WINDOW`]). Shared, so that an assessment takes the window without copying the records.
+    history: HashMap<String, BTreeMap<u64, Arc<CheckRecord>>>,
     /// Each unit's baseline check.
     baselines: HashMap<String, Arc<Baseline>>,
     /// The fleet file, for each unit's baseline policy.
@@ -193,39 +193,18 @@ impl State {
     }
 }
 
-/// A unit's baseline: the check whose precursors later checks are estimated relative to.
-#[derive(Debug)]
-struct Baseline {
-    check: u64,
-    cycle: u64,
-    precursors: precursors::Precursors,
-}
-
-impl Baseline {
-    /// The baseline a stored report holds (its precursors, by name).
-    fn of(report: &HealthReport) -> Self {
-        Baseline {
-            check: report.check,
-            cycle: report.cycle,
-            precursors: precursors::Precursors {
-                names: report.precursors.keys().cloned().collect(),
-                values: report.precursors.values().cloned().collect(),
-                e_raw: Vec::new(),
-            },
-        }
-    }
-}
-
 type Shared = Arc<Mutex<State>>;
 
 /// Complete checks per unit the trend is fitted to (the most recent): bounds the node's memory and the fit's cost
 /// on a unit with a long life (a few thousand checks, ~1 kB each in memory).
 pub const TREND_WINDOW: usize = 2000;
 
-/// Keeps a complete report in the unit's in-memory trend data (precursors dropped, window bounded).
-fn remember(history: &mut BTreeMap<u64, Arc<HealthReport>>, report: &HealthReport) {
-    let mut r = report.clone();
-    r.precursors.clear();
+/// Keeps what the chain needs of a complete report in the unit's in-memory trend data (window bounded).
+fn remember(history: &mut BTreeMap<u64, Arc<CheckRecord>>, report: &HealthReport) {
+    let Some(r) = wire::record(report) else {
+        tracing::warn!(unit = %report.unit, check = report.check, "report without its six estimates: not in the trend");
+        return;
+    };
     history.insert(r.check, Arc::new(r));
     while history.len() > TREND_WINDOW {
         history.pop_first();
@@ -250,6 +229,8 @@ struct Ctx {
     def: Arc<Preflight>,
     shape: Arc<Shape>,
     deps: Deps,
+    /// The chain's trend settings and corrections, from the estimator and `deps.rul`.
+    prognosis: Arc<Prognosis>,
     counters: Arc<Counters>,
     timeout: Duration,
     max_waiters: usize,
@@ -306,7 +287,7 @@ pub async fn run(
                 match deps.store.history(&u.unit, &q) {
                     Ok(found) => match found.into_iter().find(|r| r.complete && !r.precursors.is_empty()) {
                         Some(r) => {
-                            st.baselines.insert(u.unit.clone(), Arc::new(Baseline::of(&r)));
+                            st.baselines.insert(u.unit.clone(), Arc::new(wire::baseline(&r)));
                         }
                         None => {
                             tracing::warn!(unit = %u.unit, check = b, "baseline check not in the store: a new one will be taken")
@@ -330,6 +311,7 @@ pub async fn run(
         def,
         shape,
         deps: deps.clone(),
+        prognosis: Arc::new(Prognosis::new(&deps.estimator, &deps.rul)),
         counters: counters.clone(),
         timeout: Duration::from_secs_f64(cfg.check_timeout_s),
         max_waiters: cfg.limits.max_queued_queries,
@@ -869,73 +851,51 @@ fn assess(cx: &Ctx, unit: &str, check: u64, plant: &Side, monitor: &Side) -> Hea
     if let Some((name, v)) = p.names.iter().zip(&p.values).find(|(_, v)| !v.is_finite()) {
         return incomplete(state, unit, check, cycle, format!("precursors: `{name}` = {v} is not finite"));
     }
-    // The unit's baseline, unless its cycle counter went back below it (a replaced unit) or its policy is none.
-    let (base, policy, (life, stale), first) = {
+    // The unit's baseline and the records of its earlier checks, for the chain's baseline rule.
+    let (base, policy, (life, stale), records) = {
         let st = lock(state);
-        let policy = st.baseline_policy(unit);
-        let base = st.baselines.get(unit).cloned().filter(|b| cycle >= b.cycle && policy != BaselinePolicy::None);
-        let (life, stale) = st.life_of(unit, check);
-        // The unit's first complete check of this life (a cycle counter that went back starts a new one).
-        let first = !st
-            .history
-            .get(unit)
-            .is_some_and(|h| h.values().any(|r| r.complete && r.life == life && r.check < check && r.cycle <= cycle));
-        (base, policy, (life, stale), first)
+        let records: Vec<Arc<CheckRecord>> =
+            st.history.get(unit).map(|h| h.range(..check).map(|(_, r)| r.clone()).collect()).unwrap_or_default();
+        (st.baselines.get(unit).cloned(), st.baseline_policy(unit), st.life_of(unit, check), records)
     };
-    let trust = match policy {
-        BaselinePolicy::FirstCheck => BaselineTrust::Asserted,
-        _ => BaselineTrust::CrossChecked,
-    };
-    let checked = eha_estimation::identify_checked(
-        &deps.estimator,
-        &deps.thresholds,
-        &p,
-        base.as_ref().map(|b| (&b.precursors, trust)),
-    );
-    let (id, distrusted) = match checked {
-        Ok(c) => c,
+    let earlier: Vec<&CheckRecord> = records.iter().map(|r| &**r).collect();
+    let input = CheckInput { check, cycle, life, before_maintenance: stale, policy, baseline: base.as_deref() };
+    let step = match eha_prognostics::identify(&deps.estimator, &deps.thresholds, &p, &input, &earlier) {
+        Ok(s) => s,
         Err(e) => return incomplete(state, unit, check, cycle, format!("identification: {e}")),
     };
-    let mut baseline_check = if distrusted {
-        // The unit keeps no baseline from now on (the next reports and a restart see `baseline_check` null).
-        tracing::warn!(unit, check, baseline = base.as_ref().map(|b| b.check), "baseline dropped");
-        lock(state).baselines.remove(unit);
-        None
-    } else {
-        base.as_ref().filter(|_| id.reference == Reference::Baseline).map(|b| b.check)
-    };
-    if baseline_check.is_none()
-        && !distrusted
-        && !stale
-        && match policy {
-            BaselinePolicy::FirstHealthyCheck => eha_estimation::qualifies_as_baseline(&deps.estimator, &id),
-            BaselinePolicy::FirstCheck => {
-                first && deps.estimator.has_relative() && id.reference == Reference::Population
+    let mut record = step.record;
+    match step.change {
+        BaselineChange::Unchanged => {}
+        BaselineChange::Dropped => {
+            // The unit keeps no baseline from now on (the next reports and a restart see `baseline_check` null).
+            tracing::warn!(unit, check, baseline = base.as_ref().map(|b| b.check), "baseline dropped");
+            lock(state).baselines.remove(unit);
+        }
+        BaselineChange::Taken(b) => {
+            // This check becomes the unit's baseline (unless a concurrent one already did).
+            let mut st = lock(state);
+            if st.baselines.get(unit).is_none_or(|b| cycle < b.cycle) {
+                tracing::info!(unit, check, cycle, "baseline taken");
+                st.baselines.insert(unit.to_owned(), Arc::new(b));
             }
-            BaselinePolicy::None => false,
+            record.baseline_check = st.baselines.get(unit).map(|b| b.check);
         }
-    {
-        // This check becomes the unit's baseline (unless a concurrent one already did).
-        let mut st = lock(state);
-        let keep = st.baselines.get(unit).is_some_and(|b| cycle >= b.cycle);
-        if !keep {
-            tracing::info!(unit, check, cycle, "baseline taken");
-            st.baselines.insert(unit.to_owned(), Arc::new(Baseline { check, cycle, precursors: p.clone() }));
-        }
-        baseline_check = st.baselines.get(unit).map(|b| b.check);
     }
+    let id = step.id;
     let mut faults = BTreeMap::new();
-    let mut alerts = BTreeMap::new();
     let mut worst: f64 = 0.0;
     for f in Fault::ALL {
         let e = id.estimate[f.index()];
         faults.insert(wire::fault_name(f), FaultEstimate { level: e.level, low: e.low, high: e.high });
-        alerts.insert(wire::fault_name(f), wire::alert_level(id.alerts[f.index()]));
         if deps.estimator.identifiable_with(f, id.reference) {
             worst = worst.max(e.level);
         }
     }
     let health_index = (1.0 - worst).clamp(0.0, 1.0);
+    let mut earlier = earlier;
+    earlier.push(&record);
+    let assessment = eha_prognostics::assess(&earlier, &cx.prognosis);
     let mut report = HealthReport {
         unit: unit.to_owned(),
         check,
@@ -944,32 +904,27 @@ fn assess(cx: &Ctx, unit: &str, check: u64, plant: &Side, monitor: &Side) -> Hea
         complete: true,
         reason: None,
         faults,
-        alerts,
+        alerts: Fault::ALL
+            .iter()
+            .map(|f| (wire::fault_name(*f), wire::alert_level(assessment.alerts[f.index()])))
+            .collect(),
         health_index,
-        alert: wire::alert_level(id.alert),
+        alert: wire::alert_level(assessment.alert),
         rul: None,
         rul_reason: None,
         precursors: p.names.iter().cloned().zip(p.values.iter().cloned()).collect(),
-        reference: wire::reference_name(id.reference),
-        baseline_check,
+        reference: wire::reference_name(record.reference),
+        baseline_check: record.baseline_check,
         life,
     };
-    let history: Vec<Arc<HealthReport>> =
-        lock(state).history.get(unit).map(|h| h.values().cloned().collect()).unwrap_or_default();
-    remaining_life(&mut report, &history, deps);
+    remaining_life(&mut report, &assessment);
     lock(state).last.insert(unit.to_owned(), (report.health_index, report.alert));
     report
 }
 
-/// Fills the report's `rul` (or `rul_reason`) from the unit's earlier complete reports and this one, and raises
-/// the alerts the remaining life calls for ([`crate::config::RulSettings::alert`]): `warning` / `caution` when the
-/// lower end of a fault's (and the unit's, for its driving fault) 90 % interval is at or under `warning_cycles` /
-/// `caution_cycles` and that fault's estimate already raises at least `advisory`.
-fn remaining_life(report: &mut HealthReport, history: &[Arc<HealthReport>], deps: &Deps) {
-    let mut reports: Vec<&HealthReport> = history.iter().map(|r| &**r).filter(|r| r.check < report.check).collect();
-    reports.push(report);
-    let series = trend_series(&reports, &deps.estimator, &deps.rul.bias_corrected_faults());
-    let outcome = match assess_life(&series, &deps.rul.unit_config_with(trend_cross_talk(&reports, &deps.estimator))) {
+/// Fills the report's `rul` (or `rul_reason`) from the chain's assessment of the unit.
+fn remaining_life(report: &mut HealthReport, assessment: &eha_prognostics::Assessment) {
+    let outcome = match &assessment.life {
         Ok(o) => o,
         Err(e) => {
             tracing::warn!(unit = %report.unit, error = %e, "remaining life not computed");
@@ -978,15 +933,12 @@ fn remaining_life(report: &mut HealthReport, history: &[Arc<HealthReport>], deps
         }
     };
     let finite = |v: f64| v.is_finite().then_some(v);
-    // Each fault's alert from its estimate, before the remaining life raises any.
-    let own = report.alerts.clone();
-    let own_alert = |f: FaultName| own.get(&f).map_or(Alert::Nominal, |a| wire::alert(*a));
     let mut per_fault = BTreeMap::new();
     for f in &outcome.faults {
-        // The series are named after the model's faults (`trend_series`).
-        let Some(name) = FaultName::from_name(&f.name) else { continue };
+        // The series are named after the model's faults.
+        let Ok(fault) = f.name.parse::<Fault>() else { continue };
         per_fault.insert(
-            name,
+            wire::fault_name(fault),
             FaultRul {
                 cycles: finite(f.life.median),
                 low: finite(f.life.median).and(finite(f.life.low)),
@@ -994,89 +946,20 @@ fn remaining_life(report: &mut HealthReport, history: &[Arc<HealthReport>], deps
                 models: f.life.models.iter().map(|(k, w)| (k.as_str().to_owned(), *w)).collect(),
             },
         );
-        if let Some(a) = deps.rul.alert(f.life.low, own_alert(name)) {
-            raise(report.alerts.entry(name).or_default(), a);
-        }
     }
-    match outcome.life {
-        Some(l) => {
-            let Some(driver) = FaultName::from_name(&l.driver) else {
-                report.rul_reason = Some(format!("remaining life driven by `{}`, not a fault", l.driver));
-                return;
-            };
-            if let Some(a) = deps.rul.alert(l.low, own_alert(driver)) {
-                raise(&mut report.alert, a);
-            }
-            report.rul =
-                Some(Rul { cycles: l.median, low: l.low, high: finite(l.high), fault: driver, faults: per_fault });
+    match (&outcome.life, assessment.driver) {
+        (Some(l), Some(driver)) => {
+            report.rul = Some(Rul {
+                cycles: l.median,
+                low: l.low,
+                high: finite(l.high),
+                fault: wire::fault_name(driver),
+                faults: per_fault,
+            })
         }
-        None => report.rul_reason = outcome.reason,
+        (Some(l), None) => report.rul_reason = Some(format!("remaining life driven by `{}`, not a fault", l.driver)),
+        (None, _) => report.rul_reason = outcome.reason.clone(),
     }
-}
-
-/// The mean-error table [`trend_series`] corrects the trend of `reports` by: the estimator's, when it was measured
-/// against the reference of the latest complete report (the series' reference); None otherwise.
-pub fn trend_bias<'a>(reports: &[&HealthReport], estimator: &'a Estimator) -> Option<&'a LevelBias> {
-    let latest = reports.iter().rev().find(|r| r.complete)?;
-    estimator.level_bias().filter(|b| b.reference == wire::reference(latest.reference))
-}
-
-/// The cross-talk slopes the trend of `reports` is corrected by: the estimator's, when the latest complete report is
-/// against the unit's baseline (the slopes were measured so); None otherwise.
-pub fn trend_cross_talk<'a>(reports: &[&HealthReport], estimator: &'a Estimator) -> Option<&'a [CrossTalkSlope]> {
-    let latest = reports.iter().rev().find(|r| r.complete)?;
-    estimator.cross_talk().filter(|_| latest.reference == eha_proto::Reference::Baseline)
-}
-
-/// The series a unit's trend is fitted to: for each fault the checks resolve, its estimates over the complete
-/// reports of the unit's current life (`reports` in check order; the latest report's `life`, and after the last
-/// decrease of the flight-cycle counter, which marks a replaced or reset unit, whose trend starts afresh). The
-/// estimates of the faults in `bias_corrected` have the estimator's mean error at their level subtracted
-/// ([`eha_estimation::estimator::LevelBias::correct`]) when its table was measured against the series' reference.
-pub fn trend_series(reports: &[&HealthReport], estimator: &Estimator, bias_corrected: &[Fault]) -> Vec<FaultSeries> {
-    let complete: Vec<&HealthReport> = reports.iter().copied().filter(|r| r.complete).collect();
-    let cycles: Vec<u64> = complete.iter().map(|r| r.cycle).collect();
-    let life = &complete[current_life_start(&cycles)..];
-    // Only the estimates of the latest report's life and reference are comparable with it.
-    let (life_no, reference, baseline) =
-        life.last().map(|r| (r.life, r.reference, r.baseline_check)).unwrap_or_default();
-    let life: Vec<&HealthReport> = life
-        .iter()
-        .copied()
-        .filter(|r| {
-            r.life == life_no
-                && r.reference == reference
-                && (reference != eha_proto::Reference::Baseline || r.baseline_check == baseline)
-        })
-        .collect();
-    let reference = wire::reference(reference);
-    let bias = trend_bias(reports, estimator);
-    Fault::ALL
-        .iter()
-        .filter(|f| estimator.identifiable_with(**f, reference))
-        .map(|f| {
-            let bias = bias.filter(|_| bias_corrected.contains(f));
-            FaultSeries {
-                name: f.as_str().to_owned(),
-                obs: life
-                    .iter()
-                    .filter_map(|r| {
-                        let e = r.faults.get(&wire::fault_name(*f))?;
-                        let mut e = LevelEstimate { level: e.level, low: e.low, high: e.high };
-                        if let Some(b) = bias {
-                            e = b.correct(*f, e);
-                        }
-                        Some(Observation { cycle: r.cycle as f64, level: e.level, low: e.low, high: e.high })
-                    })
-                    .collect(),
-            }
-        })
-        .collect()
-}
-
-/// Raises `alert` to at least `to`.
-fn raise(alert: &mut AlertLevel, to: Alert) {
-    *alert = (*alert).max(wire::alert_level(to));
 }
 
 fn incomplete(state: &Shared, unit: &str, check: u64, cycle: u64, reason: String) -> HealthReport {

@@ -2,9 +2,12 @@
 //! [`Reference`] and their counterparts in `eha-proto`, which carry the same names (a test ties them).
 
 use eha_estimation::alerts::Alert;
+use eha_estimation::estimator::LevelEstimate;
 use eha_estimation::estimator::Reference;
+use eha_estimation::precursors::Precursors;
 use eha_model::Fault;
-use eha_proto::{AlertLevel, FaultName};
+use eha_prognostics::{Baseline, CheckRecord};
+use eha_proto::{AlertLevel, FaultName, HealthReport};
 
 /// The wire name of a model fault.
 pub fn fault_name(f: Fault) -> FaultName {
@@ -49,6 +52,44 @@ pub fn reference(r: eha_proto::Reference) -> Reference {
     match r {
         eha_proto::Reference::Population => Reference::Population,
         eha_proto::Reference::Baseline => Reference::Baseline,
+    }
+}
+
+/// What the prognostics chain keeps of a complete report: its check, cycle, life, reference, baseline, estimates
+/// and alerts. None for an incomplete report, or one that lacks a fault's estimate (the chain needs all six).
+pub fn record(r: &HealthReport) -> Option<CheckRecord> {
+    if !r.complete {
+        return None;
+    }
+    let mut estimates = [LevelEstimate { level: 0.0, low: 0.0, high: 0.0 }; 6];
+    let mut alerts = [Alert::Nominal; 6];
+    for f in Fault::ALL {
+        let e = r.faults.get(&fault_name(f))?;
+        estimates[f.index()] = LevelEstimate { level: e.level, low: e.low, high: e.high };
+        alerts[f.index()] = r.alerts.get(&fault_name(f)).map_or(Alert::Nominal, |a| alert(*a));
+    }
+    Some(CheckRecord {
+        check: r.check,
+        cycle: r.cycle,
+        life: r.life,
+        reference: reference(r.reference),
+        baseline_check: r.baseline_check,
+        estimates,
+        alerts,
+        alert: alert(r.alert),
+    })
+}
+
+/// The baseline a stored report holds (its precursors, by name).
+pub fn baseline(r: &HealthReport) -> Baseline {
+    Baseline {
+        check: r.check,
+        cycle: r.cycle,
+        precursors: Precursors {
+            names: r.precursors.keys().cloned().collect(),
+            values: r.precursors.values().cloned().collect(),
+            e_raw: Vec::new(),
+        },
     }
 }
 

@@ -12,8 +12,8 @@
 //! `bias_corrected`); the replay applies it as the chain did. `debias_faults=a+b` corrects those faults instead
 //! (`none`: none, the chain without correction). `debias=REPORT` takes the table from another run's `--format json`
 //! report instead (`estimate_error_by_level`, linear between the tenths' centres; with it the faults default to all).
-//! With no FIELD it reproduces `evaluate-rul`'s figures from the trace, up to the checks where the chain dropped a
-//! distrusted baseline (the trace keeps each check's estimates, not the series the chain cleared). It also scores the
+//! Each check goes through the product's chain (`eha_prognostics::Unit`) as a record of its estimates, reference and
+//! baseline, so with no FIELD it reproduces `evaluate-rul`'s figures from the trace. It also scores the
 //! trajectories by their first fault to fail and by its growth law (a change of rate also by where it falls against the
 //! check tested at λ = 0.5: after it, or before it with fewer or more than `change_min_obs` checks after it), counts
 //! the misses at λ = 0.5 predicted early and late with the quartiles of the signed relative error, and counts the
@@ -24,10 +24,12 @@
 //! the trend on perfect estimates), and `only=growing` makes the unit's remaining life from its growing faults' trends
 //! alone. The trend's input takes each line's cross-talk corrections (`cross_talk`, as the chain did);
 //! `cross_talk=FAULT:OTHER:SLOPE[+...]` or `none` replaces them.
-use eha_estimation::estimator::{correct_by_curve, LevelEstimate};
+use eha_estimation::alerts::Alert;
+use eha_estimation::estimator::{LevelEstimate, Reference};
+use eha_model::Fault;
+use eha_prognostics::{BaselinePolicy, BiasCurves, CheckRecord, Prognosis, Unit};
 use eha_rul::metrics::{Prediction, Profile};
-use eha_rul::unit::assess;
-use eha_rul::{FaultSeries, Observation, UnitConfig};
+use eha_rul::UnitConfig;
 use std::io::BufRead;
 
 use eha_lab::trend_args as common;
@@ -131,31 +133,62 @@ fn main() {
         });
         let growing: Vec<&str> =
             r["growing"].as_array().map(|a| a.iter().filter_map(|g| g["fault"].as_str()).collect()).unwrap_or_default();
-        let mut series: std::collections::BTreeMap<String, Vec<Observation>> = Default::default();
+        // The faults the chain followed (each check's estimates; the check that became a baseline has none).
+        let mut followed: Vec<Fault> = r["checks"]
+            .as_array()
+            .expect("checks")
+            .iter()
+            .filter_map(|c| c["estimates"].as_object().filter(|e| !e.is_empty()))
+            .map(|e| e.keys().map(|k| k.parse::<Fault>().expect("a fault name")).collect())
+            .next()
+            .unwrap_or_default();
+        if only_growing && eol.is_some() {
+            followed.retain(|f| growing.contains(&f.as_str()));
+        }
+        let prognosis = Prognosis {
+            trended_population: followed.clone(),
+            trended_baseline: followed,
+            level_bias: debias.map(Debias::curves),
+            cross_talk: cfg.cross_talk.clone(),
+            unit: cfg.clone(),
+            caution_cycles: CAUTION_CYCLES,
+            warning_cycles: WARNING_CYCLES,
+        };
+        // The trace keeps no alerts: the replay's records read nominal, so its remaining lives raise none.
+        let mut unit = Unit::new(BaselinePolicy::None, None);
         let mut predictions = Vec::new();
         // Each prediction's faults (name, median remaining life, model weights), for the detail file only.
         let mut fault_lives: Vec<serde_json::Value> = Vec::new();
-        for c in r["checks"].as_array().expect("checks") {
+        for (i, c) in r["checks"].as_array().expect("checks").iter().enumerate() {
             let t = c["cycle"].as_f64().expect("cycle");
+            let mut estimates = [LevelEstimate { level: 0.0, low: 0.0, high: 0.0 }; 6];
             for (k, v) in c["estimates"].as_object().expect("estimates") {
+                let f: Fault = k.parse().expect("a fault name");
                 let mut v: Vec<f64> =
                     v.as_array().expect("estimate").iter().map(|x| x.as_f64().expect("number")).collect();
-                if let Some(d) = &debias {
-                    d.apply(k, c["reference"].as_str(), &mut v);
-                }
                 if truth_faults.contains(k) {
-                    let i = faults().iter().position(|f| f == k).expect("a known fault");
-                    let t = c["truth"][i].as_f64().expect("truth");
+                    let t = c["truth"][f.index()].as_f64().expect("truth");
                     v[..3].copy_from_slice(&[t, t - 0.02, t + 0.02]);
                 }
-                if only_growing && eol.is_some() && !growing.contains(&k.as_str()) {
-                    continue;
-                }
-                series.entry(k.clone()).or_default().push(Observation { cycle: t, level: v[0], low: v[1], high: v[2] });
+                estimates[f.index()] = LevelEstimate { level: v[0], low: v[1], high: v[2] };
             }
-            let s: Vec<FaultSeries> =
-                series.iter().map(|(name, obs)| FaultSeries { name: name.clone(), obs: obs.clone() }).collect();
-            let life = assess(&s, &cfg).expect("assess");
+            let reference = match c["reference"].as_str() {
+                Some("population") => Reference::Population,
+                _ => Reference::Baseline,
+            };
+            let record = CheckRecord {
+                check: i as u64 + 1,
+                cycle: t as u64,
+                life: 0,
+                reference,
+                baseline_check: c["baseline_check"].as_u64(),
+                estimates,
+                alerts: [Alert::Nominal; 6],
+                alert: Alert::Nominal,
+            };
+            let assessment = unit.push(record, &prognosis);
+            let s = assessment.series;
+            let life = assessment.life.expect("assess");
             if eol.is_none() {
                 healthy_checks += 1;
                 healthy_low += usize::from(life.life.is_some_and(|l| l.low <= CAUTION_CYCLES));
@@ -330,15 +363,15 @@ impl Debias {
         Debias { curves, reference: None }
     }
 
-    /// Subtracts the mean error at the estimate's level from `[level, low, high]` as the chain does
-    /// (`eha_estimation::estimator::correct_by_curve`), for a check whose estimates are against `reference`.
-    fn apply(&self, fault: &str, reference: Option<&str>, v: &mut [f64]) {
-        if self.reference.is_some() && self.reference.as_deref() != reference {
-            return;
+    /// The table as the chain takes it.
+    fn curves(self) -> BiasCurves {
+        BiasCurves {
+            reference: self.reference.map(|r| match r.as_str() {
+                "population" => Reference::Population,
+                _ => Reference::Baseline,
+            }),
+            curves: self.curves.into_iter().map(|(f, c)| (f.parse().expect("a fault name"), c)).collect(),
         }
-        let Some(c) = self.curves.get(fault) else { return };
-        let e = correct_by_curve(c, LevelEstimate { level: v[0], low: v[1], high: v[2] });
-        v[..3].copy_from_slice(&[e.level, e.low, e.high]);
     }
 }
 
@@ -349,6 +382,8 @@ fn change_fraction(law: &serde_json::Value) -> Option<f64> {
 
 /// The prognostics node's default `rul.caution_cycles` (flight cycles).
 const CAUTION_CYCLES: f64 = 30.0;
+/// The prognostics node's default `rul.warning_cycles` (flight cycles).
+const WARNING_CYCLES: f64 = 10.0;
 
 /// The six faults in the order of the trace's `truth` arrays (the model's canonical order).
 fn faults() -> [&'static str; 6] {

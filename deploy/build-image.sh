@@ -5,13 +5,25 @@
 # The binary embeds the shipped estimator (models/estimator.bin); the build stops if that file does not match this
 # checkout's inputs, since the prognostics node would then train at its first start instead of answering at once.
 #
-#   deploy/build-image.sh            # -> eha-health:latest (or $EHA_IMAGE)
+#   deploy/build-image.sh                  # release build -> eha-health:latest (or $EHA_IMAGE)
+#   deploy/build-image.sh --profile dev    # the dev build `cargo test` already made (CI: no second build of
+#                                          # the workspace; the numerical crates are optimised in it too)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 image="${EHA_IMAGE:-eha-health:latest}"
+profile=release
+case "${1:-}" in
+  --profile) profile="${2:?--profile dev|release}" ;;
+  "") ;;
+  *) echo "build-image: unknown argument $1 (--profile dev|release)" >&2; exit 2 ;;
+esac
 command -v docker >/dev/null || { echo "build-image: docker is required" >&2; exit 1; }
-cargo build --release --locked --workspace --bins
-bin=target/release/eha
+case "$profile" in
+  release) cargo build --release --locked --workspace --bins; bin=target/release/eha ;;
+  # The same command line as the tests' build (so the same features): nothing is rebuilt after `cargo test`.
+  dev) cargo test --workspace --locked --no-run; bin=target/debug/eha ;;
+  *) echo "build-image: --profile $profile: dev or release" >&2; exit 2 ;;
+esac
 "$bin" train --check models/estimator.bin || {
   echo "build-image: models/estimator.bin does not match this checkout (above); retrain it first:" >&2
   echo "  cargo run --release -p eha-cli -- train --out models/estimator.bin" >&2
@@ -19,7 +31,7 @@ bin=target/release/eha
 }
 ctx=deploy/.context
 rm -rf "$ctx"
-mkdir -p "$ctx/rootfs/usr/local/bin" "$ctx/rootfs/tmp" "$ctx/rootfs/data" "$ctx/rootfs/cache" "$ctx/rootfs/etc/eha"
+mkdir -p "$ctx/rootfs/usr/local/bin" "$ctx/rootfs/tmp" "$ctx/rootfs/etc/eha" "$ctx/writable/data" "$ctx/writable/cache"
 chmod 1777 "$ctx/rootfs/tmp"
 objcopy --strip-debug "$bin" "$ctx/rootfs/usr/local/bin/eha"
 # Every library the binary links, and the dynamic loader, at the paths the binary looks them up.
@@ -32,4 +44,4 @@ done
 cp configs/nodes/fleet.toml "$ctx/rootfs/etc/eha/fleet.toml"
 cp deploy/Dockerfile "$ctx/Dockerfile"
 docker build -t "$image" "$ctx"
-echo "built $image ($(du -sh "$ctx/rootfs" | cut -f1) uncompressed)"
+echo "built $image from the $profile build ($(du -sh "$ctx/rootfs" | cut -f1) uncompressed)"

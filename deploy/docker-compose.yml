@@ -1,64 +1,120 @@
-# eha-health on one Docker host: a zenoh router, the plant simulator, the monitor and the prognostics node, each in
-# its own container of the locally built image (deploy/build-image.sh), on a private network.
+# eha-health on one Docker host: a zenoh router, the plant simulator, the monitor and a prognostics node with its
+# standby, each in its own container of the locally built image (deploy/build-image.sh), on a private network.
 #
 #   deploy/build-image.sh && docker-compose -f deploy/docker-compose.yml up -d
 #   docker-compose -f deploy/docker-compose.yml run --rm cli watch
+#   docker-compose -f deploy/docker-compose.yml run --rm cli status
 #   docker-compose -f deploy/docker-compose.yml run --rm cli inject --unit u1 --fault spool_friction=0.6
 #   docker-compose -f deploy/docker-compose.yml run --rm cli history --unit u1
 #
 # The router (`eha router`: a router-mode zenoh session of the same binary, so of the same zenoh version) is the
 # bus: every node and every tool is its client (`EHA_ZENOH_CONFIG` below: client mode, connect to tcp/router:7447,
-# no scouting). Any node, the plant included, can restart without cutting the others off from each other. The
-# router's port is published on the host's loopback, so `eha watch -e tcp/127.0.0.1:7447 --no-multicast-scouting`
-# works from the host too. This file is the open bus of a closed network (a lab bench, one host); for a shared
-# network use docker-compose.secure.yml (TLS with client certificates, access control by role; deploy/README.md).
+# no scouting). Any node, the router included, can restart without the others being restarted: they reconnect by
+# themselves. The router's port is published on the host's loopback, so `eha watch -e tcp/127.0.0.1:7447
+# --no-multicast-scouting` works from the host too. This file is the open bus of a closed network (a lab bench, one
+# host); for a shared network use docker-compose.secure.yml (TLS with client certificates, access control by role;
+# deploy/README.md).
 #
-# The health history (SQLite) lives in a named volume: it survives `docker-compose down` (not `down -v`) and a
-# restart resumes every unit's trend. The estimator ships in the image (embedded in the binary), so the prognostics
-# node answers its first preflight within seconds of starting. EHA_ESTIMATOR_ARGS (training options, e.g.
-# "--training 12000") asks for another one: the node then trains it at start, logging its progress every few
-# seconds, into /cache inside the container (add a volume there to keep it across `down`).
+# State lives in named volumes and survives `docker-compose down` (not `down -v`): the health history (SQLite) in
+# `eha-data`, the plant's fleet (every unit's flight cycles, fault levels and growth) in `plant-data`. Two
+# prognostics containers share `eha-data`: the first to take the store's lock works, the other waits on it as the
+# standby and takes over within seconds when the first dies, resuming every unit's check counter and trend.
+#
+# Hardened: every container runs as an unprivileged user (10001) on a read-only root filesystem (writable: the data
+# volumes and a /tmp tmpfs), with no capability, no privilege escalation, a memory limit, rotated logs, and a health
+# check (`eha ready`: the node's liveliness token is present and it answers its status query); the nodes start once
+# the router is healthy.
+#
+# The estimator ships in the image (embedded in the binary), so the prognostics node answers its first preflight
+# within seconds of starting. EHA_ESTIMATOR_ARGS (training options, e.g. "--training 12000") asks for another one:
+# the node then trains it at start, logging its progress every few seconds, into the `eha-cache` volume.
+
+x-hardened: &hardened
+  image: ${EHA_IMAGE:-eha-health:latest}
+  user: "10001:10001"
+  read_only: true
+  tmpfs:
+    - /tmp:size=16m,mode=1777
+  cap_drop: [ALL]
+  security_opt:
+    - no-new-privileges:true
+  logging:
+    driver: json-file
+    options:
+      max-size: "10m"
+      max-file: "3"
+  restart: unless-stopped
 
 x-eha: &eha
-  image: ${EHA_IMAGE:-eha-health:latest}
+  <<: *hardened
   environment:
     RUST_LOG: ${RUST_LOG:-info}
     EHA_ZENOH_CONFIG: /etc/eha/zenoh.json5
   volumes:
     - ./fleet.toml:/etc/eha/fleet.toml:ro
     - ./zenoh-client.json5:/etc/eha/zenoh.json5:ro
-  restart: unless-stopped
+  depends_on:
+    router:
+      condition: service_healthy
+
+x-check: &check
+  interval: 5s
+  timeout: 10s
+  retries: 3
+  start_period: 30s
 
 services:
   router:
-    <<: *eha
+    <<: *hardened
     environment:
       RUST_LOG: ${RUST_LOG:-info}
-    volumes: []
     command: router -l tcp/0.0.0.0:7447 --no-multicast-scouting
     ports:
       - "127.0.0.1:${EHA_PORT:-7447}:7447"
+    mem_limit: 256m
+    healthcheck:
+      <<: *check
+      test: ["CMD", "/usr/local/bin/eha", "ready", "--node", "router", "--mode", "client",
+             "-e", "tcp/127.0.0.1:7447", "--no-multicast-scouting"]
 
   plant:
     <<: *eha
-    command: plant --config /etc/eha/fleet.toml
-    depends_on: [router]
+    command: plant --config /etc/eha/fleet.toml --data-dir /data
+    volumes:
+      - ./fleet.toml:/etc/eha/fleet.toml:ro
+      - ./zenoh-client.json5:/etc/eha/zenoh.json5:ro
+      - plant-data:/data
+    mem_limit: 512m
+    healthcheck:
+      <<: *check
+      test: ["CMD", "/usr/local/bin/eha", "ready", "--node", "plant"]
 
   monitor:
     <<: *eha
     command: monitor --config /etc/eha/fleet.toml
-    depends_on: [router]
+    mem_limit: 512m
+    healthcheck:
+      <<: *check
+      test: ["CMD", "/usr/local/bin/eha", "ready", "--node", "monitor"]
 
-  prognostics:
+  # The active prognostics node, and its standby on the same volume (whichever takes the store's lock first works).
+  prognostics: &prognostics
     <<: *eha
     command: prognostics --config /etc/eha/fleet.toml --data-dir /data --quiet ${EHA_ESTIMATOR_ARGS:-}
     volumes:
       - ./fleet.toml:/etc/eha/fleet.toml:ro
       - ./zenoh-client.json5:/etc/eha/zenoh.json5:ro
       - eha-data:/data
-    depends_on: [router]
+      - eha-cache:/cache
+    mem_limit: 1g
+    healthcheck:
+      <<: *check
+      test: ["CMD", "/usr/local/bin/eha", "ready", "--node", "prognostics"]
 
-  # Operator tools (`eha watch`, `inject`, `history`, `preflight`, `maintenance`, `status`) on the same network:
+  prognostics-standby:
+    <<: *prognostics
+
+  # Operator tools (`eha watch`, `status`, `inject`, `history`, `preflight`, `maintenance`) on the same network:
   # `docker-compose run --rm cli ...`.
   cli:
     <<: *eha
@@ -68,3 +124,5 @@ services:
 
 volumes:
   eha-data:
+  plant-data:
+  eha-cache:

@@ -144,6 +144,16 @@ pub fn unit_token(prefix: &str, unit: &str) -> String {
     format!("{prefix}/alive/unit/{unit}")
 }
 
+/// `<prefix>/status`: the fleet's status ([`crate::FleetStatus`]), served and published by the prognostics node.
+pub fn fleet_status(prefix: &str) -> String {
+    format!("{prefix}/status")
+}
+
+/// `<prefix>/alive/node/*`: every node's liveliness token.
+pub fn node_token_all(prefix: &str) -> String {
+    format!("{prefix}/alive/node/*")
+}
+
 /// `<prefix>/status/<node>`.
 pub fn status(prefix: &str, node: &str) -> String {
     format!("{prefix}/status/{node}")

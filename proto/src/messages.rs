@@ -4,6 +4,7 @@
 use crate::{AlertLevel, FaultName, ProtoError, Reference, Versioned, FAULT_NAMES, PROTOCOL_VERSION};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
+use std::fmt;
 
 /// Prognostics -> plant and monitor: run preflight check `check` on `unit` now.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -539,6 +540,102 @@ pub struct HealthReport {
     /// current life only. Reports stored before this field existed read as 0.
     #[serde(default)]
     pub life: u32,
+    /// How current the unit's health is (`status`, `since`, `missing`): a report of a unit the node cannot check
+    /// says so, and its carried-over `health_index` is never presented as fresh. Reports stored before these fields
+    /// existed read as `fresh`.
+    #[serde(flatten)]
+    pub freshness: Freshness,
+}
+
+/// Whether a unit's health is current ([`Freshness::status`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum UnitStatus {
+    /// The unit's last complete check is at most `stale_after_checks` checks old: its health and remaining life are
+    /// current (an incomplete check now and then does not change that).
+    #[default]
+    Fresh,
+    /// The unit is reachable but its last `stale_after_checks` checks (or more) were incomplete: its health and
+    /// remaining life are those of its last complete check, at `since`.
+    Stale,
+    /// The unit cannot be checked: its liveliness token is gone (the plant is down, or cut off from this node), so
+    /// no check is started; its health is that of its last complete check, at `since`.
+    Unreachable,
+}
+
+impl UnitStatus {
+    /// The public name (`fresh`, `stale`, `unreachable`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            UnitStatus::Fresh => "fresh",
+            UnitStatus::Stale => "stale",
+            UnitStatus::Unreachable => "unreachable",
+        }
+    }
+}
+
+impl fmt::Display for UnitStatus {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// How current a unit's health is, in each [`HealthReport`] and in the [`FleetStatus`].
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Freshness {
+    /// `fresh`, `stale` or `unreachable`.
+    #[serde(default)]
+    pub status: UnitStatus,
+    /// When not `fresh`: the time (RFC 3339 UTC) of the unit's last complete check, which the health index and the
+    /// remaining life are from; null if it never had one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub since: Option<String>,
+    /// The nodes whose part is missing (`plant`, `monitor`): in an incomplete check, or whose liveliness token is
+    /// gone. Empty for a complete check.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub missing: Vec<String>,
+}
+
+/// A node's liveliness in the [`FleetStatus`], from its token (`<prefix>/alive/node/<node>`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NodeLiveliness {
+    /// Its token is present.
+    Alive,
+    /// Its token was present and is gone (the node stopped, died, or is cut off from the prognostics node).
+    Lost,
+    /// Its token was never seen since the prognostics node started.
+    Absent,
+}
+
+/// One unit in the [`FleetStatus`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct UnitFleetStatus {
+    /// How current the unit's health is.
+    #[serde(flatten)]
+    pub freshness: Freshness,
+    /// The last check id issued to the unit (0: none yet).
+    pub last_check: u64,
+    /// The unit's flight cycle at its last complete check.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub last_cycle: Option<u64>,
+    /// The time (RFC 3339 UTC) of the unit's last complete check.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub last_complete: Option<String>,
+    /// Checks in a row, up to the last, that were incomplete or could not be started.
+    pub missed_checks: u32,
+}
+
+/// Prognostics -> operator (reply of `<prefix>/status`, and published there when a unit's or a node's status
+/// changes; JSON): which nodes and units are alive, stale or lost.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FleetStatus {
+    /// When the status was taken (RFC 3339 UTC).
+    pub time: String,
+    /// The nodes the prognostics node depends on (`plant`, `monitor`) and itself.
+    pub nodes: BTreeMap<String, NodeLiveliness>,
+    /// Every unit the node monitors (the fleet file's, and discovered ones), by id.
+    pub units: BTreeMap<String, UnitFleetStatus>,
 }
 
 /// What the maintenance crew did to a unit ([`MaintenanceCommand::action`]).

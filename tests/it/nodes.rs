@@ -66,6 +66,7 @@ pub(crate) fn fleet_cfg() -> FleetConfig {
         batch_samples: 300,
         time_scale: 0.0,
         check_timeout_s: 10.0,
+        stale_after_checks: 3,
         data_dir: None,
         rul: Default::default(),
         baseline: Default::default(),

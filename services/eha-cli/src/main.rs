@@ -42,7 +42,7 @@ enum Cmd {
     /// The three nodes in one process on the built-in fleet: flight cycles, health table, report folder.
     Demo(demo::DemoArgs),
     /// Run the plant-simulator node (a fleet of simulated actuators).
-    Plant(nodes_cmd::NodeArgs),
+    Plant(nodes_cmd::PlantArgs),
     /// Run the monitor node (the monitoring model).
     Monitor(nodes_cmd::NodeArgs),
     /// Run the prognostics node (preflight checks, precursors, identification, health reports).
@@ -57,6 +57,8 @@ enum Cmd {
     Maintenance(nodes_cmd::MaintenanceArgs),
     /// Run a zenoh router (zenoh's own routing, in router mode) that the nodes and tools connect to as clients.
     Router(nodes_cmd::RouterArgs),
+    /// Whether a node is ready (exit status 0) or not (2): for container health checks.
+    Ready(nodes_cmd::ReadyArgs),
     /// Print each node's status: messages handled, refusals by reason, units, the history store's state.
     Status(nodes_cmd::StatusArgs),
     /// Train the estimator into a versioned file (by default the shipped models/estimator.bin), or check a file
@@ -97,6 +99,7 @@ fn main() -> ExitCode {
         Cmd::Maintenance(args) => nodes_cmd::maintenance(args),
         Cmd::Router(args) => nodes_cmd::router(args),
         Cmd::Status(args) => nodes_cmd::status(args),
+        Cmd::Ready(args) => nodes_cmd::ready(args),
         Cmd::Train(args) => train::run(args),
     };
     match result {

@@ -71,17 +71,52 @@ pub(crate) fn runtime() -> Result<tokio::runtime::Runtime> {
     tokio::runtime::Builder::new_multi_thread().enable_all().build().context("starting the async runtime")
 }
 
+/// Completes on Ctrl-C (SIGINT) or SIGTERM (`docker stop`, systemd): the nodes then stop cleanly, the store
+/// committing what it holds.
 async fn ctrl_c() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{signal, SignalKind};
+        if let Ok(mut term) = signal(SignalKind::terminate()) {
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = term.recv() => {}
+            }
+            tracing::info!("stopping");
+            return;
+        }
+    }
     let _ = tokio::signal::ctrl_c().await;
 }
 
+/// Arguments of `eha plant`.
+#[derive(Debug, Args)]
+pub struct PlantArgs {
+    #[command(flatten)]
+    node: NodeArgs,
+    /// Directory of the fleet's saved state (`plant-state.json`: every unit's flight cycles, fault levels and
+    /// growth), instead of the configuration's `data_dir`. Without either, a restarted plant starts its fleet new.
+    #[arg(long, value_name = "DIR")]
+    data_dir: Option<PathBuf>,
+}
+
 /// `eha plant`.
-pub fn plant(args: NodeArgs) -> Result<()> {
-    let cfg = fleet_config(&args.config)?;
+pub fn plant(args: PlantArgs) -> Result<()> {
+    let cfg = fleet_config(&args.node.config)?;
+    let (fleet, saved) = match args.data_dir.clone().or(cfg.data_dir.clone()) {
+        Some(dir) => {
+            let (fleet, saved) = plant::open_fleet(&cfg, &dir)?;
+            tracing::info!(path = %saved.path().display(), "the fleet's state is saved");
+            (fleet, Some(saved))
+        }
+        None => {
+            tracing::warn!("no --data-dir and no data_dir in the configuration: the fleet's state is not saved");
+            (plant::fleet(&cfg)?, None)
+        }
+    };
     runtime()?.block_on(async {
-        let session = eha_nodes::open(args.zenoh.config()?).await?;
-        let fleet = plant::fleet(&cfg)?;
-        plant::run(session, cfg, fleet, Arc::new(Counters::default()), ctrl_c()).await
+        let session = eha_nodes::open(args.node.zenoh.config()?).await?;
+        plant::run_with(session, cfg, fleet, saved, Arc::new(Counters::default()), ctrl_c()).await
     })
 }
 
@@ -111,14 +146,111 @@ pub fn prognostics(args: PrognosticsArgs) -> Result<()> {
     let cfg = fleet_config(&args.node.config)?;
     let dir =
         args.data_dir.clone().or(cfg.data_dir.clone()).context("no --data-dir and no data_dir in the configuration")?;
-    let store = eha_nodes::store::Store::open_with(&dir, &cfg.store_options())
-        .with_context(|| format!("opening the health history in {}", dir.display()))?;
-    tracing::info!(path = %store.path().display(), "health history");
+    // The estimator first: a standby has it ready when it takes over.
     let estimator = Arc::new(artifacts::estimator(&args.artifacts)?);
+    let store = open_store_or_wait(&dir, &cfg)?;
+    tracing::info!(path = %store.path().display(), "health history");
     runtime()?.block_on(async {
         let session = eha_nodes::open(args.node.zenoh.config()?).await?;
         let deps = prognostics::Deps { estimator, thresholds: AlertThresholds::default(), store, rul: cfg.rul.clone() };
         prognostics::run(session, cfg, deps, Arc::new(Counters::default()), ctrl_c()).await
+    })
+}
+
+/// How often a standby prognostics node tries the store's lock.
+const STANDBY_POLL: Duration = Duration::from_millis(250);
+
+/// Opens the health history in `dir`; while another prognostics node holds its lock (the active node of a
+/// standby pair on the same volume), waits as the standby, trying the lock every [`STANDBY_POLL`] and saying so
+/// every 30 s, and takes over as soon as the holder lets go (it stopped, or died: the operating system releases the
+/// lock of a dead process). Any other error ends the start.
+fn open_store_or_wait(dir: &std::path::Path, cfg: &FleetConfig) -> Result<eha_nodes::store::Store> {
+    let mut waiting_since: Option<std::time::Instant> = None;
+    let mut said = std::time::Instant::now();
+    loop {
+        match eha_nodes::store::Store::open_with(dir, &cfg.store_options()) {
+            Ok(store) => {
+                if let Some(t) = waiting_since {
+                    tracing::info!(
+                        waited_s = t.elapsed().as_secs_f64(),
+                        "standby taking over: the store's lock is ours"
+                    );
+                }
+                return Ok(store);
+            }
+            Err(eha_nodes::store::StoreError::Locked { path, holder }) => {
+                if waiting_since.is_none() || said.elapsed() >= Duration::from_secs(30) {
+                    tracing::info!(path = %path.display(), %holder,
+                        "standby: another prognostics node holds the health history; taking over when it lets go");
+                    said = std::time::Instant::now();
+                }
+                waiting_since.get_or_insert_with(std::time::Instant::now);
+                std::thread::sleep(STANDBY_POLL);
+            }
+            Err(e) => return Err(e).with_context(|| format!("opening the health history in {}", dir.display())),
+        }
+    }
+}
+
+/// Arguments of `eha ready`.
+#[derive(Debug, Args)]
+pub struct ReadyArgs {
+    /// The node to ask about: `plant`, `monitor`, `prognostics`, or `router` (then only the connection to it).
+    #[arg(long, value_parser = ["plant", "monitor", "prognostics", "router"])]
+    node: String,
+    /// Seconds to wait for the answers before calling the node not ready.
+    #[arg(long, default_value_t = 5.0, value_parser = positive_seconds)]
+    timeout_s: f64,
+    #[command(flatten)]
+    client: ClientArgs,
+}
+
+fn positive_seconds(s: &str) -> std::result::Result<f64, String> {
+    let v: f64 = s.parse().map_err(|e| format!("`{s}`: {e}"))?;
+    if v > 0.0 && v.is_finite() {
+        Ok(v)
+    } else {
+        Err(format!("{v} must be a positive number of seconds"))
+    }
+}
+
+/// `eha ready`: whether a node is ready (exit 0) or not (exit 2, with why), for container health checks and
+/// scripts. A node is ready when its liveliness token is present and it answers its status query; the router when
+/// a session connects to it. For a standby prognostics node (waiting on the store's lock), this is the readiness of
+/// the service: the active node's.
+pub fn ready(args: ReadyArgs) -> Result<()> {
+    let timeout = Duration::from_secs_f64(args.timeout_s);
+    runtime()?.block_on(async {
+        let session = tokio::time::timeout(timeout, eha_nodes::open(args.client.zenoh.config()?))
+            .await
+            .context("no zenoh session within the timeout")??;
+        if args.node == "router" {
+            let routers = session.info().routers_zid().await.count();
+            anyhow::ensure!(routers > 0, "connected, but to no router");
+            println!("router ready");
+            return Ok(());
+        }
+        let prefix = &args.client.prefix;
+        let token = keys::node_token(prefix, &args.node);
+        let replies = session.liveliness().get(&token).timeout(timeout).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+        anyhow::ensure!(replies.recv_async().await.is_ok(), "{token}: no liveliness token (the node is not up)");
+        let key = keys::status(prefix, &args.node);
+        let replies = session.get(&key).timeout(timeout).await.map_err(|e| anyhow::anyhow!("query {key}: {e}"))?;
+        let reply = replies.recv_async().await.map_err(|_| anyhow::anyhow!("{key}: no status reply"))?;
+        let sample = reply
+            .result()
+            .map_err(|e| anyhow::anyhow!("{key}: {}", String::from_utf8_lossy(&e.payload().to_bytes())))?;
+        let status: eha_proto::NodeStatus =
+            eha_proto::from_json(&sample.payload().to_bytes()).context("the status reply")?;
+        if let Some(store) = status.store.as_ref().filter(|s| !s.writable) {
+            anyhow::bail!(
+                "{}: its history store refuses writes ({})",
+                args.node,
+                store.last_error.as_deref().unwrap_or("?")
+            );
+        }
+        println!("{} ready", args.node);
+        Ok(())
     })
 }
 
@@ -148,8 +280,18 @@ pub struct WatchArgs {
 /// One line of the health table.
 pub fn health_line(r: &HealthReport) -> String {
     if !r.complete {
+        let f = &r.freshness;
+        let status = match f.status {
+            eha_proto::UnitStatus::Fresh => String::new(),
+            s => format!(
+                " {} since {}{}",
+                s.as_str().to_uppercase(),
+                f.since.as_deref().unwrap_or("never checked"),
+                if f.missing.is_empty() { String::new() } else { format!(", missing {}", f.missing.join(" ")) }
+            ),
+        };
         return format!(
-            "{:4} check {:>4} cycle {:>5}  INCOMPLETE: {}",
+            "{:4} check {:>4} cycle {:>5}  INCOMPLETE{status}: {}",
             r.unit,
             r.check,
             r.cycle,
@@ -367,10 +509,44 @@ pub struct StatusArgs {
     json: bool,
 }
 
-/// `eha status`: every node's status (`<prefix>/status/*`, one reply per node).
+/// `eha status`: the fleet's status (`<prefix>/status`: nodes and units alive, stale or lost), then every node's
+/// own status (`<prefix>/status/*`, one reply per node).
 pub fn status(args: StatusArgs) -> Result<()> {
     runtime()?.block_on(async {
         let session = eha_nodes::open(args.client.zenoh.config()?).await?;
+        let fleet_key = keys::fleet_status(&args.client.prefix);
+        let replies = session
+            .get(&fleet_key)
+            .timeout(Duration::from_secs(5))
+            .await
+            .map_err(|e| anyhow::anyhow!("query {fleet_key}: {e}"))?;
+        match replies.recv_async().await.map(|r| r.into_result()) {
+            Ok(Ok(sample)) => {
+                let bytes = sample.payload().to_bytes();
+                if args.json {
+                    println!("{}", String::from_utf8_lossy(&bytes));
+                } else {
+                    let f: eha_proto::FleetStatus = eha_proto::from_json(&bytes).context("the fleet status")?;
+                    let nodes: Vec<String> = f.nodes.iter().map(|(n, l)| format!("{n} {l:?}").to_lowercase()).collect();
+                    println!("fleet at {}: {}", f.time, nodes.join(", "));
+                    for (u, s) in &f.units {
+                        let since = s.freshness.since.as_deref().map(|t| format!(" since {t}")).unwrap_or_default();
+                        let missing = match s.freshness.missing.is_empty() {
+                            true => String::new(),
+                            false => format!(", missing {}", s.freshness.missing.join(" ")),
+                        };
+                        println!(
+                            "{u:<12} {:<11} last check {:>6}, {} missed{since}{missing}",
+                            s.freshness.status.as_str(),
+                            s.last_check,
+                            s.missed_checks
+                        );
+                    }
+                }
+            }
+            Ok(Err(e)) => eprintln!("{fleet_key}: {}", String::from_utf8_lossy(&e.payload().to_bytes())),
+            Err(_) => eprintln!("{fleet_key}: no reply (no prognostics node reachable)"),
+        }
         let key = keys::status(&args.client.prefix, "*");
         let replies =
             session.get(&key).timeout(Duration::from_secs(5)).await.map_err(|e| anyhow::anyhow!("query {key}: {e}"))?;

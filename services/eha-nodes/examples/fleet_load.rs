@@ -54,6 +54,7 @@ async fn main() {
         batch_samples: 400,
         time_scale: 0.0,
         check_timeout_s: 120.0,
+        stale_after_checks: 3,
         data_dir: None,
         rul: Default::default(),
         baseline: Default::default(),

@@ -87,6 +87,7 @@ async fn main() {
         prefix: "flood".into(),
         cycle_period_s: 3600.0,
         check_timeout_s: 60.0,
+        stale_after_checks: 3,
         units: units
             .iter()
             .enumerate()

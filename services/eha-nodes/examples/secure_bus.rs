@@ -209,6 +209,7 @@ fn fleet(units: usize) -> FleetConfig {
         batch_samples: 400,
         time_scale: 0.0,
         check_timeout_s: 120.0,
+        stale_after_checks: 3,
         data_dir: None,
         rul: Default::default(),
         baseline: Default::default(),

@@ -50,6 +50,10 @@ pub struct FleetConfig {
     pub time_scale: f64,
     /// Seconds the prognostics node waits for a check's telemetry before reporting it incomplete.
     pub check_timeout_s: f64,
+    /// Incomplete checks in a row after which the prognostics node reports a unit `stale` (its health and remaining
+    /// life are then those of its last complete check, and say since when).
+    #[serde(default = "default_stale_after_checks")]
+    pub stale_after_checks: u32,
     /// Directory of the prognostics node's health history (`health.sqlite`); `--data-dir` overrides it. Relative
     /// paths are relative to the working directory.
     #[serde(default)]
@@ -78,6 +82,10 @@ pub struct FleetConfig {
     /// site that feeds real telemetry turns it off, and the queryable is not declared.
     #[serde(default = "yes")]
     pub fault_injection: bool,
+}
+
+fn default_stale_after_checks() -> u32 {
+    3
 }
 
 fn yes() -> bool {
@@ -195,6 +203,9 @@ impl FleetConfig {
         }
         if !(self.check_timeout_s > 0.0 && self.check_timeout_s.is_finite()) {
             return Err(ConfigError(format!("check_timeout_s = {} must be > 0", self.check_timeout_s)));
+        }
+        if self.stale_after_checks == 0 {
+            return Err(ConfigError(format!("stale_after_checks = {} must be >= 1", self.stale_after_checks)));
         }
         if !(self.time_scale >= 0.0 && self.time_scale.is_finite()) {
             return Err(ConfigError(format!("time_scale = {} must be >= 0", self.time_scale)));

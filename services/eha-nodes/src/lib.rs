@@ -16,6 +16,7 @@
 pub mod config;
 pub mod monitor;
 pub mod plant;
+pub mod plant_state;
 pub mod prognostics;
 pub mod slots;
 pub mod store;

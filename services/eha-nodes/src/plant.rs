@@ -10,6 +10,7 @@
 //! (the status reply, `<prefix>/status/plant`).
 
 use crate::config::{levels, FleetConfig};
+use crate::plant_state::{self, PlantState};
 use crate::slots::{self, Slots};
 use crate::{lock, telemetry, zerr, Counters};
 use anyhow::Context;
@@ -97,6 +98,33 @@ pub fn fleet(cfg: &FleetConfig) -> anyhow::Result<Fleet> {
     Ok(Arc::new(Mutex::new(units)))
 }
 
+/// Builds the fleet of `cfg` and resumes it from the state saved in `dir` ([`PlantState`]): each unit of the
+/// fleet file with a saved state of the same seed continues at its saved cycle, levels and growth; the others start
+/// as the fleet file says. The state is saved at once, so the file lists exactly the fleet being simulated.
+pub fn open_fleet(cfg: &FleetConfig, dir: &std::path::Path) -> anyhow::Result<(Fleet, PlantState)> {
+    let fleet = fleet(cfg)?;
+    let (state, saved) =
+        PlantState::open(dir).with_context(|| format!("opening the plant's state in {}", dir.display()))?;
+    {
+        let mut units = lock(&fleet);
+        for (id, u) in units.iter_mut() {
+            match saved.get(id) {
+                Some(s) if plant_state::resume(u, s) => {
+                    tracing::info!(unit = %id, cycle = u.cycle, "resumed from the saved state");
+                }
+                Some(s) => tracing::warn!(unit = %id, saved_seed = s.seed, seed = u.seed,
+                    "the fleet file gives the unit another seed (another build): it starts new"),
+                None => tracing::info!(unit = %id, "no saved state: starts as the fleet file says"),
+            }
+        }
+        for id in saved.keys().filter(|id| !units.contains_key(*id)) {
+            tracing::warn!(unit = %id, "saved unit not in the fleet file: dropped from the state");
+        }
+        state.save(units.iter())?;
+    }
+    Ok((fleet, state))
+}
+
 /// Check requests queued before new ones are dropped (counted as `queue_full`): one per unit is all a genuine
 /// prognostics node sends at a time.
 pub(crate) const CHECK_QUEUE: usize = 1024;
@@ -128,7 +156,8 @@ pub(crate) fn check_request(prefix: &str, counters: &Counters, sample: &zenoh::s
     }
 }
 
-/// Runs the plant node until `shutdown` completes. `counters` counts rejected payloads.
+/// Runs the plant node until `shutdown` completes, keeping no state across restarts. `counters` counts rejected
+/// payloads.
 pub async fn run(
     session: zenoh::Session,
     cfg: FleetConfig,
@@ -136,6 +165,27 @@ pub async fn run(
     counters: Arc<Counters>,
     shutdown: impl Future<Output = ()>,
 ) -> anyhow::Result<()> {
+    run_with(session, cfg, fleet, None, counters, shutdown).await
+}
+
+/// [`run`], saving the fleet's state into `saved` (from [`open_fleet`]) after every flight cycle and before a fault
+/// command is acknowledged. A save that fails is logged (the simulation goes on; the file keeps the last saved
+/// state) and a fault command whose state could not be saved is answered with an error, though applied.
+pub async fn run_with(
+    session: zenoh::Session,
+    cfg: FleetConfig,
+    fleet: Fleet,
+    saved: Option<PlantState>,
+    counters: Arc<Counters>,
+    shutdown: impl Future<Output = ()>,
+) -> anyhow::Result<()> {
+    let save = |fleet: &Fleet| -> Result<(), String> {
+        let Some(s) = &saved else { return Ok(()) };
+        s.save(lock(fleet).iter()).map_err(|e| {
+            tracing::error!(error = %e, "the plant's state is not saved");
+            e.to_string()
+        })
+    };
     let prefix = cfg.prefix.clone();
     let preflight_def = Arc::new(Preflight::default());
     // Fault injection is a simulator feature: a site that feeds real telemetry turns it off and nobody can reach it.
@@ -167,11 +217,20 @@ pub async fn run(
                 for u in lock(&fleet).values_mut() {
                     u.fly();
                 }
+                let _ = save(&fleet);
             }
             q = async { match &faults_q { Some(q) => q.recv_async().await, None => std::future::pending().await } } => {
                 let Ok(query) = q else { break };
-                let (replies, ok) = fault_replies(&prefix, &fleet, query.key_expr(),
-                    query.payload().map(|p| p.to_bytes().into_owned()));
+                let payload = query.payload().map(|p| p.to_bytes().into_owned());
+                let command = payload.as_ref().is_some_and(|b| !b.is_empty());
+                let (mut replies, ok) = fault_replies(&prefix, &fleet, query.key_expr(), payload);
+                // A command is acknowledged once it is saved: a plant restarted after the reply still has it.
+                if ok && command {
+                    if let Err(e) = save(&fleet) {
+                        let msg = format!("the command is applied but the plant's state is not saved: {e}");
+                        replies = vec![(query.key_expr().to_string(), Err(eha_proto::ErrorReply::json(msg)))];
+                    }
+                }
                 if ok { counters.ok() } else { counters.refuse("bad_command", format_args!("fault query on `{}`", query.key_expr())) }
                 for (key, reply) in replies {
                     let res = match reply {

@@ -57,8 +57,9 @@ use eha_estimation::precursors;
 use eha_model::{Fault, Preflight};
 use eha_prognostics::{Baseline, BaselineChange, CheckInput, CheckRecord, Prognosis};
 use eha_proto::{
-    keys, AlertLevel, CheckRequest, ErrorReply, FaultEstimate, FaultRul, HealthReport, HistoryQuery, MaintenanceAction,
-    MaintenanceCommand, MaintenanceRecord, Rul, StoreStatus, TelemetryBatchView,
+    keys, AlertLevel, CheckRequest, ErrorReply, FaultEstimate, FaultRul, FleetStatus, Freshness, HealthReport,
+    HistoryQuery, MaintenanceAction, MaintenanceCommand, MaintenanceRecord, NodeLiveliness, Rul, StoreStatus,
+    TelemetryBatchView, UnitFleetStatus, UnitStatus,
 };
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::future::Future;
@@ -119,6 +120,17 @@ struct State {
     lives: HashMap<String, (u32, u64)>,
     /// Units with stored rows that could not be read at start, with what is wrong.
     damaged: BTreeMap<String, Vec<String>>,
+    /// Each unit's checks in a row, up to its last report, that were incomplete or could not be started.
+    missed: HashMap<String, u32>,
+    /// Monitored units whose liveliness token is gone, or was not seen within a flight cycle of the node's start:
+    /// no check can be started on them. Each was reported `unreachable` once when it was added.
+    unreachable: BTreeSet<String>,
+    /// The liveliness of the nodes a check needs (`plant`, `monitor`), from their tokens.
+    nodes: BTreeMap<String, NodeLiveliness>,
+    /// Each unit's freshness in its last report (what the fleet status says of it).
+    freshness: HashMap<String, Freshness>,
+    /// The fleet status last published on `<prefix>/status`, but for its time: published again when it changes.
+    published: Option<FleetStatus>,
 }
 
 impl State {
@@ -134,6 +146,65 @@ impl State {
     /// Whether a check of `unit` is in flight.
     fn checking(&self, unit: &str) -> bool {
         self.pending.keys().any(|(u, _)| u == unit)
+    }
+
+    /// Fills a report's `status`, `since` and `missing` and counts it in the unit's missed checks: a complete check
+    /// is `fresh`; an incomplete one names the nodes whose part is missing (its own, and those whose token is gone)
+    /// and is `unreachable` when the unit's token is gone, `stale` when it makes `stale_after_checks` in a row.
+    fn freshen(&mut self, report: &mut HealthReport) {
+        let unit = report.unit.clone();
+        if report.complete {
+            self.missed.insert(unit.clone(), 0);
+            report.freshness = Freshness::default();
+        } else {
+            let missed = self.missed.entry(unit.clone()).or_insert(0);
+            *missed = missed.saturating_add(1);
+            let missed = *missed;
+            let mut missing: BTreeSet<String> = report.freshness.missing.drain(..).collect();
+            missing.extend(self.nodes.iter().filter(|(_, l)| **l != NodeLiveliness::Alive).map(|(n, _)| n.clone()));
+            let stale_after = self.cfg.as_ref().map_or(3, |c| c.stale_after_checks);
+            let status = if self.unreachable.contains(&unit) {
+                missing.insert("plant".to_owned());
+                UnitStatus::Unreachable
+            } else if missed >= stale_after {
+                UnitStatus::Stale
+            } else {
+                UnitStatus::Fresh
+            };
+            let since = (status != UnitStatus::Fresh)
+                .then(|| self.cycles.get(&unit).map(|l| humantime::format_rfc3339_millis(l.at).to_string()))
+                .flatten();
+            report.freshness = Freshness { status, since, missing: missing.into_iter().collect() };
+        }
+        self.freshness.insert(unit, report.freshness.clone());
+    }
+
+    /// The units the node is to check: the fleet file's and those discovered.
+    fn expected(&self) -> BTreeSet<String> {
+        let listed = self.cfg.iter().flat_map(|c| c.units.iter().map(|u| u.id.clone()));
+        listed.chain(self.discovered.iter().cloned()).collect()
+    }
+
+    /// The fleet's status now (`time` left empty: the caller stamps it).
+    fn fleet_status(&self) -> FleetStatus {
+        let mut nodes = self.nodes.clone();
+        nodes.insert("prognostics".to_owned(), NodeLiveliness::Alive);
+        let units = self
+            .expected()
+            .into_iter()
+            .map(|u| {
+                let last = self.cycles.get(&u);
+                let status = UnitFleetStatus {
+                    freshness: self.freshness.get(&u).cloned().unwrap_or_default(),
+                    last_check: self.next_check.get(&u).copied().unwrap_or(0),
+                    last_cycle: last.map(|l| l.cycle),
+                    last_complete: last.map(|l| humantime::format_rfc3339_millis(l.at).to_string()),
+                    missed_checks: self.missed.get(&u).copied().unwrap_or(0),
+                };
+                (u, status)
+            })
+            .collect();
+        FleetStatus { time: String::new(), nodes, units }
     }
 
     fn baseline_policy(&self, unit: &str) -> BaselinePolicy {
@@ -262,6 +333,9 @@ pub async fn run(
             deps.store.resume().map_err(|e| anyhow::anyhow!("resuming from {}: {e}", deps.store.path().display()))?;
         let mut st = lock(&state);
         st.cfg = Some(Arc::new(cfg.clone()));
+        for node in ["plant", "monitor"] {
+            st.nodes.insert(node.to_owned(), NodeLiveliness::Absent);
+        }
         for u in resumed {
             tracing::info!(unit = %u.unit, last_check = u.last_check, reports = u.reports.len(), "resumed");
             if !u.damaged.is_empty() {
@@ -269,6 +343,11 @@ pub async fn run(
                 st.damaged.insert(u.unit.clone(), u.damaged.clone());
             }
             st.next_check.insert(u.unit.clone(), u.last_check);
+            let missed = u.reports.iter().rev().take_while(|r| !r.complete).count();
+            st.missed.insert(u.unit.clone(), u32::try_from(missed).unwrap_or(u32::MAX));
+            if let Some(r) = u.reports.last() {
+                st.freshness.insert(u.unit.clone(), r.freshness.clone());
+            }
             let last_complete = u.reports.iter().rev().find(|r| r.complete);
             if let Some(r) = last_complete {
                 st.last.insert(u.unit.clone(), (r.health_index, r.alert));
@@ -319,6 +398,9 @@ pub async fn run(
     };
     let alive =
         session.liveliness().declare_subscriber(keys::unit_token(&prefix, "*")).history(true).await.map_err(zerr)?;
+    let node_tokens =
+        session.liveliness().declare_subscriber(keys::node_token_all(&prefix)).history(true).await.map_err(zerr)?;
+    let fleet_q = session.declare_queryable(keys::fleet_status(&prefix)).await.map_err(zerr)?;
     // Bounded queues that never block zenoh's reception: a fleet checking at once sends thousands of batches, and
     // a flood from a hostile peer is dropped and counted, not queued without end.
     let queue = cfg.limits.telemetry_queue;
@@ -345,6 +427,8 @@ pub async fn run(
     let mut store_writable = true;
     tokio::pin!(shutdown);
     tracing::info!(%prefix, "prognostics node running");
+    let started = Instant::now();
+    let grace = Duration::from_secs_f64(cfg.cycle_period_s);
     loop {
         tokio::select! {
             _ = &mut shutdown => break,
@@ -356,6 +440,43 @@ pub async fn run(
                         start_check(&cx, &unit, None).await;
                     }
                 }
+                // A unit of the fleet not seen a flight cycle after the start cannot be checked: said once.
+                if started.elapsed() >= grace {
+                    let missing: Vec<String> = {
+                        let st = lock(&state);
+                        st.expected().into_iter().filter(|u| !st.units.contains(u) && !st.unreachable.contains(u)).collect()
+                    };
+                    for unit in missing {
+                        report_unreachable(&cx, &unit).await;
+                    }
+                }
+                publish_fleet_status(&cx, false).await;
+            }
+            s = node_tokens.recv_async() => {
+                let Ok(sample) = s else { break };
+                let Ok(node) = keys::node_of_token(&prefix, sample.key_expr().as_str()) else { continue };
+                // Only the nodes a check needs: the map stays bounded whatever tokens peers declare.
+                if node != "plant" && node != "monitor" {
+                    continue;
+                }
+                let l = match sample.kind() {
+                    SampleKind::Put => NodeLiveliness::Alive,
+                    SampleKind::Delete => NodeLiveliness::Lost,
+                };
+                let changed = lock(&state).nodes.insert(node.clone(), l) != Some(l);
+                if changed {
+                    match l {
+                        NodeLiveliness::Alive => tracing::info!(%node, "node alive"),
+                        _ => tracing::warn!(%node, "node lost: its liveliness token is gone"),
+                    }
+                    publish_fleet_status(&cx, false).await;
+                }
+            }
+            q = fleet_q.recv_async() => {
+                let Ok(query) = q else { break };
+                let status = stamped(lock(&state).fleet_status());
+                let _ = query.reply(query.key_expr().clone(), eha_proto::to_json(&status))
+                    .encoding(Encoding::APPLICATION_JSON).await;
             }
             _ = store_watch.tick() => {
                 // Said once per change, and visible in the status reply meanwhile.
@@ -379,7 +500,12 @@ pub async fn run(
                 for ((unit, check), p) in expired {
                     let reason = format!("telemetry incomplete after {:.1} s: plant {}; monitor {}",
                         cx.timeout.as_secs_f64(), describe(&p.plant, &cx.shape), describe(&p.monitor, &cx.shape));
-                    let report = incomplete(&state, &unit, check, p.plant.cycle().unwrap_or(0), reason);
+                    let mut report = incomplete(&state, &unit, check, p.plant.cycle().unwrap_or(0), reason);
+                    for (node, side) in [("plant", &p.plant), ("monitor", &p.monitor)] {
+                        if !side.complete(&cx.shape) {
+                            report.freshness.missing.push(node.to_owned());
+                        }
+                    }
                     publish(&cx, report, p.waiters).await;
                 }
             }
@@ -418,6 +544,17 @@ pub async fn run(
                         continue;
                     }
                 };
+                match sample.kind() {
+                    SampleKind::Delete => {
+                        tracing::warn!(%unit, "unit token gone: the unit cannot be checked");
+                        report_unreachable(&cx, &unit).await;
+                    }
+                    SampleKind::Put => {
+                        if lock(&state).unreachable.remove(&unit) {
+                            tracing::info!(%unit, "unit reachable again");
+                        }
+                    }
+                }
                 // A unit that appears is checked at once, not at the next cycle: a unit first seen new gets its
                 // first check (and its baseline) before it has flown.
                 if new && !busy {
@@ -916,6 +1053,7 @@ fn assess(cx: &Ctx, unit: &str, check: u64, plant: &Side, monitor: &Side) -> Hea
         reference: wire::reference_name(record.reference),
         baseline_check: record.baseline_check,
         life,
+        freshness: Freshness::default(),
     };
     remaining_life(&mut report, &assessment);
     lock(state).last.insert(unit.to_owned(), (report.health_index, report.alert));
@@ -984,6 +1122,55 @@ fn incomplete(state: &Shared, unit: &str, check: u64, cycle: u64, reason: String
         reference: eha_proto::Reference::Population,
         baseline_check: None,
         life,
+        freshness: Freshness::default(),
+    }
+}
+
+/// Reports, once, that a monitored unit cannot be checked (its liveliness token is gone, or was never seen): an
+/// incomplete report of its own check id (recorded as started, so ids never repeat), `unreachable`, naming the
+/// nodes missing and since when its health is unchanged. The history so explains the gap until the unit is back.
+async fn report_unreachable(cx: &Ctx, unit: &str) {
+    let (check, cycle) = {
+        let mut st = lock(&cx.state);
+        if !st.monitors(unit) || !st.unreachable.insert(unit.to_owned()) {
+            return;
+        }
+        let n = st.next_check.entry(unit.to_owned()).or_insert(0);
+        *n += 1;
+        (*n, st.cycles.get(unit).map_or(0, |l| l.cycle))
+    };
+    if let Err(e) = cx.deps.store.record_check_started(unit, check).await {
+        tracing::error!(%unit, check, error = %e, "unreachable unit not reported: the store refused its check id");
+        return;
+    }
+    let reason = "check not started: the unit's liveliness token is gone (its plant is down, or cut off from this \
+                  node)"
+        .to_owned();
+    let report = incomplete(&cx.state, unit, check, cycle, reason);
+    publish(cx, report, Vec::new()).await;
+    publish_fleet_status(cx, false).await;
+}
+
+/// A fleet status stamped with the time now.
+fn stamped(mut s: FleetStatus) -> FleetStatus {
+    s.time = now_rfc3339();
+    s
+}
+
+/// Publishes the fleet status on `<prefix>/status` if it changed since the last time (or `always`).
+async fn publish_fleet_status(cx: &Ctx, always: bool) {
+    let status = {
+        let mut st = lock(&cx.state);
+        let now = st.fleet_status();
+        if !always && st.published.as_ref() == Some(&now) {
+            return;
+        }
+        st.published = Some(now.clone());
+        stamped(now)
+    };
+    let body = eha_proto::to_json(&status);
+    if let Err(e) = cx.session.put(keys::fleet_status(&cx.prefix), body).encoding(Encoding::APPLICATION_JSON).await {
+        tracing::warn!(error = %e, "fleet status not published");
     }
 }
 
@@ -992,6 +1179,7 @@ fn incomplete(state: &Shared, unit: &str, check: u64, cycle: u64, reason: String
 /// number JSON cannot hold is stored and published as incomplete instead, with why.
 async fn publish(cx: &Ctx, mut report: HealthReport, waiters: Vec<oneshot::Sender<HealthReport>>) {
     let (state, store) = (&cx.state, &cx.deps.store);
+    lock(state).freshen(&mut report);
     let trend = |r: &HealthReport| {
         serde_json::json!({ "check": r.check, "cycle": r.cycle, "rul": r.rul, "rul_reason": r.rul_reason,
             "health_index": r.health_index, "alert": r.alert })
@@ -1000,7 +1188,16 @@ async fn publish(cx: &Ctx, mut report: HealthReport, waiters: Vec<oneshot::Sende
     let mut stored = store.append(&report, Some(trend(&report))).await;
     if let Err(StoreError::Unencodable { reason, .. }) = &stored {
         tracing::error!(unit = %report.unit, check = report.check, %reason, "report not encodable: stored as incomplete");
+        let counted = report.complete;
         report = incomplete(state, &report.unit, report.check, report.cycle, format!("report not encodable: {reason}"));
+        {
+            let mut st = lock(state);
+            if !counted {
+                // Counted once as missed already: freshen counts it again.
+                st.missed.entry(report.unit.clone()).and_modify(|m| *m = m.saturating_sub(1));
+            }
+            st.freshen(&mut report);
+        }
         stored = store.append(&report, Some(trend(&report))).await;
     }
     if let Err(e) = stored {

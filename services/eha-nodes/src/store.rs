@@ -1224,6 +1224,14 @@ mod tests {
             },
             baseline_check: check.is_multiple_of(3).then_some(1),
             life: 0,
+            freshness: match check % 5 == 3 {
+                true => eha_proto::Freshness {
+                    status: eha_proto::UnitStatus::Stale,
+                    since: Some(time(0)),
+                    missing: vec!["monitor".into()],
+                },
+                false => eha_proto::Freshness::default(),
+            },
         }
     }
 

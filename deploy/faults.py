@@ -362,6 +362,8 @@ def main():
         wait("a complete report of every unit", lambda: all(any(r["complete"] for r in history(u)) for u in UNITS),
              180, 2)
         log("every unit reported")
+        # A few flight cycles flown, so that a plant coming back new (at cycle 0) would show.
+        wait("every unit past cycle 4", lambda: all(fault_state(u)["cycle"] >= 4 for u in UNITS), 120, 2)
         results.append(("1. kill -9 the plant", "every unit complete again", step1_kill_plant()))
         results.append(("2. stop the monitor (4 cycles)", "every unit complete and fresh again", step2_stop_monitor()))
         results.append(("3. partition the active prognostics (60 s)", "every unit complete again", step3_partition()))

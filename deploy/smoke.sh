@@ -3,11 +3,11 @@
 # --no-build), starts the three nodes in their own containers, waits for every unit's health reports, injects a
 # spool friction of 0.6 into u1 from a tools container and waits for the prognostics node to report it, kills the
 # prognostics process with SIGKILL (Docker restarts it) and checks that u1's stored history lost nothing and grows
-# again, then removes the containers and volumes. Prints each step's elapsed time; exits non-zero on the first
+# again (the standby taking over, or the restarted container), then removes the containers and volumes. Prints each step's elapsed time; exits non-zero on the first
 # failure. Runs the shipped estimator (the one in the image): the first reports must come within two minutes, and
 # the prognostics node's log must show it loaded that estimator rather than trained one.
 #
-#   deploy/smoke.sh [--no-build]
+#   deploy/smoke.sh [--no-build]     (EHA_PROFILE=dev: build the image from the tests' dev build)
 set -euo pipefail
 cd "$(dirname "$0")"
 project="${EHA_SMOKE_PROJECT:-ehasmoke}"
@@ -24,7 +24,7 @@ json() { python3 -c "import json, sys; r = [json.loads(l) for l in sys.stdin if 
 # u1's stored reports as "check:cycle" words, oldest first.
 history_checks() { cli history --unit u1 --format json | json 'print(" ".join("%d:%d" % (x["check"], x["cycle"]) for x in r[0]))'; }
 
-[ "${1:-}" = "--no-build" ] || ./build-image.sh
+[ "${1:-}" = "--no-build" ] || ./build-image.sh --profile "${EHA_PROFILE:-release}"
 trap 'dc down -v >/dev/null 2>&1 || true' EXIT
 dc down -v >/dev/null 2>&1 || true
 dc up -d
@@ -53,21 +53,34 @@ done
 [ -n "$seen" ] || fail "u1's spool friction 0.6 never reported at caution or warning"
 step "u1 after injecting spool_friction=0.6: estimate:alert $seen"
 
-# 3. SIGKILL the prognostics process (not `docker kill`, which Docker takes for an operator's stop): the restart
-#    policy brings it back, the history it had acknowledged is still there, and it grows again.
+# 3. SIGKILL the active prognostics process (not `docker kill`, which Docker takes for an operator's stop): the
+#    standby (or the restarted container) takes over, the history it had acknowledged is still there, and it grows
+#    again. The active one is the container whose host name the store's lock file names.
+active() {
+  local s c
+  for s in prognostics prognostics-standby; do
+    c=$(dc ps -q "$s")
+    if docker cp "$c:/data/health.lock" - 2>/dev/null | tar -xO 2>/dev/null | grep -q "host ${c:0:12}"; then
+      echo "$c"
+      return
+    fi
+  done
+}
 before=$(history_checks) || fail "history query"
-pid=$(docker inspect -f '{{.State.Pid}}' "$(dc ps -q prognostics)")
+killed=$(active)
+[ -n "$killed" ] || fail "no prognostics container holds the store's lock"
+pid=$(docker inspect -f '{{.State.Pid}}' "$killed")
 kill -9 "$pid"
-step "prognostics (pid $pid) killed with $(wc -w <<<"$before") reports of u1 in its history"
+step "active prognostics (pid $pid) killed with $(wc -w <<<"$before") reports of u1 in its history"
 after=$before
 for _ in $(seq 1 60); do
   sleep 2
   after=$(history_checks 2>/dev/null) || continue
   [ "$(wc -w <<<"$after")" -gt "$(wc -w <<<"$before")" ] && break
 done
-restarts=$(docker inspect -f '{{.RestartCount}}' "$(dc ps -q prognostics)")
-[ "$restarts" -ge 1 ] || fail "prognostics was not restarted"
+restarts=$(docker inspect -f '{{.RestartCount}}' "$killed")
+[ "$restarts" -ge 1 ] || fail "the killed prognostics container was not restarted"
 [[ "$after" == "$before"* ]] || fail "u1's history after the restart does not begin with the one before it"
 [ "$(wc -w <<<"$after")" -gt "$(wc -w <<<"$before")" ] || fail "u1's history did not grow after the restart"
-step "prognostics restarted ($restarts restart); u1's history kept its $(wc -w <<<"$before") reports, now $(wc -w <<<"$after")"
+step "prognostics taken over ($(active | cut -c1-12) active now); u1's history kept its $(wc -w <<<"$before") reports, now $(wc -w <<<"$after")"
 echo "smoke: OK"

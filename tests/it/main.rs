@@ -6,6 +6,7 @@ mod cli_train;
 mod hostile;
 mod invariants;
 mod nodes;
+mod operations;
 mod processes;
 mod secure;
 mod util;

@@ -231,12 +231,34 @@ pub fn ready(args: ReadyArgs) -> Result<()> {
             return Ok(());
         }
         let prefix = &args.client.prefix;
+        // Asked again until the deadline: right after a session opens, the routes to the node are still being
+        // learnt and a first query can find no one.
+        let deadline = tokio::time::Instant::now() + timeout;
+        let attempt =
+            || Duration::from_millis(1000).min(deadline.saturating_duration_since(tokio::time::Instant::now()));
         let token = keys::node_token(prefix, &args.node);
-        let replies = session.liveliness().get(&token).timeout(timeout).await.map_err(|e| anyhow::anyhow!("{e}"))?;
-        anyhow::ensure!(replies.recv_async().await.is_ok(), "{token}: no liveliness token (the node is not up)");
+        loop {
+            let replies =
+                session.liveliness().get(&token).timeout(attempt()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+            if replies.recv_async().await.is_ok() {
+                break;
+            }
+            anyhow::ensure!(
+                tokio::time::Instant::now() < deadline,
+                "{token}: no liveliness token (the node is not up)"
+            );
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
         let key = keys::status(prefix, &args.node);
-        let replies = session.get(&key).timeout(timeout).await.map_err(|e| anyhow::anyhow!("query {key}: {e}"))?;
-        let reply = replies.recv_async().await.map_err(|_| anyhow::anyhow!("{key}: no status reply"))?;
+        let reply = loop {
+            let replies =
+                session.get(&key).timeout(attempt()).await.map_err(|e| anyhow::anyhow!("query {key}: {e}"))?;
+            if let Ok(reply) = replies.recv_async().await {
+                break reply;
+            }
+            anyhow::ensure!(tokio::time::Instant::now() < deadline, "{key}: no status reply");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        };
         let sample = reply
             .result()
             .map_err(|e| anyhow::anyhow!("{key}: {}", String::from_utf8_lossy(&e.payload().to_bytes())))?;
@@ -548,8 +570,13 @@ pub fn status(args: StatusArgs) -> Result<()> {
             Err(_) => eprintln!("{fleet_key}: no reply (no prognostics node reachable)"),
         }
         let key = keys::status(&args.client.prefix, "*");
-        let replies =
-            session.get(&key).timeout(Duration::from_secs(5)).await.map_err(|e| anyhow::anyhow!("query {key}: {e}"))?;
+        // Every node's queryable, not only the best-matching one (zenoh's default target).
+        let replies = session
+            .get(&key)
+            .target(zenoh::query::QueryTarget::All)
+            .timeout(Duration::from_secs(5))
+            .await
+            .map_err(|e| anyhow::anyhow!("query {key}: {e}"))?;
         let mut n = 0;
         while let Ok(reply) = replies.recv_async().await {
             let Ok(sample) = reply.result() else { continue };

@@ -257,10 +257,12 @@ pub(crate) async fn bounded_subscriber(
     Ok((sub, Queue { rx, bytes }))
 }
 
-/// Replies to a node's status query (`<prefix>/status/<node>`) with `status` as JSON.
-pub(crate) async fn reply_status(query: &zenoh::query::Query, status: &eha_proto::NodeStatus) {
+/// Replies to a node's status query with `status` as JSON, on the node's own key (`<prefix>/status/<node>`): the
+/// replies of several nodes to a wildcard selector (`<prefix>/status/*`) have distinct keys, so none is
+/// consolidated away.
+pub(crate) async fn reply_status(query: &zenoh::query::Query, prefix: &str, status: &eha_proto::NodeStatus) {
     let _ = query
-        .reply(query.key_expr().clone(), eha_proto::to_json(status))
+        .reply(eha_proto::keys::status(prefix, &status.node), eha_proto::to_json(status))
         .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
         .await;
 }

@@ -42,7 +42,7 @@ pub async fn run(
             q = status_q.recv_async() => {
                 let Ok(query) = q else { break };
                 let units = lock(&slots).running();
-                crate::reply_status(&query, &counters.status("monitor", units)).await;
+                crate::reply_status(&query, &prefix, &counters.status("monitor", units)).await;
             }
             s = checks.recv() => {
                 let Some(sample) = s else { break };

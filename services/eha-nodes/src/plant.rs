@@ -245,7 +245,7 @@ pub async fn run_with(
             q = status_q.recv_async() => {
                 let Ok(query) = q else { break };
                 let units = lock(&fleet).keys().cloned().collect();
-                crate::reply_status(&query, &counters.status("plant", units)).await;
+                crate::reply_status(&query, &prefix, &counters.status("plant", units)).await;
             }
             s = checks.recv() => {
                 let Some(sample) = s else { break };

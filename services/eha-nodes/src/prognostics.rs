@@ -597,7 +597,7 @@ pub async fn run(
             q = status_q.recv_async() => {
                 let Ok(query) = q else { break };
                 let status = node_status(&cx);
-                crate::reply_status(&query, &status).await;
+                crate::reply_status(&query, &prefix, &status).await;
             }
             q = preflight_q.recv_async() => {
                 let Ok(query) = q else { break };

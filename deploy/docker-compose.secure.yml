@@ -15,9 +15,31 @@
 # host tool connects with a copy of secure/operator.json5 whose paths name the host's files. See deploy/README.md,
 # "Security", for the roles, adding an operator and rotating a certificate.
 
+# Hardened as in docker-compose.yml: an unprivileged user (10001: make-certs.sh, run as root, gives it the role keys),
+# a read-only root filesystem, no capability, no privilege escalation, memory limits, rotated logs, health checks,
+# the plant's state in a volume and a standby prognostics node. The node health checks look at the liveliness
+# tokens only (`eha ready --token-only`): access control lets a node's role see the tokens, not query the others.
 x-eha: &eha
   image: ${EHA_IMAGE:-eha-health:latest}
+  user: "10001:10001"
+  read_only: true
+  tmpfs:
+    - /tmp:size=16m,mode=1777
+  cap_drop: [ALL]
+  security_opt:
+    - no-new-privileges:true
+  logging:
+    driver: json-file
+    options:
+      max-size: "10m"
+      max-file: "3"
   restart: unless-stopped
+
+x-check: &check
+  interval: 5s
+  timeout: 10s
+  retries: 3
+  start_period: 30s
 
 x-env: &env
   RUST_LOG: ${RUST_LOG:-info}
@@ -36,12 +58,18 @@ services:
       - ${EHA_CERTS}/router.key:/certs/router.key:ro
     ports:
       - "127.0.0.1:${EHA_PORT:-7447}:7447"
+    mem_limit: 256m
 
   plant:
     <<: *eha
     environment: *env
-    command: plant --config /etc/eha/fleet.toml
+    command: plant --config /etc/eha/fleet.toml --data-dir /data
+    mem_limit: 512m
+    healthcheck:
+      <<: *check
+      test: ["CMD", "/usr/local/bin/eha", "ready", "--node", "plant", "--token-only"]
     volumes:
+      - plant-data:/data
       - ./fleet.toml:/etc/eha/fleet.toml:ro
       - ./secure/plant.json5:/etc/eha/zenoh.json5:ro
       - ${EHA_CERTS}/ca.pem:/certs/ca.pem:ro
@@ -53,6 +81,10 @@ services:
     <<: *eha
     environment: *env
     command: monitor --config /etc/eha/fleet.toml
+    mem_limit: 512m
+    healthcheck:
+      <<: *check
+      test: ["CMD", "/usr/local/bin/eha", "ready", "--node", "monitor", "--token-only"]
     volumes:
       - ./fleet.toml:/etc/eha/fleet.toml:ro
       - ./secure/monitor.json5:/etc/eha/zenoh.json5:ro
@@ -61,10 +93,15 @@ services:
       - ${EHA_CERTS}/monitor.key:/certs/monitor.key:ro
     depends_on: [router]
 
-  prognostics:
+  # The active prognostics node and its standby on the same volume (whichever takes the store's lock first works).
+  prognostics: &prognostics
     <<: *eha
     environment: *env
     command: prognostics --config /etc/eha/fleet.toml --data-dir /data --quiet ${EHA_ESTIMATOR_ARGS:-}
+    mem_limit: 1g
+    healthcheck:
+      <<: *check
+      test: ["CMD", "/usr/local/bin/eha", "ready", "--node", "prognostics", "--token-only"]
     volumes:
       - ./fleet.toml:/etc/eha/fleet.toml:ro
       - ./secure/prognostics.json5:/etc/eha/zenoh.json5:ro
@@ -72,7 +109,11 @@ services:
       - ${EHA_CERTS}/prognostics.pem:/certs/prognostics.pem:ro
       - ${EHA_CERTS}/prognostics.key:/certs/prognostics.key:ro
       - eha-data:/data
+      - eha-cache:/cache
     depends_on: [router]
+
+  prognostics-standby:
+    <<: *prognostics
 
   # A maintenance engineer's tools (watch, history, preflight, maintenance, status, fault injection on the
   # simulator): `docker-compose -f docker-compose.secure.yml run --rm operator ...`.
@@ -103,3 +144,5 @@ services:
 
 volumes:
   eha-data:
+  plant-data:
+  eha-cache:

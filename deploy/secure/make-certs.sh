@@ -42,4 +42,9 @@ rm -f "$out/ca.srl"
 # Certificates readable by all, keys by their owner only (give a container its own key, owned by its user).
 chmod 644 "$out"/*.pem
 chmod 600 "$out"/*.key
+# The containers run as user 10001 (deploy/Dockerfile): run as root (on the deployment's host), hand them the role
+# keys (EHA_KEY_OWNER overrides; the authority's key stays root's).
+if [ "$(id -u)" = 0 ]; then
+  for role in "${roles[@]}"; do chown "${EHA_KEY_OWNER:-10001:10001}" "$out/$role.key"; done
+fi
 echo "certificates for ${roles[*]} in $out (CA: $out/ca.pem)"

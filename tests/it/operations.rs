@@ -129,7 +129,9 @@ async fn a_unit_goes_stale_without_its_monitor_and_unreachable_without_its_plant
     // No check is started on an unreachable unit: no other report meanwhile.
     assert!(tokio::time::timeout(Duration::from_secs(3), health.recv_async()).await.is_err());
 
-    // The plant comes back: the unit is checked at once, complete and fresh.
+    // The plant comes back, but new (this one keeps no state): its unit's cycle count went back with no maintenance
+    // recorded, which is reported, not taken for a new life; the checks are complete again once the count is past
+    // the last checked one.
     tokio::spawn(plant::run(
         eha_nodes::open(connect()).await.unwrap(),
         cfg.clone(),
@@ -137,9 +139,12 @@ async fn a_unit_goes_stale_without_its_monitor_and_unreachable_without_its_plant
         Arc::new(Counters::default()),
         until(all_rx),
     ));
+    let regressed = report_where(&health, "u1 reported after its plant's return", |_| true).await;
+    let why = regressed.reason.clone().unwrap_or_default();
+    assert!(!regressed.complete && why.contains("below the unit's last checked cycle"), "{why}");
     let again = report_where(&health, "u1 is complete after its plant's return", |r| r.complete).await;
-    assert_eq!(again.freshness.status, UnitStatus::Fresh);
-    assert!(again.check > gone.check);
+    assert_eq!((again.freshness.status, again.life), (UnitStatus::Fresh, gone.life), "no new life");
+    assert!(again.check > regressed.check && again.cycle >= back.cycle);
     let _ = stop_all.send(true);
 }
 

@@ -198,6 +198,10 @@ pub struct ReadyArgs {
     /// The node to ask about: `plant`, `monitor`, `prognostics`, or `router` (then only the connection to it).
     #[arg(long, value_parser = ["plant", "monitor", "prognostics", "router"])]
     node: String,
+    /// Look at the node's liveliness token only, not its status reply: for a session whose role may not query
+    /// (behind access control, as in deploy/docker-compose.secure.yml).
+    #[arg(long)]
+    token_only: bool,
     /// Seconds to wait for the answers before calling the node not ready.
     #[arg(long, default_value_t = 5.0, value_parser = positive_seconds)]
     timeout_s: f64,
@@ -248,6 +252,10 @@ pub fn ready(args: ReadyArgs) -> Result<()> {
                 "{token}: no liveliness token (the node is not up)"
             );
             tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        if args.token_only {
+            println!("{} alive", args.node);
+            return Ok(());
         }
         let key = keys::status(prefix, &args.node);
         let reply = loop {

@@ -38,6 +38,15 @@
 //! `max_units` units in all. The node's own token (`<prefix>/alive/node/prognostics`) is declared once it is ready
 //! to serve.
 //!
+//! **Staleness.** Every report says how current the unit's health is (`status`, `since`, `missing`): `stale` after
+//! `stale_after_checks` incomplete checks in a row, `unreachable` once the unit's token is gone (reported once, in a
+//! report of its own check id, and no check is started until the token is back); the nodes a check needs are
+//! followed through their tokens (`<prefix>/alive/node/*`). The fleet status (`<prefix>/status`, [`FleetStatus`])
+//! is served, and published when it changes.
+//!
+//! **Standby.** The node works only while it holds its store's directory lock; `eha prognostics` waits on it, so a
+//! second node on the same data directory is a standby that takes over, from the store, when the first dies.
+//!
 //! **Hostile input.** Nothing a peer sends sizes what the node holds: a check's telemetry is assembled into the
 //! [`Shape`] of the preflight definition, and a batch that does not fit it, names another unit than its key, repeats
 //! samples, or carries an implausible flight cycle is refused and counted by reason (the node's status reply,
@@ -122,7 +131,8 @@ struct State {
     damaged: BTreeMap<String, Vec<String>>,
     /// Each unit's checks in a row, up to its last report, that were incomplete or could not be started.
     missed: HashMap<String, u32>,
-    /// Monitored units whose liveliness token is gone, or was not seen within a flight cycle of the node's start:
+    /// Monitored units whose liveliness token is gone, or was not seen within two flight cycles (at least a check
+    /// timeout) of the node's start:
     /// no check can be started on them. Each was reported `unreachable` once when it was added.
     unreachable: BTreeSet<String>,
     /// The liveliness of the nodes a check needs (`plant`, `monitor`), from their tokens.
@@ -428,7 +438,9 @@ pub async fn run(
     tokio::pin!(shutdown);
     tracing::info!(%prefix, "prognostics node running");
     let started = Instant::now();
-    let grace = Duration::from_secs_f64(cfg.cycle_period_s);
+    // How long a unit of the fleet may take to appear after the start before it is reported unreachable: two
+    // flight cycles, and at least a check's timeout (the nodes of a deployment start in any order).
+    let grace = Duration::from_secs_f64((2.0 * cfg.cycle_period_s).max(cfg.check_timeout_s));
     loop {
         tokio::select! {
             _ = &mut shutdown => break,
@@ -440,7 +452,7 @@ pub async fn run(
                         start_check(&cx, &unit, None).await;
                     }
                 }
-                // A unit of the fleet not seen a flight cycle after the start cannot be checked: said once.
+                // A unit of the fleet not seen within the grace after the start cannot be checked: said once.
                 if started.elapsed() >= grace {
                     let missing: Vec<String> = {
                         let st = lock(&state);
@@ -498,8 +510,12 @@ pub async fn run(
                     keys.into_iter().filter_map(|k| st.pending.remove(&k).map(|p| (k, p))).collect()
                 };
                 for ((unit, check), p) in expired {
-                    let reason = format!("telemetry incomplete after {:.1} s: plant {}; monitor {}",
+                    let mut reason = format!("telemetry incomplete after {:.1} s: plant {}; monitor {}",
                         cx.timeout.as_secs_f64(), describe(&p.plant, &cx.shape), describe(&p.monitor, &cx.shape));
+                    if lock(&state).unreachable.contains(&unit) {
+                        reason = format!("the unit's liveliness token went during the check (its plant is down, or \
+                            cut off from this node); {reason}");
+                    }
                     let mut report = incomplete(&state, &unit, check, p.plant.cycle().unwrap_or(0), reason);
                     for (node, side) in [("plant", &p.plant), ("monitor", &p.monitor)] {
                         if !side.complete(&cx.shape) {
@@ -1130,14 +1146,22 @@ fn incomplete(state: &Shared, unit: &str, check: u64, cycle: u64, reason: String
 /// incomplete report of its own check id (recorded as started, so ids never repeat), `unreachable`, naming the
 /// nodes missing and since when its health is unchanged. The history so explains the gap until the unit is back.
 async fn report_unreachable(cx: &Ctx, unit: &str) {
-    let (check, cycle) = {
+    let next = {
         let mut st = lock(&cx.state);
         if !st.monitors(unit) || !st.unreachable.insert(unit.to_owned()) {
             return;
         }
-        let n = st.next_check.entry(unit.to_owned()).or_insert(0);
-        *n += 1;
-        (*n, st.cycles.get(unit).map_or(0, |l| l.cycle))
+        // With a check in flight, that check says so when it expires (its report is `unreachable`, its reason says
+        // why): the reports stay in check order.
+        (!st.checking(unit)).then(|| {
+            let n = st.next_check.entry(unit.to_owned()).or_insert(0);
+            *n += 1;
+            (*n, st.cycles.get(unit).map_or(0, |l| l.cycle))
+        })
+    };
+    let Some((check, cycle)) = next else {
+        publish_fleet_status(cx, false).await;
+        return;
     };
     if let Err(e) = cx.deps.store.record_check_started(unit, check).await {
         tracing::error!(%unit, check, error = %e, "unreachable unit not reported: the store refused its check id");

@@ -223,7 +223,8 @@ fn a_report_with_a_rul_round_trips_through_json() {
 }
 
 /// The JSON of a report and of a fault state is the text it was when faults, alerts and references were strings:
-/// field order, key order (by name) and spelling.
+/// field order, key order (by name) and spelling; a report stored before `status` existed reads as `fresh` and is
+/// written back with only `"status":"fresh"` added at its end (no `since`, no `missing`).
 #[test]
 fn the_json_of_reports_and_fault_states_is_unchanged() {
     let report = r#"{"unit":"u1","check":7,"cycle":70,"time":"2026-12-20T10:00:00.000Z","complete":true,"faults":{"corner_radius":{"level":0.0,"low":0.0,"high":0.1},"filter_clogging":{"level":0.0,"low":0.0,"high":0.1},"jack_friction":{"level":0.0,"low":0.0,"high":0.1},"radial_clearance":{"level":0.0,"low":0.0,"high":0.1},"spool_friction":{"level":0.4,"low":0.3,"high":0.5},"torque_motor":{"level":0.0,"low":0.0,"high":0.1}},"alerts":{"corner_radius":"nominal","filter_clogging":"nominal","jack_friction":"nominal","radial_clearance":"nominal","spool_friction":"caution","torque_motor":"nominal"},"health_index":0.6,"alert":"caution","rul":{"cycles":41.0,"low":22.5,"high":null,"fault":"spool_friction","faults":{"spool_friction":{"cycles":41.0,"low":22.5,"high":null,"models":{"linear":1.0}},"torque_motor":{"cycles":null,"low":null,"high":null,"models":{"stationary":1.0}}}},"precursors":{"c_xs":1.0},"reference":"baseline","baseline_check":2,"life":1}"#;
@@ -231,7 +232,19 @@ fn the_json_of_reports_and_fault_states_is_unchanged() {
     assert_eq!(r.alert, AlertLevel::Caution);
     assert_eq!(r.alerts[&FaultName::SpoolFriction], AlertLevel::Caution);
     assert_eq!(r.reference, Reference::Baseline);
-    assert_eq!(String::from_utf8(to_json(&r)).unwrap(), report);
+    assert_eq!(r.freshness, Freshness::default());
+    let with_status = format!("{},\"status\":\"fresh\"}}", &report[..report.len() - 1]);
+    assert_eq!(String::from_utf8(to_json(&r)).unwrap(), with_status);
+    // A stale one keeps its `since` and `missing`.
+    let stale = Freshness {
+        status: UnitStatus::Stale,
+        since: Some("2026-12-20T09:00:00.000Z".into()),
+        missing: vec!["monitor".into()],
+    };
+    let r = HealthReport { freshness: stale.clone(), ..r };
+    let text = String::from_utf8(to_json(&r)).unwrap();
+    assert!(text.ends_with(r#","status":"stale","since":"2026-12-20T09:00:00.000Z","missing":["monitor"]}"#), "{text}");
+    assert_eq!(from_json::<HealthReport>(text.as_bytes()).unwrap().freshness, stale);
     let state = r#"{"unit":"u1","cycle":3,"levels":{"corner_radius":0.0,"filter_clogging":0.0,"jack_friction":0.0,"radial_clearance":0.0,"spool_friction":0.2,"torque_motor":0.0},"growth":{"corner_radius":0.0,"filter_clogging":0.0,"jack_friction":0.0,"radial_clearance":0.0,"spool_friction":0.01,"torque_motor":0.0}}"#;
     let s: FaultState = from_json(state.as_bytes()).unwrap();
     assert_eq!(s.levels[&FaultName::SpoolFriction], 0.2);

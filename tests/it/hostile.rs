@@ -218,8 +218,13 @@ async fn a_check_the_chain_cannot_assess_is_reported_incomplete_and_the_next_is_
                 }
             }
         }
+        // Blocking under congestion, as the real plant publishes: a batch dropped on a loaded machine would make the
+        // check incomplete for a reason this test is not about.
         for b in &batches {
-            fake.put(keys::telemetry(&p, "u1", keys::Source::Plant), eha_proto::encode(b)).await.unwrap();
+            fake.put(keys::telemetry(&p, "u1", keys::Source::Plant), eha_proto::encode(b))
+                .congestion_control(zenoh::qos::CongestionControl::Block)
+                .await
+                .unwrap();
         }
         let r = next_report(&health).await;
         assert_eq!(r.check, req.check);

@@ -18,10 +18,11 @@ case "${1:-}" in
   *) echo "build-image: unknown argument $1 (--profile dev|release)" >&2; exit 2 ;;
 esac
 command -v docker >/dev/null || { echo "build-image: docker is required" >&2; exit 1; }
+target="${CARGO_TARGET_DIR:-target}"
 case "$profile" in
-  release) cargo build --release --locked --workspace --bins; bin=target/release/eha ;;
+  release) cargo build --release --locked --workspace --bins; bin="$target/release/eha" ;;
   # The same command line as the tests' build (so the same features): nothing is rebuilt after `cargo test`.
-  dev) cargo test --workspace --locked --no-run; bin=target/debug/eha ;;
+  dev) cargo test --workspace --locked --no-run; bin="$target/debug/eha" ;;
   *) echo "build-image: --profile $profile: dev or release" >&2; exit 2 ;;
 esac
 "$bin" train --check models/estimator.bin || {

@@ -346,7 +346,8 @@ def main():
     ap.add_argument("--no-build", action="store_true")
     ap.add_argument("--profile", default=os.environ.get("EHA_PROFILE", "release"), choices=["dev", "release"])
     a = ap.parse_args()
-    EHA = os.path.join(ROOT, "target", "debug" if a.profile == "dev" else "release", "eha")
+    target = os.environ.get("CARGO_TARGET_DIR", os.path.join(ROOT, "target"))
+    EHA = os.path.join(target, "debug" if a.profile == "dev" else "release", "eha")
     if not a.no_build:
         subprocess.run([os.path.join(HERE, "build-image.sh"), "--profile", a.profile], check=True)
     dc("down", "-v", check=False)

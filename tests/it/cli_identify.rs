@@ -70,6 +70,7 @@ fn identify_rejects_bad_faults_by_name() {
 /// nothing is cached.
 #[test]
 fn identify_refuses_estimator_options_it_cannot_train_with() {
+    let _serial = crate::util::serial();
     let cache = std::env::temp_dir().join(format!("eha-it-refused-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&cache);
     let cache_arg = cache.to_str().unwrap().to_owned();

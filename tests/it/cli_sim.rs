@@ -4,6 +4,7 @@ use crate::util::{eha_err, eha_ok, parse_csv};
 
 #[test]
 fn step_csv_has_the_documented_header_rate_and_settles() {
+    let _serial = crate::util::serial();
     let out = eha_ok(&["sim", "--test", "step", "--duration", "0.3"]);
     let (header, rows) = parse_csv(&out);
     assert_eq!(&header[..5], ["t", "com", "cor", "xs", "xj"]);
@@ -16,6 +17,7 @@ fn step_csv_has_the_documented_header_rate_and_settles() {
 
 #[test]
 fn faults_models_and_seeds_change_the_response() {
+    let _serial = crate::util::serial();
     let base = eha_ok(&["sim", "--test", "ol-sine", "--duration", "0.4"]);
     let same = eha_ok(&["sim", "--test", "ol-sine", "--duration", "0.4"]);
     assert_eq!(base, same, "reproducible for a given seed");
@@ -34,6 +36,7 @@ fn faults_models_and_seeds_change_the_response() {
 
 #[test]
 fn json_output_carries_columns_units_and_all_six_faults() {
+    let _serial = crate::util::serial();
     let out =
         eha_ok(&["sim", "--test", "ol-step", "--duration", "0.05", "--format", "json", "--fault", "jack_friction=0.5"]);
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
@@ -47,6 +50,7 @@ fn json_output_carries_columns_units_and_all_six_faults() {
 
 #[test]
 fn bad_arguments_fail_with_a_message_naming_them() {
+    let _serial = crate::util::serial();
     let e = eha_err(&["sim", "--fault", "spool_frction=0.5"]);
     assert!(e.contains("spool_frction"), "{e}");
     let e = eha_err(&["sim", "--fault", "jack_friction=1.5"]);
@@ -73,6 +77,7 @@ fn bad_arguments_fail_with_a_message_naming_them() {
 /// needs sqrt(2) times the spool opening.
 #[test]
 fn a_ramp_at_half_the_supply_needs_a_wider_spool_opening() {
+    let _serial = crate::util::serial();
     let opening = |supply: &str| {
         let out = eha_ok(&[
             "sim",
@@ -98,6 +103,7 @@ fn a_ramp_at_half_the_supply_needs_a_wider_spool_opening() {
 
 #[test]
 fn a_parameter_file_in_the_wrong_unit_is_rejected_by_field() {
+    let _serial = crate::util::serial();
     let nominal = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/nominal.toml")).unwrap();
     let bad = nominal.replace("xjm = { value = 0.06, unit = \"m\"", "xjm = { value = 60, unit = \"mm\"");
     assert_ne!(bad, nominal);

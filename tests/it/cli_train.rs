@@ -35,6 +35,7 @@ fn refused(args: &[&str]) -> String {
 /// simulated anew. It fails when the physics, the preflight or the configuration changed without a retraining.
 #[test]
 fn the_shipped_estimator_matches_this_build() {
+    let _serial = crate::util::serial();
     let out = eha(&["train", "--check", s(&shipped())]);
     assert!(
         out.status.success(),
@@ -72,6 +73,7 @@ fn the_default_options_load_the_shipped_estimator_without_training() {
 /// the input and how to retrain.
 #[test]
 fn an_altered_header_is_refused_naming_the_input() {
+    let _serial = crate::util::serial();
     let mut bytes = std::fs::read(shipped()).unwrap();
     // In the header, an input's name is followed by its digest: a length byte (16) and 16 hex digits.
     let name = b"configs/preflight.toml";
@@ -92,6 +94,7 @@ fn an_altered_header_is_refused_naming_the_input() {
 /// Truncated, damaged or foreign files are refused with an error saying what is wrong, never a panic.
 #[test]
 fn damaged_files_are_refused_with_a_clear_error() {
+    let _serial = crate::util::serial();
     let bytes = std::fs::read(shipped()).unwrap();
     let n = bytes.len();
     let mut flipped = bytes.clone();

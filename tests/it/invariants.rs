@@ -59,6 +59,7 @@ fn offending(dirs: &[&str], needles: &[&str]) -> Vec<String> {
 /// printing in their library code.
 #[test]
 fn the_pure_cores_do_no_io_and_read_no_clock() {
+    let _serial = crate::util::serial();
     let cores = [
         "crates/eha-model/src",
         "crates/eha-dsp/src",
@@ -88,6 +89,7 @@ fn the_pure_cores_do_no_io_and_read_no_clock() {
 /// `eha_proto::keys` and name faults through the enums.
 #[test]
 fn only_proto_knows_keys_and_fault_names() {
+    let _serial = crate::util::serial();
     let services = ["services/eha-nodes/src", "services/eha-cli/src"];
     let mut needles: Vec<String> = eha_proto::FAULT_NAMES.iter().map(|n| format!("\"{n}\"")).collect();
     for part in ["alive", "telemetry", "check", "health", "preflight", "maintenance", "status", "fault"] {
@@ -105,6 +107,7 @@ fn only_proto_knows_keys_and_fault_names() {
 /// trend or the alert rule itself.
 #[test]
 fn the_prognostics_chain_is_written_once() {
+    let _serial = crate::util::serial();
     let callers = ["services/eha-nodes/src", "services/eha-cli/src", "tools/lab/examples/rul_replay.rs"];
     let rules = [
         "identify_checked",
@@ -138,6 +141,7 @@ fn the_prognostics_chain_is_written_once() {
 /// The checks find what they look for (a check that cannot fail proves nothing).
 #[test]
 fn the_checks_find_offences() {
+    let _serial = crate::util::serial();
     let dir = tempfile::tempdir().unwrap();
     let src = dir.path().join("x.rs");
     std::fs::write(&src, "// std::fs in a comment\nfn f() { let _ = std::fs::read(\"a\"); }\n#[cfg(test)]\nmod t { fn g() { std::fs::read(\"b\"); } }\n").unwrap();

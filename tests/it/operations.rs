@@ -1,7 +1,7 @@
 //! Operations: what a bad day does to the nodes. A plant that restarts resumes its fleet; a unit whose checks fail
 //! goes `stale`, one whose plant is gone `unreachable`, and the fleet status (`<prefix>/status`) says which; a
 //! standby prognostics process on the same data directory takes over from a killed one without repeating a check
-//! id; `eha ready` says whether a node is up.
+//! id; `eha ready` says whether a node is up; `eha history --format csv` exports what the history holds.
 
 #![allow(clippy::await_holding_lock)]
 
@@ -330,6 +330,24 @@ fn a_standby_prognostics_node_takes_over_and_continues_the_check_ids() {
     for (check, line) in &seen {
         let v: serde_json::Value = serde_json::from_str(line).unwrap();
         assert!(stored.iter().any(|s| s == &v), "report {check} seen but not in the history as seen");
+    }
+    // The same history as CSV, for spreadsheets: a header, then one row per report with the same values.
+    let text = crate::util::eha_ok(&[&["history", "--unit", "u1", "--format", "csv"][..], &client[..]].concat());
+    let mut csv = csv::Reader::from_reader(text.as_bytes());
+    let header: Vec<String> = csv.headers().unwrap().iter().map(str::to_owned).collect();
+    assert_eq!(&header[..3], ["unit", "check", "cycle"]);
+    assert_eq!(header.len(), 18 + 6 * 4, "{header:?}");
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap_or_else(|| panic!("no column {name}"));
+    let rows: Vec<csv::StringRecord> = csv.records().map(Result::unwrap).collect();
+    assert_eq!(rows.len(), stored.len());
+    for (row, s) in rows.iter().zip(&stored) {
+        assert_eq!(row[col("check")].parse::<u64>().unwrap(), s["check"].as_u64().unwrap());
+        assert_eq!(row[col("complete")], s["complete"].to_string());
+        assert_eq!(row[col("status")], *s["status"].as_str().unwrap_or("fresh"));
+        match s["faults"]["filter_clogging"]["level"].as_f64() {
+            Some(level) => assert_eq!(row[col("filter_clogging_level")].parse::<f64>().unwrap(), level),
+            None => assert_eq!(&row[col("filter_clogging_level")], "", "an incomplete check has no estimate"),
+        }
     }
 
     // Nothing serves any more: not ready, and why.

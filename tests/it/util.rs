@@ -32,8 +32,9 @@ pub fn parse_csv(text: &str) -> (Vec<String>, Vec<Vec<f64>>) {
     (header, rows)
 }
 
-/// Tests that start processes or zenoh sessions run one at a time: on a 2-core machine, run together, they starve
-/// each other (timers fire late, queries time out) and the failures say nothing about the product.
+/// Every system test runs one at a time: on a 2-core machine, a test that starts processes or zenoh sessions,
+/// run beside another (even one that only scans the sources or simulates a unit for a few seconds), is starved of a
+/// core (timers fire late, telemetry misses its check's timeout) and its failures say nothing about the product.
 pub fn serial() -> std::sync::MutexGuard<'static, ()> {
     static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
     SERIAL.lock().unwrap_or_else(|e| e.into_inner())

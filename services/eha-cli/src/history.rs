@@ -1,11 +1,22 @@
 //! `eha history --unit U`: a unit's stored health reports, from the prognostics node's
 //! `<prefix>/<unit>/health/history` queryable.
 
-use crate::evaluate::Format;
 use crate::nodes_cmd::{query_reply, runtime, ClientArgs};
 use anyhow::{Context, Result};
-use clap::Args;
-use eha_proto::{keys, HealthReport, HistoryQuery};
+use clap::{Args, ValueEnum};
+use eha_proto::{keys, FaultName, HealthReport, HistoryQuery};
+
+/// Output format of `eha history`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Format {
+    /// A line per report.
+    Text,
+    /// The JSON array of reports, as served.
+    Json,
+    /// One CSV row per report, a header first ([`CSV_FIXED`], then each fault's level, interval and alert): for
+    /// spreadsheets and notebooks.
+    Csv,
+}
 
 /// Arguments of `eha history`.
 #[derive(Debug, Args)]
@@ -31,7 +42,7 @@ pub struct HistoryArgs {
     /// Reports per reply (the node pages its replies; every page is fetched).
     #[arg(long)]
     page: Option<usize>,
-    /// Output format: a line per report, or the JSON array as served.
+    /// Output format: a line per report, the JSON array as served, or CSV (one row per report).
     #[arg(long, value_enum, default_value = "text")]
     format: Format,
     #[command(flatten)]
@@ -50,6 +61,72 @@ pub fn rul_text(r: &HealthReport) -> String {
         ),
         None => format!("remaining life: none ({})", r.rul_reason.as_deref().unwrap_or("")),
     }
+}
+
+/// The CSV columns before the per-fault ones. Times are RFC 3339 UTC; `rul_*` are flight cycles (empty when the
+/// report has no remaining life; `rul_high` also when it lies beyond the horizon); `missing` lists nodes separated
+/// by spaces.
+pub const CSV_FIXED: [&str; 18] = [
+    "unit",
+    "check",
+    "cycle",
+    "time",
+    "life",
+    "complete",
+    "status",
+    "since",
+    "missing",
+    "reason",
+    "health_index",
+    "alert",
+    "reference",
+    "baseline_check",
+    "rul_cycles",
+    "rul_low",
+    "rul_high",
+    "rul_fault",
+];
+
+/// The CSV header: [`CSV_FIXED`], then `<fault>_level`, `<fault>_low`, `<fault>_high` (severity in [0, 1]) and
+/// `<fault>_alert` for each of the six faults, in canonical order.
+pub fn csv_header() -> Vec<String> {
+    let per_fault =
+        FaultName::ALL.iter().flat_map(|f| ["level", "low", "high", "alert"].map(|c| format!("{}_{c}", f.as_str())));
+    CSV_FIXED.iter().map(|c| (*c).to_owned()).chain(per_fault).collect()
+}
+
+/// One report as the CSV row of [`csv_header`]: empty cells for what the report does not carry (the estimates of
+/// an incomplete check, a remaining life not computed).
+pub fn csv_row(r: &HealthReport) -> Vec<String> {
+    let opt = |v: Option<f64>| v.map(|v| v.to_string()).unwrap_or_default();
+    let mut row = vec![
+        r.unit.clone(),
+        r.check.to_string(),
+        r.cycle.to_string(),
+        r.time.clone(),
+        r.life.to_string(),
+        r.complete.to_string(),
+        r.freshness.status.to_string(),
+        r.freshness.since.clone().unwrap_or_default(),
+        r.freshness.missing.join(" "),
+        r.reason.clone().unwrap_or_default(),
+        r.health_index.to_string(),
+        r.alert.to_string(),
+        r.reference.to_string(),
+        r.baseline_check.map(|c| c.to_string()).unwrap_or_default(),
+        opt(r.rul.as_ref().map(|l| l.cycles)),
+        opt(r.rul.as_ref().map(|l| l.low)),
+        opt(r.rul.as_ref().and_then(|l| l.high)),
+        r.rul.as_ref().map(|l| l.fault.to_string()).unwrap_or_default(),
+    ];
+    for f in FaultName::ALL {
+        let e = r.faults.get(&f);
+        row.push(opt(e.map(|e| e.level)));
+        row.push(opt(e.map(|e| e.low)));
+        row.push(opt(e.map(|e| e.high)));
+        row.push(r.alerts.get(&f).map(|a| a.to_string()).unwrap_or_default());
+    }
+    row
 }
 
 /// One line of the history table.
@@ -94,6 +171,14 @@ pub fn run(args: HistoryArgs) -> Result<()> {
         }
         match args.format {
             Format::Json => println!("{}", String::from_utf8_lossy(&eha_proto::to_json(&reports))),
+            Format::Csv => {
+                let mut w = csv::Writer::from_writer(std::io::stdout().lock());
+                w.write_record(csv_header()).context("writing the CSV")?;
+                for r in &reports {
+                    w.write_record(csv_row(r)).context("writing the CSV")?;
+                }
+                w.flush().context("writing the CSV")?;
+            }
             Format::Text => {
                 if reports.is_empty() {
                     println!("no stored report for {} matches", args.unit);

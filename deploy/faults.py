@@ -185,7 +185,9 @@ def complete_after(unit, t_wall, check_above=0):
 
 
 def now_rfc3339():
-    return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime()) + ".000Z"
+    """Now, as the nodes stamp their reports (RFC 3339 UTC, milliseconds): compared as text with their `time`."""
+    t = time.time()
+    return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(t)) + ".%03dZ" % int((t % 1.0) * 1000)
 
 
 def last_check(unit):

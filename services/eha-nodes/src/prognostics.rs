@@ -158,22 +158,28 @@ impl State {
         self.pending.keys().any(|(u, _)| u == unit)
     }
 
-    /// Fills a report's `status`, `since` and `missing` and counts it in the unit's missed checks: a complete check
-    /// is `fresh`; an incomplete one names the nodes whose part is missing (its own, and those whose token is gone)
-    /// and is `unreachable` when the unit's token is gone, `stale` when it makes `stale_after_checks` in a row.
-    fn freshen(&mut self, report: &mut HealthReport) {
-        let unit = report.unit.clone();
+    /// The unit's missed checks in a row once `report` is stored: 0 after a complete check, one more otherwise.
+    fn missed_after(&self, report: &HealthReport) -> u32 {
+        match report.complete {
+            true => 0,
+            false => self.missed.get(&report.unit).copied().unwrap_or(0).saturating_add(1),
+        }
+    }
+
+    /// Fills a report's `status`, `since` and `missing`: a complete check is `fresh`; an incomplete one names the
+    /// nodes whose part is missing (its own, and those whose token is gone) and is `unreachable` when the unit's
+    /// token is gone, `stale` when it makes `stale_after_checks` in a row. Changes nothing: [`State::stored`]
+    /// counts the report once it is stored.
+    fn freshen(&self, report: &mut HealthReport) {
+        let unit = &report.unit;
         if report.complete {
-            self.missed.insert(unit.clone(), 0);
             report.freshness = Freshness::default();
         } else {
-            let missed = self.missed.entry(unit.clone()).or_insert(0);
-            *missed = missed.saturating_add(1);
-            let missed = *missed;
+            let missed = self.missed_after(report);
             let mut missing: BTreeSet<String> = report.freshness.missing.drain(..).collect();
             missing.extend(self.nodes.iter().filter(|(_, l)| **l != NodeLiveliness::Alive).map(|(n, _)| n.clone()));
             let stale_after = self.cfg.as_ref().map_or(3, |c| c.stale_after_checks);
-            let status = if self.unreachable.contains(&unit) {
+            let status = if self.unreachable.contains(unit) {
                 missing.insert("plant".to_owned());
                 UnitStatus::Unreachable
             } else if missed >= stale_after {
@@ -182,11 +188,22 @@ impl State {
                 UnitStatus::Fresh
             };
             let since = (status != UnitStatus::Fresh)
-                .then(|| self.cycles.get(&unit).map(|l| humantime::format_rfc3339_millis(l.at).to_string()))
+                .then(|| self.cycles.get(unit).map(|l| humantime::format_rfc3339_millis(l.at).to_string()))
                 .flatten();
             report.freshness = Freshness { status, since, missing: missing.into_iter().collect() };
         }
-        self.freshness.insert(unit, report.freshness.clone());
+    }
+
+    /// Counts a stored report in its unit's missed checks and freshness (what the fleet status says), and a
+    /// complete one in its trend data and last checked cycle.
+    fn stored(&mut self, report: &HealthReport) {
+        self.missed.insert(report.unit.clone(), self.missed_after(report));
+        self.freshness.insert(report.unit.clone(), report.freshness.clone());
+        if report.complete {
+            remember(self.history.entry(report.unit.clone()).or_default(), report);
+            let last = LastCycle { cycle: report.cycle, at: SystemTime::now(), life: report.life };
+            self.cycles.insert(report.unit.clone(), last);
+        }
     }
 
     /// The units the node is to check: the fleet file's and those discovered.
@@ -462,7 +479,7 @@ pub async fn run(
                         report_unreachable(&cx, &unit).await;
                     }
                 }
-                publish_fleet_status(&cx, false).await;
+                publish_fleet_status(&cx).await;
             }
             s = node_tokens.recv_async() => {
                 let Ok(sample) = s else { break };
@@ -481,7 +498,7 @@ pub async fn run(
                         NodeLiveliness::Alive => tracing::info!(%node, "node alive"),
                         _ => tracing::warn!(%node, "node lost: its liveliness token is gone"),
                     }
-                    publish_fleet_status(&cx, false).await;
+                    publish_fleet_status(&cx).await;
                 }
             }
             q = fleet_q.recv_async() => {
@@ -1160,7 +1177,7 @@ async fn report_unreachable(cx: &Ctx, unit: &str) {
         })
     };
     let Some((check, cycle)) = next else {
-        publish_fleet_status(cx, false).await;
+        publish_fleet_status(cx).await;
         return;
     };
     if let Err(e) = cx.deps.store.record_check_started(unit, check).await {
@@ -1172,7 +1189,7 @@ async fn report_unreachable(cx: &Ctx, unit: &str) {
         .to_owned();
     let report = incomplete(&cx.state, unit, check, cycle, reason);
     publish(cx, report, Vec::new()).await;
-    publish_fleet_status(cx, false).await;
+    publish_fleet_status(cx).await;
 }
 
 /// A fleet status stamped with the time now.
@@ -1181,12 +1198,12 @@ fn stamped(mut s: FleetStatus) -> FleetStatus {
     s
 }
 
-/// Publishes the fleet status on `<prefix>/status` if it changed since the last time (or `always`).
-async fn publish_fleet_status(cx: &Ctx, always: bool) {
+/// Publishes the fleet status on `<prefix>/status` if it changed since the last time.
+async fn publish_fleet_status(cx: &Ctx) {
     let status = {
         let mut st = lock(&cx.state);
         let now = st.fleet_status();
-        if !always && st.published.as_ref() == Some(&now) {
+        if st.published.as_ref() == Some(&now) {
             return;
         }
         st.published = Some(now.clone());
@@ -1212,28 +1229,15 @@ async fn publish(cx: &Ctx, mut report: HealthReport, waiters: Vec<oneshot::Sende
     let mut stored = store.append(&report, Some(trend(&report))).await;
     if let Err(StoreError::Unencodable { reason, .. }) = &stored {
         tracing::error!(unit = %report.unit, check = report.check, %reason, "report not encodable: stored as incomplete");
-        let counted = report.complete;
         report = incomplete(state, &report.unit, report.check, report.cycle, format!("report not encodable: {reason}"));
-        {
-            let mut st = lock(state);
-            if !counted {
-                // Counted once as missed already: freshen counts it again.
-                st.missed.entry(report.unit.clone()).and_modify(|m| *m = m.saturating_sub(1));
-            }
-            st.freshen(&mut report);
-        }
+        lock(state).freshen(&mut report);
         stored = store.append(&report, Some(trend(&report))).await;
     }
     if let Err(e) = stored {
         tracing::error!(unit = %report.unit, check = report.check, error = %e, "report not stored, so not published");
         return;
     }
-    if report.complete {
-        let mut st = lock(state);
-        remember(st.history.entry(report.unit.clone()).or_default(), &report);
-        let last = LastCycle { cycle: report.cycle, at: SystemTime::now(), life: report.life };
-        st.cycles.insert(report.unit.clone(), last);
-    }
+    lock(state).stored(&report);
     let body = eha_proto::to_json(&report);
     let key = keys::health(&cx.prefix, &report.unit);
     if let Err(e) = cx.session.put(key, body).encoding(Encoding::APPLICATION_JSON).await {

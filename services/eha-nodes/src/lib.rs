@@ -122,6 +122,19 @@ pub async fn open(config: zenoh::Config) -> anyhow::Result<zenoh::Session> {
     zenoh::open(config).await.map_err(|e| anyhow::anyhow!("opening the zenoh session: {e}"))
 }
 
+/// Opens `path` (created if needed, never truncated: a holder may have written who it is) and takes its exclusive
+/// advisory lock without waiting; `Ok(None)` when another holder has it. The lock lasts while the returned file is
+/// open, and the kernel releases it when the process dies: one writer per data directory, no stale lock after a
+/// `kill -9`.
+pub(crate) fn try_lock_file(path: &std::path::Path) -> std::io::Result<Option<std::fs::File>> {
+    let file = std::fs::File::options().read(true).write(true).create(true).truncate(false).open(path)?;
+    match file.try_lock() {
+        Ok(()) => Ok(Some(file)),
+        Err(std::fs::TryLockError::WouldBlock) => Ok(None),
+        Err(std::fs::TryLockError::Error(e)) => Err(e),
+    }
+}
+
 /// Locks a mutex whether or not a thread panicked while holding it: the nodes' shared state is updated by whole
 /// assignments, so a panic elsewhere (caught and reported) leaves it consistent, and the node keeps running.
 pub(crate) fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {

@@ -84,19 +84,11 @@ pub struct PlantState {
 impl PlantState {
     /// Locks `dir` (creating it if needed) and reads the saved units, if a state file is there.
     pub fn open(dir: &Path) -> Result<(PlantState, BTreeMap<String, SavedUnit>), PlantStateError> {
-        let io = |path: &Path| {
-            let path = path.to_path_buf();
-            move |source| PlantStateError::Io { path, source }
-        };
         std::fs::create_dir_all(dir).map_err(io(dir))?;
         let lock_path = dir.join(LOCK_FILE_NAME);
-        let lock = File::options().read(true).write(true).create(true).truncate(false).open(&lock_path);
-        let lock = lock.map_err(io(&lock_path))?;
-        match lock.try_lock() {
-            Ok(()) => {}
-            Err(std::fs::TryLockError::WouldBlock) => return Err(PlantStateError::Locked { path: lock_path }),
-            Err(std::fs::TryLockError::Error(e)) => return Err(io(&lock_path)(e)),
-        }
+        let lock = crate::try_lock_file(&lock_path)
+            .map_err(io(&lock_path))?
+            .ok_or_else(|| PlantStateError::Locked { path: lock_path.clone() })?;
         let path = dir.join(STATE_FILE_NAME);
         let saved = match std::fs::read(&path) {
             Ok(bytes) => parse(&path, &bytes)?,
@@ -116,10 +108,6 @@ impl PlantState {
         let file = File_ { version: VERSION, units: units.into_iter().map(|(id, u)| (id.clone(), saved(u))).collect() };
         let bytes = serde_json::to_vec_pretty(&file).expect("the plant state serializes");
         let tmp = self.path.with_extension("json.tmp");
-        let io = |path: &Path| {
-            let path = path.to_path_buf();
-            move |source| PlantStateError::Io { path, source }
-        };
         let mut f = File::create(&tmp).map_err(io(&tmp))?;
         f.write_all(&bytes).and_then(|()| f.sync_all()).map_err(io(&tmp))?;
         drop(f);
@@ -132,6 +120,12 @@ impl PlantState {
         }
         Ok(())
     }
+}
+
+/// The error of an I/O operation on `path`.
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> PlantStateError {
+    let path = path.to_path_buf();
+    move |source| PlantStateError::Io { path, source }
 }
 
 fn saved(u: &Unit) -> SavedUnit {

@@ -817,16 +817,10 @@ fn decode_row(unit: &str, row: &rusqlite::Row<'_>, first: usize) -> Result<Healt
 /// `db` is the database file, named by [`StoreError::Locked`].
 fn lock_dir(dir: &Path, db: &Path) -> Result<File, StoreError> {
     let path = dir.join(LOCK_FILE_NAME);
-    let lock_error = |source| StoreError::Lock { path: path.clone(), source };
     // Not truncated at open: the holder's identity must stay readable until this open holds the lock.
-    let file = File::options().read(true).write(true).create(true).truncate(false).open(&path).map_err(lock_error)?;
-    match file.try_lock() {
-        Ok(()) => {}
-        Err(std::fs::TryLockError::WouldBlock) => {
-            return Err(StoreError::Locked { path: db.to_path_buf(), holder: read_holder(&path) })
-        }
-        Err(std::fs::TryLockError::Error(source)) => return Err(lock_error(source)),
-    }
+    let file = crate::try_lock_file(&path)
+        .map_err(|source| StoreError::Lock { path: path.clone(), source })?
+        .ok_or_else(|| StoreError::Locked { path: db.to_path_buf(), holder: read_holder(&path) })?;
     let identity = holder_identity();
     let written = file.set_len(0).and_then(|()| (&file).write_all(identity.as_bytes()));
     if let Err(e) = written {

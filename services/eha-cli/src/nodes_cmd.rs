@@ -258,20 +258,9 @@ pub fn ready(args: ReadyArgs) -> Result<()> {
             return Ok(());
         }
         let key = keys::status(prefix, &args.node);
-        let reply = loop {
-            let replies =
-                session.get(&key).timeout(attempt()).await.map_err(|e| anyhow::anyhow!("query {key}: {e}"))?;
-            if let Ok(reply) = replies.recv_async().await {
-                break reply;
-            }
-            anyhow::ensure!(tokio::time::Instant::now() < deadline, "{key}: no status reply");
-            tokio::time::sleep(Duration::from_millis(100)).await;
-        };
-        let sample = reply
-            .result()
-            .map_err(|e| anyhow::anyhow!("{key}: {}", String::from_utf8_lossy(&e.payload().to_bytes())))?;
-        let status: eha_proto::NodeStatus =
-            eha_proto::from_json(&sample.payload().to_bytes()).context("the status reply")?;
+        let left = deadline.saturating_duration_since(tokio::time::Instant::now());
+        let (body, _) = query_reply_within(&session, &key, None, left).await?;
+        let status: eha_proto::NodeStatus = eha_proto::from_json(body.as_bytes()).context("the status reply")?;
         if let Some(store) = status.store.as_ref().filter(|s| !s.writable) {
             anyhow::bail!(
                 "{}: its history store refuses writes ({})",
@@ -406,9 +395,19 @@ pub(crate) async fn query_reply(
     key: &str,
     payload: Option<Vec<u8>>,
 ) -> Result<(String, Option<String>)> {
-    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    query_reply_within(session, key, payload, Duration::from_secs(20)).await
+}
+
+/// [`query_reply`], asking again until `within` has passed (each query waiting up to `within` for its reply).
+pub(crate) async fn query_reply_within(
+    session: &zenoh::Session,
+    key: &str,
+    payload: Option<Vec<u8>>,
+    within: Duration,
+) -> Result<(String, Option<String>)> {
+    let deadline = std::time::Instant::now() + within;
     loop {
-        let mut get = session.get(key).timeout(Duration::from_secs(20));
+        let mut get = session.get(key).timeout(within);
         if let Some(p) = &payload {
             get = get.payload(p.clone());
         }
@@ -545,18 +544,13 @@ pub fn status(args: StatusArgs) -> Result<()> {
     runtime()?.block_on(async {
         let session = eha_nodes::open(args.client.zenoh.config()?).await?;
         let fleet_key = keys::fleet_status(&args.client.prefix);
-        let replies = session
-            .get(&fleet_key)
-            .timeout(Duration::from_secs(5))
-            .await
-            .map_err(|e| anyhow::anyhow!("query {fleet_key}: {e}"))?;
-        match replies.recv_async().await.map(|r| r.into_result()) {
-            Ok(Ok(sample)) => {
-                let bytes = sample.payload().to_bytes();
+        match query_reply_within(&session, &fleet_key, None, Duration::from_secs(5)).await {
+            Ok((body, _)) => {
+                let bytes = body.as_bytes();
                 if args.json {
-                    println!("{}", String::from_utf8_lossy(&bytes));
+                    println!("{body}");
                 } else {
-                    let f: eha_proto::FleetStatus = eha_proto::from_json(&bytes).context("the fleet status")?;
+                    let f: eha_proto::FleetStatus = eha_proto::from_json(bytes).context("the fleet status")?;
                     let nodes: Vec<String> = f.nodes.iter().map(|(n, l)| format!("{n} {l:?}").to_lowercase()).collect();
                     println!("fleet at {}: {}", f.time, nodes.join(", "));
                     for (u, s) in &f.units {
@@ -574,17 +568,11 @@ pub fn status(args: StatusArgs) -> Result<()> {
                     }
                 }
             }
-            Ok(Err(e)) => eprintln!("{fleet_key}: {}", String::from_utf8_lossy(&e.payload().to_bytes())),
-            Err(_) => eprintln!("{fleet_key}: no reply (no prognostics node reachable)"),
+            Err(e) => eprintln!("{e:#} (no prognostics node reachable?)"),
         }
         let key = keys::status(&args.client.prefix, "*");
-        // Every node's queryable, not only the best-matching one (zenoh's default target).
-        let replies = session
-            .get(&key)
-            .target(zenoh::query::QueryTarget::All)
-            .timeout(Duration::from_secs(5))
-            .await
-            .map_err(|e| anyhow::anyhow!("query {key}: {e}"))?;
+        let replies =
+            session.get(&key).timeout(Duration::from_secs(5)).await.map_err(|e| anyhow::anyhow!("query {key}: {e}"))?;
         let mut n = 0;
         while let Ok(reply) = replies.recv_async().await {
             let Ok(sample) = reply.result() else { continue };

@@ -6,11 +6,12 @@
 #![allow(clippy::await_holding_lock)]
 
 use crate::nodes::{fleet_cfg, free_port, prognostics_deps};
+use crate::processes::{spawn, Killed};
 use crate::util::eha;
 use eha_nodes::{monitor, plant, prognostics, Counters};
 use eha_proto::{keys, FleetStatus, HealthReport, NodeLiveliness, UnitStatus};
 use std::io::BufRead;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -148,19 +149,16 @@ async fn a_unit_goes_stale_without_its_monitor_and_unreachable_without_its_plant
     let _ = stop_all.send(true);
 }
 
-struct Killed(Vec<Child>);
-
-impl Drop for Killed {
-    fn drop(&mut self) {
-        for c in &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
+/// The lines `from` (a child's stdout or stderr) writes, collected as they come by a thread of their own.
+fn collect_lines(from: impl std::io::Read + Send + 'static) -> Arc<Mutex<Vec<String>>> {
+    let lines: Arc<Mutex<Vec<String>>> = Default::default();
+    let l2 = lines.clone();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(from).lines().map_while(Result::ok) {
+            l2.lock().unwrap().push(line);
         }
-    }
-}
-
-fn spawn(args: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_eha")).args(args).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap()
+    });
+    lines
 }
 
 /// A fleet file in `dir` with one unit, its faults growing, and the data directory `dir/data`.
@@ -264,21 +262,14 @@ fn a_standby_prognostics_node_takes_over_and_continues_the_check_ids() {
             .spawn()
             .unwrap()
     };
-    let seen: Arc<Mutex<Vec<(u64, String)>>> = Default::default();
     let mut watch = Command::new(env!("CARGO_BIN_EXE_eha"))
         .args([&["watch", "--json"][..], &client[..]].concat())
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    let out = watch.stdout.take().unwrap();
-    let s2 = seen.clone();
-    std::thread::spawn(move || {
-        for line in std::io::BufReader::new(out).lines().map_while(Result::ok) {
-            let v: serde_json::Value = serde_json::from_str(&line).unwrap();
-            s2.lock().unwrap().push((v["check"].as_u64().unwrap(), line));
-        }
-    });
+    // Each line one report, as a subscriber saw it.
+    let seen = collect_lines(watch.stdout.take().unwrap());
     nodes.0.push(watch);
     let wait_seen = |n: usize| {
         let start = Instant::now();
@@ -297,14 +288,7 @@ fn a_standby_prognostics_node_takes_over_and_continues_the_check_ids() {
     assert!(ready.status.success(), "{}", String::from_utf8_lossy(&ready.stderr));
     // The standby: its log says it waits on the lock.
     let mut standby = prognostics(Stdio::piped());
-    let log = std::io::BufReader::new(standby.stderr.take().unwrap());
-    let lines: Arc<Mutex<Vec<String>>> = Default::default();
-    let l2 = lines.clone();
-    std::thread::spawn(move || {
-        for line in log.lines().map_while(Result::ok) {
-            l2.lock().unwrap().push(line);
-        }
-    });
+    let lines = collect_lines(standby.stderr.take().unwrap());
     nodes.0.push(standby);
     let said = |what: &str| lines.lock().unwrap().iter().any(|l| l.contains(what));
     let start = Instant::now();
@@ -322,14 +306,13 @@ fn a_standby_prognostics_node_takes_over_and_continues_the_check_ids() {
     let killed_at = seen.lock().unwrap().len();
     wait_seen(killed_at + 3);
     assert!(said("standby taking over"), "{:?}", lines.lock().unwrap());
-    let seen = seen.lock().unwrap().clone();
-    let checks: Vec<u64> = seen.iter().map(|(c, _)| *c).collect();
+    let seen: Vec<serde_json::Value> = seen.lock().unwrap().iter().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let checks: Vec<u64> = seen.iter().map(|v| v["check"].as_u64().unwrap()).collect();
     assert!(checks.windows(2).all(|w| w[0] < w[1]), "check ids repeat or go back across the takeover: {checks:?}");
     let history = crate::util::eha_ok(&[&["history", "--unit", "u1", "--format", "json"][..], &client[..]].concat());
     let stored: Vec<serde_json::Value> = serde_json::from_str(&history).unwrap();
-    for (check, line) in &seen {
-        let v: serde_json::Value = serde_json::from_str(line).unwrap();
-        assert!(stored.iter().any(|s| s == &v), "report {check} seen but not in the history as seen");
+    for v in &seen {
+        assert!(stored.iter().any(|s| s == v), "report {} seen but not in the history as seen", v["check"]);
     }
     // The same history as CSV, for spreadsheets: a header, then one row per report with the same values.
     let text = crate::util::eha_ok(&[&["history", "--unit", "u1", "--format", "csv"][..], &client[..]].concat());

@@ -7,7 +7,8 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-struct Killed(Vec<Child>);
+/// Child processes, killed (and reaped) when dropped: a failing test leaves no node running.
+pub(crate) struct Killed(pub(crate) Vec<Child>);
 
 impl Drop for Killed {
     fn drop(&mut self) {
@@ -18,7 +19,8 @@ impl Drop for Killed {
     }
 }
 
-fn spawn(args: &[&str]) -> Child {
+/// `eha` with `args`, its output discarded.
+pub(crate) fn spawn(args: &[&str]) -> Child {
     Command::new(env!("CARGO_BIN_EXE_eha"))
         .args(args)
         .stdout(Stdio::null())

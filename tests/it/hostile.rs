@@ -128,8 +128,14 @@ async fn bad_batches_are_refused_by_reason_and_the_genuine_checks_are_unchanged(
             a.put(keys::telemetry(&pp, "u1", keys::Source::Monitor), eha_proto::encode(&b)).await.unwrap();
         }
     });
-    // And a replay of the first genuine batches of each check: their samples are held already.
-    let replayed = attacker.declare_subscriber(keys::telemetry(&p, "u1", keys::Source::Plant)).await.unwrap();
+    // And a replay of the first genuine batches: their samples are held already. Only the plant's batches (remote
+    // ones): the attacker's own bad batches on the same key would otherwise be the first it sees, when they come
+    // before the plant's, and no genuine batch would be replayed.
+    let replayed = attacker
+        .declare_subscriber(keys::telemetry(&p, "u1", keys::Source::Plant))
+        .allowed_origin(zenoh::sample::Locality::Remote)
+        .await
+        .unwrap();
     let (a, pp, stop_replay) = (attacker.clone(), p.clone(), Arc::new(AtomicBool::new(false)));
     let stop = stop_replay.clone();
     tokio::spawn(async move {

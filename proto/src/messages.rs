@@ -315,6 +315,32 @@ pub struct Rul {
     pub fault: FaultName,
     /// Each resolvable fault's own remaining life and how its trend was modelled.
     pub faults: BTreeMap<FaultName, FaultRul>,
+    /// The faults at their maintenance limit: the upper end of the estimate's 95 % interval reaches it, so it cannot
+    /// be excluded and the remaining life is 0 (`cycles`, `low` and `high` all 0), whatever the trend says. Reports
+    /// stored before this field existed read as none.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub at_limit: Vec<FaultName>,
+}
+
+/// A change of level in a fault's estimates (a jump, not wear: a contamination event, damage), where the fault's
+/// trend restarts: its remaining life is forecast from the estimates from `check` on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LevelBreak {
+    /// The fault.
+    pub fault: FaultName,
+    /// The check of the first estimate at the new level.
+    pub check: u64,
+    /// Its flight cycle.
+    pub cycle: u64,
+    /// The change of level, severity (negative: the level fell).
+    pub jump: f64,
+    /// The level the estimates before it led to, at that check, severity.
+    pub before: f64,
+    /// The estimate at the check, severity.
+    pub after: f64,
+    /// True while no later check confirms it (it is the latest): the next check says whether the level stays
+    /// (a break) or comes back (one disturbed check, then left out of the trend).
+    pub provisional: bool,
 }
 
 /// One fault's remaining useful life within a [`Rul`].
@@ -535,6 +561,15 @@ pub struct HealthReport {
     /// own `check` is the one that became the baseline.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub baseline_check: Option<u64>,
+    /// Why this check, which the unit's baseline policy would have made its baseline, was not: a resolvable fault
+    /// reads above what healthy units reach against the population (a worn unit taken as its own reference would
+    /// read its wear as zero from then on), or, under `first_healthy_check`, the check does not look healthy.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub baseline_refused: Option<String>,
+    /// Each fault's latest change of level in the current trend segment, where its trend restarts. Reports stored
+    /// before this field existed read as none.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub level_breaks: Vec<LevelBreak>,
     /// The unit's life this check belongs to: 0 until the first recorded maintenance ([`MaintenanceRecord`]), then
     /// the number of the last maintenance before the check. The trend and the remaining life use the reports of the
     /// current life only. Reports stored before this field existed read as 0.

@@ -216,7 +216,7 @@ fn a_report_with_a_rul_round_trips_through_json() {
         FaultName::TorqueMotor,
         FaultRul { cycles: Some(41.0), low: Some(22.5), high: None, models: BTreeMap::from([("linear".into(), 1.0)]) },
     );
-    let rul = Rul { cycles: 41.0, low: 22.5, high: None, fault: FaultName::TorqueMotor, faults };
+    let rul = Rul { cycles: 41.0, low: 22.5, high: None, fault: FaultName::TorqueMotor, faults, at_limit: Vec::new() };
     let text = String::from_utf8(crate::to_json(&rul)).unwrap();
     assert!(text.contains("\"high\":null"), "{text}");
     assert_eq!(crate::from_json::<Rul>(text.as_bytes()).unwrap(), rul);

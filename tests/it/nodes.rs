@@ -491,11 +491,11 @@ async fn a_fleet_without_baselines_estimates_every_check_against_the_population(
 }
 
 /// A unit already worn when first monitored (torque motor 0.6): under `first_healthy_check` no check of it looks
-/// healthy, so it never gets a baseline and its wear shows; under `first_check` (the operator's word that it was
-/// new) its first complete check is the baseline whatever it reads, is not dropped by the cross-check, and the
-/// wear it carried is hidden from later estimates, as the policy's documentation warns.
+/// healthy, and under `first_check` (the operator's word that it was new) the guard refuses its first complete
+/// check all the same, since torque motor reads above what healthy units reach against the population: under both,
+/// the report of the check says why it is not the baseline, the unit keeps none, and its wear shows.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-async fn a_unit_stated_new_takes_its_first_check_as_baseline_whatever_it_reads() {
+async fn a_worn_first_check_is_refused_as_the_baseline_under_every_policy() {
     use eha_nodes::config::BaselinePolicy;
     let _serial = crate::util::serial();
     for policy in [BaselinePolicy::FirstHealthyCheck, BaselinePolicy::FirstCheck] {
@@ -517,24 +517,101 @@ async fn a_unit_stated_new_takes_its_first_check_as_baseline_whatever_it_reads()
         let first = history.iter().find(|r| r.complete).expect("a complete check");
         let last = reports.last().unwrap();
         assert!(last.check > first.check);
-        assert_eq!(first.reference, eha_proto::Reference::Population, "{policy:?}");
+        for r in &history {
+            assert_eq!((r.baseline_check, r.reference.as_str()), (None, "population"), "{policy:?} check {}", r.check);
+        }
+        let why = first.baseline_refused.as_deref().unwrap_or_else(|| panic!("{policy:?}: no reason given"));
+        assert!(why.contains("torque_motor"), "{policy:?}: {why}");
         let tm = |r: &HealthReport| r.faults[&FaultName::TorqueMotor];
-        match policy {
-            BaselinePolicy::FirstHealthyCheck => {
-                for r in &history {
-                    assert_eq!((r.baseline_check, r.reference.as_str()), (None, "population"), "check {}", r.check);
-                }
-                assert!(tm(last).low > 0.4, "the wear shows against the population: {:?}", tm(last));
-            }
-            _ => {
-                assert_eq!(first.baseline_check, Some(first.check), "the first complete check is the baseline");
-                assert_eq!((last.reference.as_str(), last.baseline_check), ("baseline", Some(first.check)));
-                assert!(tm(last).high < 0.3, "the wear the baseline carried is hidden: {:?}", tm(last));
-            }
+        assert!(tm(last).low > 0.4, "{policy:?}: the wear shows against the population: {:?}", tm(last));
+        if policy == BaselinePolicy::FirstCheck {
+            // Only the first check of a life is a candidate under `first_check`: the later ones say nothing.
+            assert!(why.contains("healthy units reach"), "{why}");
+            assert_eq!(last.baseline_refused, None);
         }
         let _ = n.stop.send(true);
         let _ = n.prog_stop.send(true);
     }
+}
+
+/// Damage that jumps (torque motor from 0 to 0.45 at once, then wearing): the report of the check that sees it
+/// says so (`level_breaks`, provisional, no remaining life while the trend restarts), and once the level stays the
+/// break is confirmed and the remaining life is forecast from the wear after it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_jump_is_reported_at_its_check_and_the_trend_restarts_there() {
+    let _serial = crate::util::serial();
+    let mut cfg = fleet_cfg();
+    cfg.cycle_period_s = 1.0;
+    // Asserted new: the baseline is not cross-checked, so the jump keeps the reference (and the trend segment).
+    cfg.units[0].baseline = Some(eha_nodes::config::BaselinePolicy::FirstCheck);
+    let n = start(cfg).await;
+    let p = n.cfg.prefix.clone();
+    let health = n.client.declare_subscriber(keys::health(&p, "u1")).await.unwrap();
+    let next = || async {
+        loop {
+            let s = ztimeout!(health.recv_async()).unwrap();
+            let r: HealthReport = serde_json::from_slice(&s.payload().to_bytes()).unwrap();
+            if r.complete {
+                return r;
+            }
+        }
+    };
+    let mut before = Vec::new();
+    while before.len() < 6 {
+        before.push(next().await);
+    }
+    assert!(before.iter().all(|r| r.level_breaks.is_empty()), "{:?}", before.last());
+    let inject = r#"{"set": {"torque_motor": 0.45}, "growth": {"torque_motor": 0.02}}"#;
+    ztimeout!(query(&n.client, &keys::fault(&p, "u1"), Some(inject))).unwrap();
+    let seen = loop {
+        let r = next().await;
+        if let Some(b) = r.level_breaks.iter().find(|b| b.fault == FaultName::TorqueMotor) {
+            break (r.clone(), b.clone());
+        }
+        assert!(r.check < before.last().unwrap().check + 4, "no break reported by check {}", r.check);
+    };
+    let (at, b) = seen;
+    assert_eq!(b.check, at.check, "reported by the check that sees it");
+    assert!(b.provisional && b.jump > 0.25, "{b:?}");
+    assert!(at.rul.is_none(), "{:?}", at.rul);
+    assert!(at.rul_reason.as_deref().is_some_and(|r| r.contains("restarts")), "{:?}", at.rul_reason);
+    assert_eq!(at.reference.as_str(), "baseline");
+    // Confirmed by the next checks; a remaining life from the estimates since the break, short (0.02 per cycle).
+    let confirmed = loop {
+        let r = next().await;
+        assert!(r.check < at.check + 8, "no remaining life after the break by check {}", r.check);
+        if r.rul.is_some() {
+            break r;
+        }
+    };
+    let kept = confirmed.level_breaks.iter().find(|x| x.fault == FaultName::TorqueMotor).expect("the break is kept");
+    assert_eq!(kept.check, b.check);
+    assert!(!kept.provisional);
+    let rul = confirmed.rul.unwrap();
+    assert!(rul.cycles < 60.0, "{rul:?}");
+    let _ = n.stop.send(true);
+}
+
+/// A fault at its limit (torque motor at 1 from the start, no baseline): the first check's estimate cannot
+/// exclude it, so the report gives no life left (0, lower end 0) and a warning, with no history to trend.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_fault_at_its_limit_is_reported_with_no_life_left() {
+    let _serial = crate::util::serial();
+    let mut cfg = fleet_cfg();
+    cfg.units[0].faults.insert("torque_motor".into(), 1.0);
+    cfg.units[0].baseline = Some(eha_nodes::config::BaselinePolicy::None);
+    let n = start(cfg).await;
+    let p = n.cfg.prefix.clone();
+    let r: HealthReport =
+        serde_json::from_str(&ztimeout!(query(&n.client, &keys::preflight(&p, "u1"), None)).unwrap()).unwrap();
+    assert!(r.complete, "{:?}", r.reason);
+    let tm = r.faults[&FaultName::TorqueMotor];
+    assert!(tm.high >= 0.99, "{tm:?}");
+    let rul = r.rul.as_ref().unwrap_or_else(|| panic!("no remaining life: {:?}", r.rul_reason));
+    assert_eq!((rul.cycles, rul.low, rul.high), (0.0, 0.0, Some(0.0)));
+    assert_eq!((rul.fault, rul.at_limit.clone()), (FaultName::TorqueMotor, vec![FaultName::TorqueMotor]));
+    assert_eq!(r.alert, AlertLevel::Warning);
+    let _ = n.stop.send(true);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]

@@ -103,6 +103,43 @@ pub struct Identified {
     pub record: CheckRecord,
     /// What the check does to the unit's baseline.
     pub change: BaselineChange,
+    /// Why this check, which the policy would have made the unit's baseline, was refused as one ([`baseline_guard`]).
+    pub baseline_refused: Option<String>,
+}
+
+/// Why a check, read against the population (`id`), cannot be a unit's baseline whatever the policy says: a fault
+/// the checks resolve whose estimate is above the highest that healthy units' intervals reach
+/// ([`Estimator::healthy_reach`]). A new unit's own build never reads that high; a worn unit taken as its own
+/// reference would read its wear as zero at every later check. None: nothing against it.
+pub fn baseline_guard(est: &Estimator, id: &Identification) -> Option<String> {
+    let worn: Vec<String> = Fault::ALL
+        .iter()
+        .filter(|f| est.identifiable_with(**f, Reference::Population))
+        .filter_map(|f| {
+            let (e, reach) = (id.estimate[f.index()], est.healthy_reach(*f, Reference::Population));
+            (e.level > reach).then(|| {
+                format!("`{f}` reads {:.2} against the population, above the {reach:.2} healthy units reach", e.level)
+            })
+        })
+        .collect();
+    (!worn.is_empty()).then(|| format!("not taken as the unit's baseline: {}", worn.join(", ")))
+}
+
+/// Why a check that the `first_healthy_check` policy considered does not qualify as the baseline
+/// (`eha_estimation::qualifies_as_baseline`'s conditions, the first that fails).
+fn not_healthy_enough(est: &Estimator, id: &Identification) -> String {
+    if let Some(f) = Fault::ALL.iter().find(|f| id.alerts[f.index()] != Alert::Nominal) {
+        return format!("not taken as the unit's baseline: `{f}` raises {}", id.alerts[f.index()].as_str());
+    }
+    let wide: Vec<String> = Fault::ALL
+        .iter()
+        .filter(|f| est.identifiable(**f))
+        .filter_map(|f| {
+            let (high, limit) = (id.estimate[f.index()].high, eha_estimation::baseline_limit(est, *f));
+            (high > limit).then(|| format!("`{f}`'s interval reaches {high:.2}, above {limit:.2}"))
+        })
+        .collect();
+    format!("not taken as the unit's baseline: {}", wide.join(", "))
 }
 
 /// Step 1: the check's precursors `p` to its estimates, relative to the unit's baseline unless the policy is
@@ -129,14 +166,27 @@ pub fn identify(
     let mut baseline_check =
         if distrusted { None } else { base.filter(|_| id.reference == Reference::Baseline).map(|b| b.check) };
     let first = !earlier.iter().any(|r| r.life == input.life && r.check < input.check && r.cycle <= input.cycle);
-    let takes = baseline_check.is_none()
+    // Whether the policy would make this check the baseline, and if so whether the guard (or, for
+    // `first_healthy_check`, the check's own health) refuses it.
+    let candidate = baseline_check.is_none()
         && !distrusted
         && !input.before_maintenance
+        && est.has_relative()
+        && id.reference == Reference::Population
         && match input.policy {
-            BaselinePolicy::FirstHealthyCheck => eha_estimation::qualifies_as_baseline(est, &id),
-            BaselinePolicy::FirstCheck => first && est.has_relative() && id.reference == Reference::Population,
+            BaselinePolicy::FirstHealthyCheck => true,
+            BaselinePolicy::FirstCheck => first,
             BaselinePolicy::None => false,
         };
+    let baseline_refused = candidate
+        .then(|| match input.policy {
+            BaselinePolicy::FirstHealthyCheck if !eha_estimation::qualifies_as_baseline(est, &id) => {
+                Some(not_healthy_enough(est, &id))
+            }
+            _ => baseline_guard(est, &id),
+        })
+        .flatten();
+    let takes = candidate && baseline_refused.is_none();
     if takes {
         change = BaselineChange::Taken(Baseline { check: input.check, cycle: input.cycle, precursors: p.clone() });
         baseline_check = Some(input.check);
@@ -151,7 +201,7 @@ pub fn identify(
         alerts: id.alerts,
         alert: id.alert,
     };
-    Ok(Identified { id, record, change })
+    Ok(Identified { id, record, change, baseline_refused })
 }
 
 /// A mean-error table the trend's input is corrected by: per fault, the estimator's mean error by level (bin
@@ -250,6 +300,22 @@ pub struct Assessment {
     pub rul_alert: Option<Alert>,
     /// The fault that drives the unit's remaining life.
     pub driver: Option<Fault>,
+    /// Each fault's latest change of level in the segment, where its trend restarts ([`eha_rul::breaks`]).
+    pub breaks: Vec<FaultBreak>,
+    /// The faults at their limit: the latest estimate's interval reaches it, so the remaining life is 0
+    /// ([`eha_rul::trend::at_limit`]).
+    pub at_limit: Vec<Fault>,
+}
+
+/// A fault's change of level, located at a check of the unit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FaultBreak {
+    /// The fault.
+    pub fault: Fault,
+    /// The check of the first estimate at the new level.
+    pub check: u64,
+    /// The break (its flight cycle, size and the levels either side, severity).
+    pub at: eha_rul::LevelBreak,
 }
 
 /// The records of the unit's current segment in `records` (complete checks, in check order, the latest last):
@@ -313,7 +379,16 @@ pub fn assess(records: &[&CheckRecord], prog: &Prognosis) -> Assessment {
             }
         }
     }
-    Assessment { series, bias_corrected, cross_talk, life, alerts, alert, rul_alert, driver }
+    let (mut breaks, mut at_limit) = (Vec::new(), Vec::new());
+    if let Ok(l) = &life {
+        for (name, b) in &l.breaks {
+            // The series' observations are the segment's records, in check order.
+            let (Ok(fault), Some(r)) = (name.parse::<Fault>(), segment.get(b.index)) else { continue };
+            breaks.push(FaultBreak { fault, check: r.check, at: *b });
+        }
+        at_limit = l.at_limit.iter().filter_map(|n| n.parse::<Fault>().ok()).collect();
+    }
+    Assessment { series, bias_corrected, cross_talk, life, alerts, alert, rul_alert, driver, breaks, at_limit }
 }
 
 /// A unit's checks through the chain, in order, with its baseline and records held here (in memory, unbounded:

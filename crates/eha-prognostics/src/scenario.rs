@@ -9,6 +9,10 @@
 //! Each fault's life is drawn in [100, 400] flight cycles; the other faults stay at constant random levels (the two
 //! the checks do not resolve up to 0.3, the others up to 0.15 or 0). A check every `life / checks` cycles. Healthy
 //! trajectories (nothing grows) measure false alarms. Everything comes from the caller's seeded generator.
+//!
+//! Besides these smooth runs to failure, [`draw_scenario`] draws what operation brings ([`Class`]): damage that
+//! jumps then wears, a recorded repair mid-life, a unit first seen already worn (under each baseline policy), a
+//! check disturbed once, a fault that stops growing.
 
 use eha_estimation::estimator::Estimator;
 use eha_model::Fault;
@@ -36,6 +40,28 @@ pub enum Law {
         /// Factor of the rate after the change.
         factor: f64,
     },
+    /// Steady at the initial level, a jump of `size` at the fraction `at` of the life (a contamination event, a
+    /// chipped land), then linear wear to 1.
+    Jump {
+        /// Fraction of the life where the level jumps.
+        at: f64,
+        /// The jump, severity.
+        size: f64,
+    },
+    /// Linear up to `before` at the fraction `at` of the life, where a recorded repair clears the fault; then linear
+    /// from 0 to 1 at the end of the life.
+    Repaired {
+        /// Fraction of the life of the repair.
+        at: f64,
+        /// The level just before the repair, severity.
+        before: f64,
+    },
+    /// Linear as toward 1 at the end of the life, but stopping at the fraction `at` of it and staying there: the
+    /// fault never reaches its limit.
+    Stops {
+        /// Fraction of the life where the growth stops.
+        at: f64,
+    },
 }
 
 impl Law {
@@ -45,6 +71,9 @@ impl Law {
             Law::Linear => "linear",
             Law::Exponential { .. } => "exponential",
             Law::RateChange { .. } => "rate_change",
+            Law::Jump { .. } => "jump",
+            Law::Repaired { .. } => "repaired",
+            Law::Stops { .. } => "stops",
         }
     }
 
@@ -59,6 +88,11 @@ impl Law {
                 let r1 = (1.0 - l0) / (at + factor * (1.0 - at));
                 l0 + if x <= at { r1 * x } else { r1 * at + factor * r1 * (x - at) }
             }
+            Law::Jump { at, .. } if x < at => l0,
+            Law::Jump { at, size } => l0 + size + (1.0 - l0 - size) * (x - at) / (1.0 - at),
+            Law::Repaired { at, before } if x < at => l0 + (before - l0) * x / at,
+            Law::Repaired { at, .. } => (x - at) / (1.0 - at),
+            Law::Stops { at } => l0 + (1.0 - l0) * x.min(at),
         };
         v.clamp(0.0, 1.0)
     }
@@ -85,6 +119,13 @@ impl Growth {
             // The rate before the change, r1 = (1 − l0) / (at + factor·(1 − at)) per life, reaches 1 after
             // (at + factor·(1 − at)) lives.
             Law::RateChange { at, factor } if at * self.life > t => self.life * (at + factor * (1.0 - at)),
+            // Before a jump the fault is steady: nothing says it will ever reach its limit.
+            Law::Jump { at, .. } if at * self.life > t => f64::INFINITY,
+            // Before a repair, the rate that brings it to `before` at the repair continues.
+            Law::Repaired { at, before } if at * self.life > t => {
+                self.life * at * (1.0 - self.l0) / (before - self.l0).max(1e-9)
+            }
+            Law::Stops { at } if at * self.life <= t => f64::INFINITY,
             _ => self.life,
         }
     }
@@ -103,6 +144,84 @@ pub struct Trajectory {
     pub eol: f64,
     /// Flight cycles between checks.
     pub step: f64,
+    /// What kind of trajectory it is.
+    pub class: Class,
+    /// A first-seen-worn unit's baseline policy (no acceptance baseline); None: the run's reference.
+    pub policy: Option<crate::BaselinePolicy>,
+    /// Flight cycle of a recorded repair (the chain's unit starts a new life at the first check from it).
+    pub repair: Option<f64>,
+    /// One check disturbed by a transient (its preflight sees a fault higher than it is).
+    pub disturbance: Option<Disturbance>,
+    /// Flight cycle from which the predictions are scored (the jump, the repair; 0).
+    pub score_from: f64,
+    /// Flight cycle where the growth stops (class `stops_growing`): from then on a remaining-life alarm is false.
+    pub stop: Option<f64>,
+}
+
+/// One check whose preflight sees a fault `extra` higher than it is (a cold-soaked seal, a particle passing).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Disturbance {
+    /// The check's index in the trajectory (from 0).
+    pub check: u64,
+    /// The fault.
+    pub fault: Fault,
+    /// How much higher, severity.
+    pub extra: f64,
+}
+
+/// The classes of trajectories `eha evaluate-rul` scores.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Class {
+    /// One to three faults growing smoothly to failure ([`draw`]).
+    Smooth,
+    /// Nothing grows ([`draw`] with `healthy`).
+    Healthy,
+    /// One fault steady, then a jump of 0.1 to 0.5 at 30–60 % of its life, then linear wear to 1 ([`Law::Jump`]);
+    /// scored from the jump.
+    AbruptDamage,
+    /// One fault growing to 0.4–0.8, repaired (recorded) at 30–60 % of the life, then growing from 0 to 1
+    /// ([`Law::Repaired`]); scored from the repair.
+    Maintenance,
+    /// One or two faults growing linearly from 0.25–0.5 at the first check, with no acceptance baseline: under
+    /// `first_healthy_check`.
+    FirstSeenWornHealthyCheck,
+    /// The same, the unit asserted new (`first_check`).
+    FirstSeenWornFirstCheck,
+    /// The same, no baseline (`none`).
+    FirstSeenWornNoBaseline,
+    /// A smooth trajectory one of whose checks, at 30–80 % of the life, sees a fault 0.2–0.4 higher than it is.
+    Intermittent,
+    /// One fault growing linearly, stopping at 30–60 % of the way to 1 ([`Law::Stops`]); never fails.
+    StopsGrowing,
+}
+
+impl Class {
+    /// The operational classes, in the order they are reported.
+    pub const SCENARIOS: [Class; 7] = [
+        Class::AbruptDamage,
+        Class::Maintenance,
+        Class::FirstSeenWornHealthyCheck,
+        Class::FirstSeenWornFirstCheck,
+        Class::FirstSeenWornNoBaseline,
+        Class::Intermittent,
+        Class::StopsGrowing,
+    ];
+
+    /// The class's name (`abrupt_damage`, `first_seen_worn_first_check`, ...).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Class::Smooth => "smooth",
+            Class::Healthy => "healthy",
+            Class::AbruptDamage => "abrupt_damage",
+            Class::Maintenance => "maintenance",
+            Class::FirstSeenWornHealthyCheck => "first_seen_worn_first_healthy_check",
+            Class::FirstSeenWornFirstCheck => "first_seen_worn_first_check",
+            Class::FirstSeenWornNoBaseline => "first_seen_worn_no_baseline",
+            Class::Intermittent => "intermittent",
+            Class::StopsGrowing => "stops_growing",
+        }
+    }
 }
 
 impl Trajectory {
@@ -164,7 +283,77 @@ pub fn draw(rng: &mut impl Rng, est: &Estimator, healthy: bool, checks: usize) -
     }
     let eol = growing.iter().map(|g| g.life).fold(f64::INFINITY, f64::min);
     let span = if eol.is_finite() { eol } else { 250.0 };
-    Trajectory { unit_seed: rng.gen(), base, growing, eol, step: (span / checks as f64).max(1.0).round() }
+    Trajectory {
+        unit_seed: rng.gen(),
+        base,
+        growing,
+        eol,
+        step: (span / checks as f64).max(1.0).round(),
+        class: if healthy { Class::Healthy } else { Class::Smooth },
+        policy: None,
+        repair: None,
+        disturbance: None,
+        score_from: 0.0,
+        stop: None,
+    }
+}
+
+/// Draws one trajectory of an operational class ([`Class`]; [`Class::Smooth`] and [`Class::Healthy`] as [`draw`]),
+/// `checks` checks over its life.
+pub fn draw_scenario(rng: &mut impl Rng, est: &Estimator, class: Class, checks: usize) -> Trajectory {
+    let mut t = draw(rng, est, class == Class::Healthy, checks);
+    t.class = class;
+    let resolvable: Vec<Fault> = Fault::ALL.iter().copied().filter(|f| est.identifiable(*f)).collect();
+    let pick = |rng: &mut dyn rand::RngCore| resolvable[rng.gen_range(0..resolvable.len())];
+    let life = rng.gen_range(100.0..400.0);
+    let one = |fault: Fault, law: Law, l0: f64| vec![Growth { fault, law, l0, life }];
+    match class {
+        Class::Smooth | Class::Healthy => return t,
+        Class::AbruptDamage => {
+            let (at, size) = (rng.gen_range(0.3..0.6), rng.gen_range(0.1..0.5));
+            t.growing = one(pick(rng), Law::Jump { at, size }, rng.gen_range(0.0..0.1));
+            t.score_from = at * life;
+        }
+        Class::Maintenance => {
+            let (at, before) = (rng.gen_range(0.3..0.6), rng.gen_range(0.4..0.8));
+            t.growing = one(pick(rng), Law::Repaired { at, before }, rng.gen_range(0.0..0.1));
+            t.repair = Some(at * life);
+            t.score_from = at * life;
+        }
+        Class::FirstSeenWornHealthyCheck | Class::FirstSeenWornFirstCheck | Class::FirstSeenWornNoBaseline => {
+            let n = if rng.gen_bool(0.7) { 1 } else { 2.min(resolvable.len()) };
+            let mut pool = resolvable.clone();
+            t.growing = (0..n)
+                .map(|i| Growth {
+                    fault: pool.remove(rng.gen_range(0..pool.len())),
+                    law: Law::Linear,
+                    l0: rng.gen_range(0.25..0.5),
+                    life: if i == 0 { life } else { rng.gen_range(100.0..400.0) },
+                })
+                .collect();
+            t.policy = Some(match class {
+                Class::FirstSeenWornHealthyCheck => crate::BaselinePolicy::FirstHealthyCheck,
+                Class::FirstSeenWornFirstCheck => crate::BaselinePolicy::FirstCheck,
+                _ => crate::BaselinePolicy::None,
+            });
+        }
+        Class::Intermittent => {
+            let k = (rng.gen_range(0.3..0.8) * checks as f64) as u64;
+            t.disturbance = Some(Disturbance { check: k, fault: pick(rng), extra: rng.gen_range(0.2..0.4) });
+            return t;
+        }
+        Class::StopsGrowing => {
+            let at = rng.gen_range(0.3..0.6);
+            t.growing = one(pick(rng), Law::Stops { at }, rng.gen_range(0.0..0.2));
+            t.stop = Some(at * life);
+            t.eol = f64::INFINITY;
+            t.step = (life / checks as f64).max(1.0).round();
+            return t;
+        }
+    }
+    t.eol = t.growing.iter().map(|g| g.life).fold(f64::INFINITY, f64::min);
+    t.step = (t.eol / checks as f64).max(1.0).round();
+    t
 }
 
 /// Two-sided 95 % normal quantile, for the Wilson interval of a pass fraction.
@@ -187,6 +376,11 @@ pub struct Outcome {
     pub covered: usize,
     /// Each check's estimate of each growing fault: (fault, true level, estimated level), severity.
     pub errors: Vec<(Fault, f64, f64)>,
+    /// The confirmed changes of level the chain reported over the run: fault and flight cycle.
+    pub breaks: Vec<(Fault, f64)>,
+    /// Checks after a fault stopped growing (class `stops_growing`, from ten checks after the stop) and those of
+    /// them whose remaining life raised caution or warning.
+    pub after_stop: (usize, usize),
 }
 
 /// The α-λ scores of a group at one λ.
@@ -344,7 +538,19 @@ mod tests {
         }
         // The unit's is the earliest over its faults.
         let slow = Growth { fault: Fault::SpoolFriction, law: Law::Linear, l0: 0.0, life: 300.0 };
-        let traj = Trajectory { unit_seed: 0, base: [0.0; 6], growing: vec![g.clone(), slow], eol: 200.0, step: 4.0 };
+        let traj = Trajectory {
+            unit_seed: 0,
+            base: [0.0; 6],
+            growing: vec![g.clone(), slow],
+            eol: 200.0,
+            step: 4.0,
+            class: Class::Smooth,
+            policy: None,
+            repair: None,
+            disturbance: None,
+            score_from: 0.0,
+            stop: None,
+        };
         assert!((traj.foreseeable_eol(t2) - g.foreseeable_life(t2).min(300.0)).abs() < 1e-12);
     }
 }

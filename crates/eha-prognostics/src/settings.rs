@@ -55,6 +55,12 @@ pub struct RulSettings {
     /// rounding's estimate from its start of life, while the rounding's own trend says it stays put
     /// (docs/validation/rul.md, cross-talk).
     pub cross_talk: bool,
+    /// Whether a change of level in a fault's estimates (a jump between two checks larger than their
+    /// check-to-check scatter allows, `eha_rul::breaks`) restarts its trend, reported in each report's
+    /// `level_breaks`. Off: the trend runs across jumps and reads a jump and the wear after it as one curve.
+    pub level_breaks: bool,
+    /// Smallest change of level that counts as a break, severity.
+    pub break_min_jump: f64,
 }
 
 impl Default for RulSettings {
@@ -68,6 +74,8 @@ impl Default for RulSettings {
             horizon_cycles: u.trend.horizon_cycles,
             bias_corrected: vec![Fault::SpoolFriction.as_str().to_owned()],
             cross_talk: true,
+            level_breaks: u.breaks.enabled,
+            break_min_jump: u.breaks.min_jump,
         }
     }
 }
@@ -81,6 +89,8 @@ impl RulSettings {
             ..Default::default()
         };
         u.trend.horizon_cycles = self.horizon_cycles;
+        u.breaks.enabled = self.level_breaks;
+        u.breaks.min_jump = self.break_min_jump;
         u
     }
 

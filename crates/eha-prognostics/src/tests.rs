@@ -168,3 +168,46 @@ fn settings_name_the_bad_field_and_the_alert_rule_gates_on_wear() {
     assert_eq!((s.min_reports, s.cross_talk, s.caution_cycles), (8, false, 30.0));
     assert!(toml::from_str::<RulSettings>("min_report = 8").is_err(), "unknown fields are refused");
 }
+
+#[test]
+fn a_jump_in_the_estimates_is_reported_at_its_check_and_the_trend_restarts_there() {
+    // Jack friction at 0.05 for eight checks, then 0.45 and wearing at 0.01 per cycle (a check every 2 cycles).
+    let records: Vec<CheckRecord> = (1..=20u64)
+        .map(|k| {
+            let jack = if k <= 8 { 0.05 } else { 0.45 + 0.01 * (2 * (k - 9)) as f64 };
+            record(k, 2 * k, Reference::Baseline, Some(0), jack)
+        })
+        .collect();
+    let refs: Vec<&CheckRecord> = records.iter().collect();
+    let a = assess(&refs, &prognosis());
+    assert_eq!(a.breaks.len(), 1, "{:?}", a.breaks);
+    let b = a.breaks[0];
+    assert_eq!((b.fault, b.check), (Fault::JackFriction, 9));
+    assert!((b.at.jump - 0.4).abs() < 1e-9 && !b.at.provisional, "{b:?}");
+    let jack = a.life.as_ref().unwrap().faults.iter().find(|f| f.name == "jack_friction").unwrap();
+    assert_eq!(jack.since_cycle, 18.0, "the trend starts at the break");
+    // 0.45 + 0.01·22 = 0.67 at cycle 40: 33 cycles left at 0.01 per cycle.
+    let life = a.life.unwrap().life.unwrap();
+    assert!((life.median - 33.0).abs() < 33.0 * 0.2, "median {}", life.median);
+    // At the jump itself: reported, provisional, and no remaining life until the trend has restarted.
+    let a = assess(&refs[..9], &prognosis());
+    assert!(a.breaks[0].at.provisional && a.breaks[0].check == 9);
+    let l = a.life.unwrap();
+    assert!(l.life.is_none() && l.reason.as_deref().unwrap().contains("jack_friction"), "{:?}", l.reason);
+}
+
+#[test]
+fn a_fault_whose_interval_reaches_the_limit_is_at_limit_with_no_life_left_and_a_warning() {
+    // Two checks only, the second's jack friction interval reaching 1: no trend yet, but no life left either.
+    let mut records = vec![record(1, 2, Reference::Population, None, 0.7)];
+    let mut at = record(2, 4, Reference::Population, None, 0.84);
+    at.estimates[Fault::JackFriction.index()].high = 1.0;
+    records.push(at);
+    let refs: Vec<&CheckRecord> = records.iter().collect();
+    let a = assess(&refs, &prognosis());
+    assert_eq!(a.at_limit, vec![Fault::JackFriction]);
+    let life = a.life.unwrap().life.unwrap();
+    assert_eq!((life.median, life.low), (0.0, 0.0));
+    assert_eq!(a.driver, Some(Fault::JackFriction));
+    assert_eq!(a.alert, Alert::Warning);
+}

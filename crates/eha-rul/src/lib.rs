@@ -2,17 +2,20 @@
 //!
 //! - [`trend`]: one fault's degradation trend over flight cycles, a Bayesian mixture of a stationary, a linear, an
 //!   exponential and a change-of-rate model weighted by evidence, and its sampled cycles-to-limit;
+//! - [`breaks`]: changes of level in a fault's estimates (a jump is not wear: the trend restarts at it);
 //! - [`unit`]: a unit's remaining life, the earliest (draw by draw) over its resolvable faults, with the fault that
 //!   drives it, or why there is none yet;
 //! - [`metrics`]: the Saxena et al. (2010) offline prognostic metrics (α-λ accuracy, prognostic horizon, relative
 //!   accuracy, convergence) over a run-to-failure prediction profile.
 
+pub mod breaks;
 pub mod metrics;
 #[cfg(test)]
 mod tests;
 pub mod trend;
 pub mod unit;
 
+pub use breaks::{BreakConfig, LevelBreak};
 pub use trend::{ComponentSummary, FaultLife, ModelKind, Observation, Trend, TrendConfig};
 pub use unit::{CrossTalk, FaultSeries, UnitConfig, UnitLife};
 

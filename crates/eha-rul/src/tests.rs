@@ -159,10 +159,16 @@ fn a_fault_whose_estimates_sit_at_the_top_of_the_scale_has_no_life_left() {
     let trend = Trend::fit(&obs, &TrendConfig::default()).unwrap();
     let life = trend.life();
     assert_eq!((life.median, life.low, life.high), (0.0, 0.0, 0.0));
-    // Not yet within the margin of the limit: the flat history says the fault is not moving.
+    // Below the margin, but the interval still reaches the limit: it cannot be excluded, no life left either.
     for o in &mut obs {
         o.level -= 0.05;
         o.low -= 0.05;
+    }
+    let trend = Trend::fit(&obs, &TrendConfig::default()).unwrap();
+    assert_eq!(trend.life().low, 0.0, "{:?}", trend.life());
+    // The whole interval under the limit: the flat history says the fault is not moving.
+    for o in &mut obs {
+        o.high -= 0.03;
     }
     let trend = Trend::fit(&obs, &TrendConfig::default()).unwrap();
     assert!(trend.life().median > 0.0, "{:?}", trend.life());
@@ -489,4 +495,124 @@ fn a_cross_talk_of_a_fault_with_itself_or_without_a_finite_slope_is_rejected() {
     assert!(cfg.validate().unwrap_err().to_string().contains("cross_talk"));
     cfg.cross_talk[0].slope = 3.0;
     assert!(cfg.validate().is_ok());
+}
+
+/// A contamination event: a fault steady at 0.05, jumping to 0.45 at cycle 40, then wearing at 0.01 per cycle.
+fn jump_then_wear(t: f64) -> f64 {
+    if t < 40.0 {
+        0.05
+    } else {
+        0.45 + 0.01 * (t - 40.0)
+    }
+}
+
+#[test]
+fn a_jump_is_a_break_and_the_trend_forecasts_from_the_wear_after_it() {
+    use crate::breaks::{segment, BreakConfig};
+    let obs = series(jump_then_wear, 30, 2.0, 0.01, 3);
+    let seg = segment(&obs, &BreakConfig::default());
+    assert_eq!(seg.breaks.len(), 1, "{:?}", seg.breaks);
+    let b = seg.breaks[0];
+    assert_eq!(b.cycle, 40.0);
+    assert!((b.jump - 0.4).abs() < 0.06, "jump {}", b.jump);
+    assert!(!b.provisional);
+    // The unit's life from the wear after the jump: 0.45 + 0.01·(58 − 40) = 0.63 at the last check, 37 cycles left.
+    let cfg = UnitConfig::default();
+    let u = assess(&[FaultSeries { name: "spool_friction".into(), obs: obs.clone() }], &cfg).unwrap();
+    let life = u.life.expect("a remaining life");
+    assert!((life.median - 37.0).abs() < 37.0 * 0.2, "median {} against 37", life.median);
+    assert_eq!(u.breaks.len(), 1);
+    assert_eq!(u.faults[0].since_cycle, 40.0);
+    // Without the break detection the jump and the wear read as one accelerating curve: far too short.
+    let off = UnitConfig { breaks: BreakConfig { enabled: false, ..BreakConfig::default() }, ..cfg };
+    let whole = assess(&[FaultSeries { name: "spool_friction".into(), obs }], &off).unwrap().life.unwrap();
+    assert!(whole.median < 0.8 * 37.0, "one trend across the jump: {}", whole.median);
+}
+
+#[test]
+fn smooth_wear_of_every_law_has_no_break() {
+    use crate::breaks::{segment, BreakConfig};
+    let cfg = BreakConfig::default();
+    // 50 checks over a life, from 0.1 to 1: linear, exponential (curvature 3), a rate tripling at 40 %.
+    type Law = Box<dyn Fn(f64) -> f64>;
+    let laws: [(&str, Law); 3] = [
+        ("linear", Box::new(|x: f64| 0.1 + 0.9 * x)),
+        ("exponential", Box::new(|x: f64| 0.1 + 0.9 * (3.0 * x).exp_m1() / 3f64.exp_m1())),
+        (
+            "rate_change",
+            Box::new(|x: f64| {
+                let r1 = 0.9 / (0.4 + 3.0 * 0.6);
+                0.1 + if x < 0.4 { r1 * x } else { r1 * 0.4 + 3.0 * r1 * (x - 0.4) }
+            }),
+        ),
+    ];
+    for (name, law) in &laws {
+        for seed in 0..20 {
+            let obs = series(|t| law(t / 200.0), 50, 4.0, 0.012, seed);
+            let seg = segment(&obs, &cfg);
+            assert!(seg.breaks.is_empty(), "{name} seed {seed}: {:?}", seg.breaks);
+        }
+    }
+}
+
+#[test]
+fn one_disturbed_check_is_an_outlier_once_the_next_is_back_and_a_break_until_then() {
+    use crate::breaks::{segment, BreakConfig};
+    let cfg = UnitConfig::default();
+    let mut obs = series(|t| 0.1 + 0.004 * t, 20, 2.0, 0.01, 5);
+    obs[12].level += 0.3;
+    obs[12].high += 0.3;
+    obs[12].low += 0.3;
+    // Seen at the disturbed check: a provisional break, and no remaining life until the trend has restarted.
+    let seen = &obs[..13];
+    let seg = segment(seen, &BreakConfig::default());
+    assert_eq!(seg.breaks.len(), 1);
+    assert!(seg.breaks[0].provisional);
+    let u = assess(&[FaultSeries { name: "jack_friction".into(), obs: seen.to_vec() }], &cfg).unwrap();
+    assert!(u.life.is_none());
+    let reason = u.reason.unwrap();
+    assert!(reason.contains("jack_friction") && reason.contains("not yet confirmed"), "{reason}");
+    // One check later the level is back: an outlier, left out, and the trend is whole again.
+    let seg = segment(&obs, &BreakConfig::default());
+    assert!(seg.breaks.is_empty(), "{:?}", seg.breaks);
+    assert_eq!(seg.outliers, vec![12]);
+    let u = assess(&[FaultSeries { name: "jack_friction".into(), obs }], &cfg).unwrap();
+    assert_eq!(u.faults[0].outliers, 1);
+    assert_eq!(u.faults[0].since_cycle, 0.0);
+}
+
+#[test]
+fn a_fault_whose_interval_reaches_the_limit_has_no_life_left_even_without_history() {
+    // A unit first seen worn: one estimate of 0.84 whose interval reaches 1 (the estimates read low near the top).
+    let o = Observation { cycle: 10.0, level: 0.84, low: 0.68, high: 1.0 };
+    let cfg = UnitConfig::default();
+    let u = assess(&[FaultSeries { name: "spool_friction".into(), obs: vec![o] }], &cfg).unwrap();
+    let life = u.life.expect("at the limit");
+    assert_eq!((life.median, life.low, life.high), (0.0, 0.0, 0.0));
+    assert_eq!(u.at_limit, vec!["spool_friction".to_owned()]);
+    // With a history that trends slowly: still 0, the trend's forecast is not taken over the interval.
+    let mut obs = series(|t| 0.8 + 0.001 * t, 12, 1.0, 0.01, 2);
+    obs.last_mut().unwrap().high = 1.0;
+    let u = assess(&[FaultSeries { name: "spool_friction".into(), obs }], &cfg).unwrap();
+    assert_eq!(u.life.unwrap().low, 0.0);
+    // An interval under the limit: the trend's forecast.
+    let obs = series(|t| 0.8 + 0.001 * t, 12, 1.0, 0.01, 2);
+    let u = assess(&[FaultSeries { name: "spool_friction".into(), obs }], &cfg).unwrap();
+    assert!(u.at_limit.is_empty());
+    assert!(u.life.is_none_or(|l| l.low > 0.0));
+}
+
+#[test]
+fn bad_break_settings_are_rejected_naming_the_field() {
+    use crate::breaks::BreakConfig;
+    for (b, field) in [
+        (BreakConfig { min_jump: 0.0, ..BreakConfig::default() }, "breaks.min_jump"),
+        (BreakConfig { window: 1, ..BreakConfig::default() }, "breaks.window"),
+        (BreakConfig { min_after: 2, ..BreakConfig::default() }, "breaks.min_after"),
+        (BreakConfig { scatter_multiple: f64::NAN, ..BreakConfig::default() }, "breaks.scatter_multiple"),
+    ] {
+        let cfg = UnitConfig { breaks: b, ..UnitConfig::default() };
+        let e = cfg.validate().unwrap_err().to_string();
+        assert!(e.contains(field), "{e}");
+    }
 }

@@ -38,9 +38,11 @@
 //! against `L⁻¹S⁻¹X`, `C = LLᵀ`), which keeps the posteriors and evidences exact.
 //!
 //! The estimates cannot exceed [`LEVEL_CAP`] (1, the top of the severity scale), so they approach a limit of 1 from
-//! below and a fitted trend of a fault already there stays a hair under it (some draws then never cross). A fault
-//! whose latest estimate is within [`AT_LIMIT_MARGIN`] of `min(limit, LEVEL_CAP)` is at its limit: every draw's
-//! remaining life is 0.
+//! below and a fitted trend of a fault already there stays a hair under it (some draws then never cross); near the
+//! top of the scale they also read low (a fault truly at 1 can read 0.85). A fault whose latest estimate cannot
+//! exclude its limit, the upper end of its 95 % interval within [`AT_LIMIT_MARGIN`] of `min(limit, LEVEL_CAP)` or
+//! above, is at its limit ([`at_limit`]): every draw's remaining life is 0,
+//! never a forecast of many cycles from an estimate known to read low there.
 
 use crate::RulError;
 use nalgebra::{DMatrix, DVector};
@@ -61,6 +63,13 @@ pub const LEVEL_CAP: f64 = 1.0;
 
 /// How close to `min(limit, LEVEL_CAP)` the latest estimate must be for the fault to count as at its limit, severity.
 pub const AT_LIMIT_MARGIN: f64 = 0.01;
+
+/// Whether estimate `o` cannot exclude the limit (severity): the upper end of its 95 % interval, or the estimate
+/// itself, within [`AT_LIMIT_MARGIN`] of `min(limit, LEVEL_CAP)` or above (module documentation).
+pub fn at_limit(o: &Observation, limit: f64) -> bool {
+    let top = limit.min(LEVEL_CAP) - AT_LIMIT_MARGIN;
+    o.high >= top || o.level >= top
+}
 
 /// One estimate of a fault's level at a check.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -439,7 +448,7 @@ pub struct Trend {
     /// Standard deviation of the per-draw limit.
     limit_sd: f64,
     horizon: f64,
-    /// The latest estimate is at the limit ([`AT_LIMIT_MARGIN`]): no life left.
+    /// The latest estimate is at the limit ([`at_limit`]): no life left.
     at_limit: bool,
 }
 
@@ -606,7 +615,7 @@ impl Trend {
             n,
             limit: cfg.limit,
             limit_sd,
-            at_limit: obs[n - 1].level >= cfg.limit.min(LEVEL_CAP) - AT_LIMIT_MARGIN,
+            at_limit: at_limit(&obs[n - 1], cfg.limit),
             horizon: cfg.horizon_cycles,
         };
         trend.draws = trend.sample(cfg.draws, cfg.seed ^ (n as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));

@@ -1,6 +1,7 @@
 //! A unit's remaining useful life: the earliest, draw by draw, over its faults' trends.
 
-use crate::trend::{quantile, FaultLife, Observation, Trend, TrendConfig};
+use crate::breaks::{self, BreakConfig, LevelBreak};
+use crate::trend::{at_limit, quantile, FaultLife, Observation, Trend, TrendConfig};
 use crate::RulError;
 use serde::{Deserialize, Serialize};
 
@@ -14,13 +15,21 @@ pub struct UnitConfig {
     pub min_span_cycles: f64,
     /// The trend fit.
     pub trend: TrendConfig,
+    /// The changes of level the trend restarts at ([`crate::breaks`]).
+    pub breaks: BreakConfig,
     /// Corrections of one fault's estimates by another's drift ([`CrossTalk`]), applied before the trends.
     pub cross_talk: Vec<CrossTalk>,
 }
 
 impl Default for UnitConfig {
     fn default() -> Self {
-        UnitConfig { min_reports: 6, min_span_cycles: 5.0, trend: TrendConfig::default(), cross_talk: Vec::new() }
+        UnitConfig {
+            min_reports: 6,
+            min_span_cycles: 5.0,
+            trend: TrendConfig::default(),
+            breaks: BreakConfig::default(),
+            cross_talk: Vec::new(),
+        }
     }
 }
 
@@ -64,6 +73,7 @@ impl UnitConfig {
                 });
             }
         }
+        self.breaks.validate()?;
         self.trend.validate()
     }
 }
@@ -113,6 +123,10 @@ pub struct FaultOutcome {
     pub life: FaultLife,
     /// The fitted trend (for plots: fitted level and cone).
     pub trend: Trend,
+    /// Flight cycle of the first estimate the trend took: the latest change of level, or the segment's start.
+    pub since_cycle: f64,
+    /// Estimates left out as outliers (a disturbed check, [`crate::breaks`]).
+    pub outliers: usize,
 }
 
 /// The unit's remaining life in flight cycles from its last check.
@@ -139,6 +153,11 @@ pub struct UnitLife {
     pub faults: Vec<FaultOutcome>,
     /// Sorted draws of the unit's remaining life (+∞ beyond the horizon); empty before there is enough history.
     pub draws: Vec<f64>,
+    /// Each fault's latest change of level in the series (its trend restarts there): fault name and break.
+    pub breaks: Vec<(String, LevelBreak)>,
+    /// The faults at their limit: the latest estimate's 95 % interval reaches the limit ([`at_limit`]), so their
+    /// remaining life, and the unit's, is 0 whatever the history says.
+    pub at_limit: Vec<String>,
 }
 
 /// Index where the unit's current life starts in a check-ordered list of flight cycles: after the last decrease
@@ -147,33 +166,79 @@ pub fn current_life_start(cycles: &[u64]) -> usize {
     cycles.windows(2).rposition(|w| w[1] < w[0]).map_or(0, |i| i + 1)
 }
 
-/// Predicts the unit's remaining life from its faults' series.
+/// Predicts the unit's remaining life from its faults' series: each fault's estimates, corrected for cross-talk,
+/// split at their latest change of level ([`crate::breaks`]) and fitted from it on; the unit's life is the earliest,
+/// draw by draw. A fault at its limit ([`at_limit`]) makes it 0, before any history is needed. While a fault's trend
+/// restarts after a change of level (fewer than `breaks.min_after` estimates since), no remaining life is given: the
+/// others' would ignore the fault that just changed.
 pub fn assess(series: &[FaultSeries], cfg: &UnitConfig) -> Result<UnitLife, RulError> {
     cfg.validate()?;
-    let n = series.iter().map(|s| s.obs.len()).max().unwrap_or(0);
-    let span = series
-        .iter()
-        .filter(|s| !s.obs.is_empty())
-        .map(|s| {
-            let (lo, hi) =
-                s.obs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), o| (l.min(o.cycle), h.max(o.cycle)));
-            hi - lo
-        })
-        .fold(0.0, f64::max);
     if series.is_empty() {
         return Ok(not_yet("no fault the checks resolve to trend".into()));
     }
-    if n < cfg.min_reports {
-        return Ok(not_yet(format!("{n} complete checks in this life, {} needed for a trend", cfg.min_reports)));
+    let mut corrected = correct_cross_talk(series, cfg)?;
+    for s in &mut corrected {
+        s.obs.sort_by(|a, b| a.cycle.total_cmp(&b.cycle));
     }
-    if span < cfg.min_span_cycles {
-        return Ok(not_yet(format!("history spans {span} flight cycles, {} needed", cfg.min_span_cycles)));
+    let segments: Vec<breaks::Segmentation> = corrected.iter().map(|s| breaks::segment(&s.obs, &cfg.breaks)).collect();
+    let latest_breaks: Vec<(String, LevelBreak)> =
+        corrected.iter().zip(&segments).filter_map(|(s, g)| g.latest().map(|b| (s.name.clone(), *b))).collect();
+    let limits: Vec<String> = corrected
+        .iter()
+        .filter(|s| s.obs.last().is_some_and(|o| at_limit(o, cfg.trend.limit)))
+        .map(|s| s.name.clone())
+        .collect();
+    let dressed = |mut u: UnitLife| {
+        u.breaks = latest_breaks.clone();
+        u.at_limit = limits.clone();
+        u
+    };
+    let n = corrected.iter().map(|s| s.obs.len()).max().unwrap_or(0);
+    let span = corrected.iter().map(|s| span_of(&s.obs)).fold(0.0, f64::max);
+    let not_enough = if n < cfg.min_reports {
+        Some(format!("{n} complete checks in this life, {} needed for a trend", cfg.min_reports))
+    } else if span < cfg.min_span_cycles {
+        Some(format!("history spans {span} flight cycles, {} needed", cfg.min_span_cycles))
+    } else {
+        None
+    };
+    if let Some(reason) = not_enough {
+        return Ok(dressed(match limits.first() {
+            Some(f) => zero_life(f, Vec::new(), cfg),
+            None => not_yet(reason),
+        }));
     }
-    let corrected = correct_cross_talk(series, cfg)?;
     let mut faults = Vec::with_capacity(series.len());
-    for s in &corrected {
-        let trend = Trend::fit(&s.obs, &cfg.trend)?;
-        faults.push(FaultOutcome { name: s.name.clone(), life: trend.life(), trend });
+    let mut restarting = Vec::new();
+    for (s, g) in corrected.iter().zip(&segments) {
+        let obs = g.current(&s.obs);
+        if let Some(b) = g.latest().filter(|_| obs.len() < cfg.breaks.min_after || span_of(&obs) < 1.0) {
+            restarting.push(format!(
+                "`{}` changed level by {:+.2} at flight cycle {}{}: its trend restarts there ({} of {} estimates since)",
+                s.name,
+                b.jump,
+                b.cycle,
+                if b.provisional { " (not yet confirmed)" } else { "" },
+                obs.len(),
+                cfg.breaks.min_after
+            ));
+            continue;
+        }
+        let trend = Trend::fit(&obs, &cfg.trend)?;
+        let since_cycle = obs.first().map_or(f64::NAN, |o| o.cycle);
+        faults.push(FaultOutcome {
+            name: s.name.clone(),
+            life: trend.life(),
+            trend,
+            since_cycle,
+            outliers: g.outliers.len(),
+        });
+    }
+    if let Some(f) = limits.first() {
+        return Ok(dressed(zero_life(f, faults, cfg)));
+    }
+    if !restarting.is_empty() {
+        return Ok(dressed(UnitLife { reason: Some(restarting.join("; ")), faults, ..not_yet(String::new()) }));
     }
     let mut draws: Vec<f64> = vec![f64::INFINITY; cfg.trend.draws];
     for f in &faults {
@@ -189,7 +254,7 @@ pub fn assess(series: &[FaultSeries], cfg: &UnitConfig) -> Result<UnitLife, RulE
         .map(|f| f.name.clone())
         .unwrap_or_default();
     if median.is_infinite() {
-        return Ok(UnitLife {
+        return Ok(dressed(UnitLife {
             life: None,
             reason: Some(format!(
                 "no resolvable fault trends toward its limit within {} flight cycles",
@@ -197,12 +262,43 @@ pub fn assess(series: &[FaultSeries], cfg: &UnitConfig) -> Result<UnitLife, RulE
             )),
             faults,
             draws,
-        });
+            breaks: Vec::new(),
+            at_limit: Vec::new(),
+        }));
     }
     let life = Life { median, low: quantile(&draws, 0.05), high: quantile(&draws, 0.95), driver };
-    Ok(UnitLife { life: Some(life), reason: None, faults, draws })
+    Ok(dressed(UnitLife { life: Some(life), reason: None, faults, draws, breaks: Vec::new(), at_limit: Vec::new() }))
+}
+
+/// Flight cycles between the first and the last of `obs`.
+fn span_of(obs: &[Observation]) -> f64 {
+    let (lo, hi) = obs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), o| (l.min(o.cycle), h.max(o.cycle)));
+    if obs.is_empty() {
+        0.0
+    } else {
+        hi - lo
+    }
+}
+
+/// No life left: `fault` is at its limit.
+fn zero_life(fault: &str, faults: Vec<FaultOutcome>, cfg: &UnitConfig) -> UnitLife {
+    UnitLife {
+        life: Some(Life { median: 0.0, low: 0.0, high: 0.0, driver: fault.to_owned() }),
+        reason: None,
+        faults,
+        draws: vec![0.0; cfg.trend.draws],
+        breaks: Vec::new(),
+        at_limit: Vec::new(),
+    }
 }
 
 fn not_yet(reason: String) -> UnitLife {
-    UnitLife { life: None, reason: Some(reason), faults: Vec::new(), draws: Vec::new() }
+    UnitLife {
+        life: None,
+        reason: Some(reason),
+        faults: Vec::new(),
+        draws: Vec::new(),
+        breaks: Vec::new(),
+        at_limit: Vec::new(),
+    }
 }

@@ -20,7 +20,9 @@ use eha_estimation::alerts::{Alert, AlertThresholds};
 use eha_estimation::estimator::{Estimator, LevelEstimate, Reference};
 use eha_estimation::{precursors, preflight};
 use eha_model::{Fault, FaultLevels, Params, Preflight, Tolerances};
-use eha_prognostics::scenario::{self, draw, ErrorBin, GroupScore, Growth, LambdaScore, Outcome, Trajectory};
+use eha_prognostics::scenario::{
+    self, draw, draw_scenario, Class, ErrorBin, GroupScore, Growth, LambdaScore, Outcome, Trajectory,
+};
 use eha_prognostics::{Baseline, BaselineChange, BaselinePolicy, CheckRecord, Prognosis, RulSettings};
 use eha_rul::metrics::{Prediction, Profile};
 use rand::SeedableRng;
@@ -112,6 +114,15 @@ pub struct EvaluateRulArgs {
     /// or the oracle.
     #[arg(long)]
     no_cross_talk: bool,
+    /// Also score the operational scenarios, each class separately (comma-separated; bare: all): abrupt damage
+    /// (a jump of 0.1 to 0.5, then wear; scored from the jump), a recorded repair mid-life (scored from it), a unit
+    /// first seen worn under each baseline policy, a check disturbed once, a fault that stops growing (its
+    /// remaining-life alarms after the stop are false).
+    #[arg(long, value_delimiter = ',', num_args = 0.., value_parser = parse_class)]
+    scenarios: Option<Vec<Class>>,
+    /// Trajectories of each scenario class.
+    #[arg(long, default_value_t = 60)]
+    scenario_trajectories: usize,
     /// Output format.
     #[arg(long, value_enum, default_value = "text")]
     format: Format,
@@ -127,6 +138,14 @@ fn parse_corrected(s: &str) -> Result<Option<Fault>, String> {
         return Ok(None);
     }
     s.parse::<Fault>().map(Some).map_err(|e| format!("{e} (or `none`)"))
+}
+
+fn parse_class(s: &str) -> Result<Class, String> {
+    let names = || Class::SCENARIOS.iter().map(|c| c.as_str()).collect::<Vec<_>>().join(", ");
+    Class::SCENARIOS
+        .into_iter()
+        .find(|c| c.as_str() == s)
+        .ok_or_else(|| format!("unknown scenario `{s}` ({})", names()))
 }
 
 fn parse_model(s: &str) -> Result<eha_rul::ModelKind, String> {
@@ -163,6 +182,8 @@ fn run_one(bench: &Bench, traj: Trajectory) -> Result<Run> {
     // (policy `first_check`) or cross-checked (`first_healthy_check`); the first check that qualifies
     // (`first_healthy_check`); none.
     let (policy, baseline) = match (reference, oracle) {
+        // A unit first seen worn: no acceptance baseline, the scenario's policy.
+        (_, None) if traj.policy.is_some() => (traj.policy.unwrap_or_default(), None),
         (_, Some(_)) | (BaselineChoice::Population, _) => (BaselinePolicy::None, None),
         (BaselineChoice::FirstCheck, None) => (BaselinePolicy::FirstHealthyCheck, None),
         (BaselineChoice::Acceptance, None) => (
@@ -178,16 +199,24 @@ fn run_one(bench: &Bench, traj: Trajectory) -> Result<Run> {
     let mut chain = eha_prognostics::Unit::new(policy, baseline);
     let thresholds = AlertThresholds::default();
     let mut k = 0u64;
+    let (mut breaks, mut after_stop) = (Vec::new(), (0, 0));
     loop {
         let t = k as f64 * traj.step;
         if t >= end {
             break;
         }
+        // The unit's life: 1 from the first check after a recorded repair.
+        let life_no = u32::from(traj.repair.is_some_and(|r| t >= r));
         // The estimator's own estimates at this check (before any correction), for the trace and the error table.
         let mut raw: Vec<(Fault, [f64; 3])> = Vec::new();
         let noise = traj.unit_seed.wrapping_mul(1_000_003).wrapping_add(k);
         let truth = traj.levels(t);
         let (check, cycle) = (k + 1, t as u64);
+        // A disturbed check's preflight (or oracle) sees the fault higher than it is.
+        let mut seen = truth;
+        if let Some(d) = traj.disturbance.filter(|d| d.check == k) {
+            seen[d.fault.index()] = (seen[d.fault.index()] + d.extra).min(1.0);
+        }
         // What this check's estimates are relative to (`oracle`, `baseline`, `population`), and whether it dropped
         // the baseline (for the trace).
         let t0;
@@ -200,7 +229,7 @@ fn run_one(bench: &Bench, traj: Trajectory) -> Result<Run> {
                 let mut brng = rand_pcg::Pcg64Mcg::seed_from_u64(traj.unit_seed ^ ((f.index() as u64 + 1) * 0x9e37));
                 let bias = bias_sd * rand_distr::Distribution::<f64>::sample(&rand_distr::StandardNormal, &mut brng);
                 let e: f64 = rand_distr::Distribution::<f64>::sample(&rand_distr::StandardNormal, &mut rng);
-                let level = (truth[f.index()] + bias + sd * e).clamp(0.0, 1.0);
+                let level = (seen[f.index()] + bias + sd * e).clamp(0.0, 1.0);
                 let half = 1.96 * (sd * sd + bias_sd * bias_sd).sqrt();
                 let (low, high) = ((level - half).max(0.0), (level + half).min(1.0));
                 estimates[f.index()] = LevelEstimate { level, low, high };
@@ -210,14 +239,14 @@ fn run_one(bench: &Bench, traj: Trajectory) -> Result<Run> {
             }
             let (alert, reference) = (AlertThresholds::unit(&alerts), Reference::Baseline);
             let record =
-                CheckRecord { check, cycle, life: 0, reference, baseline_check: None, estimates, alerts, alert };
+                CheckRecord { check, cycle, life: life_no, reference, baseline_check: None, estimates, alerts, alert };
             t0 = Instant::now();
             (chain.push(record, prognosis), "oracle", false, None)
         } else {
-            let levels = FaultLevels::from_array(truth)?;
+            let levels = FaultLevels::from_array(seen)?;
             let traces = preflight::run_unit(&unit, &levels, noise, pf)?;
             let p = precursors::compute(&traces, expected)?;
-            let step = chain.identify(est, &thresholds, &p, (check, cycle, 0), false)?;
+            let step = chain.identify(est, &thresholds, &p, (check, cycle, life_no), false)?;
             t0 = Instant::now();
             let assessment = chain.apply(&step, prognosis);
             // The estimates of the check that became the baseline are not part of the trend (nor of the trace).
@@ -237,6 +266,15 @@ fn run_one(bench: &Bench, traj: Trajectory) -> Result<Run> {
             }
         }
         checks += 1;
+        for b in assessment.breaks.iter().filter(|b| !b.at.provisional) {
+            if !breaks.contains(&(b.fault, b.at.cycle)) {
+                breaks.push((b.fault, b.at.cycle));
+            }
+        }
+        if traj.stop.is_some_and(|s| t >= s + 10.0 * traj.step) {
+            after_stop.0 += 1;
+            after_stop.1 += usize::from(assessment.rul_alert.is_some());
+        }
         let life = assessment.life.clone()?;
         rul_ms.push(t0.elapsed().as_secs_f64() * 1e3);
         let started = assessment.series.first().is_some_and(|s| s.obs.len() >= prognosis.unit.min_reports);
@@ -262,7 +300,7 @@ fn run_one(bench: &Bench, traj: Trajectory) -> Result<Run> {
                 covered += usize::from(l.low <= r && (r <= l.high || l.high.is_infinite()));
             }
         }
-        if started && (life.life.is_some() || !predictions.is_empty()) {
+        if started && t >= traj.score_from && (life.life.is_some() || !predictions.is_empty()) {
             // From the first prediction on, a check without one counts as a prediction at +∞.
             predictions.push(Prediction { t, draws: if life.life.is_some() { life.draws } else { Vec::new() } });
         }
@@ -276,6 +314,8 @@ fn run_one(bench: &Bench, traj: Trajectory) -> Result<Run> {
         checks,
         covered,
         errors,
+        breaks,
+        after_stop,
     };
     Ok(Run { outcome, rul_ms, log })
 }
@@ -310,6 +350,11 @@ struct Report<'a> {
     by_number_of_growing_faults: BTreeMap<String, GroupScore>,
     estimate_error_by_level: BTreeMap<&'static str, Vec<ErrorBin>>,
     healthy: Healthy,
+    /// Smooth trajectories whose estimates the chain read a confirmed change of level in (none happens in them).
+    smooth_trajectories_with_a_level_break: usize,
+    /// Each operational scenario class (`--scenarios`).
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    scenarios: BTreeMap<&'static str, ScenarioScore>,
     rul_update_ms: Percentiles,
     preflights: usize,
     wall_s: f64,
@@ -323,6 +368,30 @@ struct Healthy {
     checks_with_a_rul: usize,
     checks_with_rul_caution_or_warning: usize,
     trajectories_with_any_rul_alarm: usize,
+    /// Trajectories whose estimates the chain read a confirmed change of level in (none happens in them).
+    trajectories_with_a_level_break: usize,
+}
+
+/// One operational scenario class's scores.
+#[derive(Debug, Serialize)]
+struct ScenarioScore {
+    trajectories: usize,
+    /// The Saxena metrics from the class's scoring start (the jump, the repair; the first check), for the classes
+    /// that run to failure.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    score: Option<GroupScore>,
+    /// Trajectories with a confirmed change of level read by the chain.
+    trajectories_with_a_level_break: usize,
+    /// Abrupt damage: trajectories whose jump the chain read as a change of level of the jumped fault, at the
+    /// jump's check or the next.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    jumps_detected: Option<usize>,
+    /// A fault that stops growing: checks from ten checks after the stop, and those whose remaining life raised
+    /// caution or warning (false alarms).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    checks_after_stop: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    rul_alarms_after_stop: Option<usize>,
 }
 
 #[derive(Debug, Serialize)]
@@ -333,7 +402,19 @@ struct Percentiles {
 
 /// `eha evaluate-rul`.
 pub fn run(args: EvaluateRulArgs) -> Result<()> {
-    anyhow::ensure!(args.trajectories >= 1, "--trajectories must be at least 1");
+    anyhow::ensure!(
+        args.trajectories >= 1 || args.scenarios.is_some(),
+        "--trajectories must be at least 1 (or --scenarios given)"
+    );
+    let classes: Vec<Class> = match &args.scenarios {
+        Some(v) if v.is_empty() => Class::SCENARIOS.to_vec(),
+        Some(v) => v.clone(),
+        None => Vec::new(),
+    };
+    anyhow::ensure!(
+        classes.is_empty() || args.scenario_trajectories >= 1,
+        "--scenario-trajectories must be at least 1"
+    );
     anyhow::ensure!(args.checks >= 10, "--checks must be at least 10, got {}", args.checks);
     anyhow::ensure!(args.alpha > 0.0 && args.alpha < 1.0, "--alpha must be in (0, 1), got {}", args.alpha);
     anyhow::ensure!(args.beta > 0.0 && args.beta <= 1.0, "--beta must be in (0, 1], got {}", args.beta);
@@ -387,9 +468,13 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
     }
     prognosis.unit.validate().context("--models / --systematic-scale / --memory")?;
     let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(args.seed);
-    let trajs: Vec<Trajectory> = (0..args.trajectories + args.healthy)
+    // The smooth and healthy trajectories first: a seed draws the same ones with or without the scenarios.
+    let mut trajs: Vec<Trajectory> = (0..args.trajectories + args.healthy)
         .map(|i| draw(&mut rng, &est, i >= args.trajectories, args.checks))
         .collect();
+    for class in &classes {
+        trajs.extend((0..args.scenario_trajectories).map(|_| draw_scenario(&mut rng, &est, *class, args.checks)));
+    }
     let pb = if args.artifacts.quiet {
         indicatif::ProgressBar::hidden()
     } else {
@@ -442,16 +527,48 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
             writeln!(
                 f,
                 "{}",
-                json!({"eol": if o.traj.eol.is_finite() { json!(o.traj.eol) } else { Value::Null },
+                json!({"class": o.traj.class, "eol": if o.traj.eol.is_finite() { json!(o.traj.eol) } else { Value::Null },
                 "growing": growing, "alpha_lambda_0.5": t(0.5), "alpha_lambda_0.75": t(0.75),
                 "bias_corrected": &bias_corrected, "level_bias": &level_bias, "cross_talk": &prognosis.cross_talk,
                 "checks": log})
             )?;
         }
     }
-    let (failing, healthy): (Vec<&Outcome>, Vec<&Outcome>) =
-        runs.iter().map(|r| &r.outcome).partition(|r| r.traj.eol.is_finite());
+    let of = |c: Class| -> Vec<&Outcome> { runs.iter().map(|r| &r.outcome).filter(|o| o.traj.class == c).collect() };
+    let (failing, healthy) = (of(Class::Smooth), of(Class::Healthy));
     let score = |group: &[&Outcome]| scenario::score(group, args.alpha, args.beta);
+    let with_break = |group: &[&Outcome]| group.iter().filter(|o| !o.breaks.is_empty()).count();
+    let scenarios: BTreeMap<&'static str, ScenarioScore> = classes
+        .iter()
+        .map(|&c| {
+            let group = of(c);
+            let jumps_detected = (c == Class::AbruptDamage).then(|| {
+                group
+                    .iter()
+                    .filter(|o| {
+                        let g = &o.traj.growing[0];
+                        // The jump's check is the first at or after the jump's cycle.
+                        let (from, to) = (o.traj.score_from, o.traj.score_from + 2.0 * o.traj.step);
+                        o.breaks.iter().any(|(f, cycle)| *f == g.fault && *cycle >= from && *cycle < to)
+                    })
+                    .count()
+            });
+            let stops = c == Class::StopsGrowing;
+            let score = (!stops).then(|| score(&group));
+            let sum = |f: &dyn Fn(&Outcome) -> usize| group.iter().map(|o| f(o)).sum::<usize>();
+            (
+                c.as_str(),
+                ScenarioScore {
+                    trajectories: group.len(),
+                    score,
+                    trajectories_with_a_level_break: with_break(&group),
+                    jumps_detected,
+                    checks_after_stop: stops.then(|| sum(&|o| o.after_stop.0)),
+                    rul_alarms_after_stop: stops.then(|| sum(&|o| o.after_stop.1)),
+                },
+            )
+        })
+        .collect();
     let first_to_fail = |keep: &dyn Fn(&Growth) -> bool| -> Vec<&Outcome> {
         failing.iter().copied().filter(|r| r.traj.first_to_fail().is_some_and(keep)).collect()
     };
@@ -492,7 +609,10 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
             checks_with_a_rul: healthy.iter().map(|r| r.with_rul).sum(),
             checks_with_rul_caution_or_warning: healthy.iter().map(|r| r.rul_alarms).sum(),
             trajectories_with_any_rul_alarm: healthy.iter().filter(|r| r.rul_alarms > 0).count(),
+            trajectories_with_a_level_break: with_break(&healthy),
         },
+        smooth_trajectories_with_a_level_break: with_break(&failing),
+        scenarios,
         rul_update_ms: Percentiles { p50: percentile(&mut ms, 0.5), p95: percentile(&mut ms, 0.95) },
         preflights: runs.iter().map(|r| r.outcome.checks).sum(),
         wall_s: wall,
@@ -582,6 +702,37 @@ fn print_text(r: &Report) {
         h.checks_with_rul_caution_or_warning,
         h.trajectories_with_any_rul_alarm
     );
+    println!(
+        "changes of level read (none happens): {} of {} smooth trajectories, {} of {} healthy",
+        r.smooth_trajectories_with_a_level_break, r.all.trajectories, h.trajectories_with_a_level_break, h.trajectories
+    );
+    if !r.scenarios.is_empty() {
+        println!("operational scenarios (α-λ scored from the jump or the repair; healthy checks as above):");
+        println!(
+            "{:38} {:>5} {:>9} {:>9} {:>8} {:>8} {:>7} {:>10}",
+            "class", "n", "αλ0.5", "αλ0.75", "PH/life", "cover", "breaks", "jumps/stop"
+        );
+        for (name, s) in &r.scenarios {
+            let g = s.score.as_ref();
+            let cell = |v: Option<f64>| v.map_or("-".to_owned(), f);
+            let extra = match (s.jumps_detected, s.checks_after_stop, s.rul_alarms_after_stop) {
+                (Some(j), _, _) => format!("{j} read"),
+                (_, Some(c), Some(a)) => format!("{a}/{c} alarms"),
+                _ => "-".to_owned(),
+            };
+            println!(
+                "{:38} {:>5} {:>9} {:>9} {:>8} {:>8} {:>7} {:>10}",
+                name,
+                s.trajectories,
+                cell(g.map(|g| g.lambda_half.alpha_lambda_median)),
+                cell(g.map(|g| g.lambda_three_quarters.alpha_lambda_median)),
+                cell(g.map(|g| g.horizon_over_life_median)),
+                cell(g.map(|g| g.interval_coverage)),
+                s.trajectories_with_a_level_break,
+                extra
+            );
+        }
+    }
     println!("RUL update: p50 {} ms, p95 {} ms", f(r.rul_update_ms.p50), f(r.rul_update_ms.p95));
     println!("estimate error of the growing faults by true level (mean / rms, severity):");
     for (k, rows) in &r.estimate_error_by_level {

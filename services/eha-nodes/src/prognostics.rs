@@ -67,8 +67,8 @@ use eha_model::{Fault, Preflight};
 use eha_prognostics::{Baseline, BaselineChange, CheckInput, CheckRecord, Prognosis};
 use eha_proto::{
     keys, AlertLevel, CheckRequest, ErrorReply, FaultEstimate, FaultRul, FleetStatus, Freshness, HealthReport,
-    HistoryQuery, MaintenanceAction, MaintenanceCommand, MaintenanceRecord, NodeLiveliness, Rul, StoreStatus,
-    TelemetryBatchView, UnitFleetStatus, UnitStatus,
+    HistoryQuery, LevelBreak, MaintenanceAction, MaintenanceCommand, MaintenanceRecord, NodeLiveliness, Rul,
+    StoreStatus, TelemetryBatchView, UnitFleetStatus, UnitStatus,
 };
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::future::Future;
@@ -1035,6 +1035,9 @@ fn assess(cx: &Ctx, unit: &str, check: u64, plant: &Side, monitor: &Side) -> Hea
         Err(e) => return incomplete(state, unit, check, cycle, format!("identification: {e}")),
     };
     let mut record = step.record;
+    if let Some(why) = &step.baseline_refused {
+        tracing::info!(unit, check, policy = ?policy, "{why}");
+    }
     match step.change {
         BaselineChange::Unchanged => {}
         BaselineChange::Dropped => {
@@ -1085,9 +1088,26 @@ fn assess(cx: &Ctx, unit: &str, check: u64, plant: &Side, monitor: &Side) -> Hea
         precursors: p.names.iter().cloned().zip(p.values.iter().cloned()).collect(),
         reference: wire::reference_name(record.reference),
         baseline_check: record.baseline_check,
+        baseline_refused: step.baseline_refused,
+        level_breaks: assessment
+            .breaks
+            .iter()
+            .map(|b| LevelBreak {
+                fault: wire::fault_name(b.fault),
+                check: b.check,
+                cycle: b.at.cycle as u64,
+                jump: b.at.jump,
+                before: b.at.before,
+                after: b.at.after,
+                provisional: b.at.provisional,
+            })
+            .collect(),
         life,
         freshness: Freshness::default(),
     };
+    for b in report.level_breaks.iter().filter(|b| b.check == check) {
+        tracing::warn!(unit, check, fault = %b.fault, jump = b.jump, "change of level: the fault's trend restarts here");
+    }
     remaining_life(&mut report, &assessment);
     lock(state).last.insert(unit.to_owned(), (report.health_index, report.alert));
     report
@@ -1126,6 +1146,7 @@ fn remaining_life(report: &mut HealthReport, assessment: &eha_prognostics::Asses
                 high: finite(l.high),
                 fault: wire::fault_name(driver),
                 faults: per_fault,
+                at_limit: assessment.at_limit.iter().map(|f| wire::fault_name(*f)).collect(),
             })
         }
         (Some(l), None) => report.rul_reason = Some(format!("remaining life driven by `{}`, not a fault", l.driver)),
@@ -1154,6 +1175,8 @@ fn incomplete(state: &Shared, unit: &str, check: u64, cycle: u64, reason: String
         precursors: BTreeMap::new(),
         reference: eha_proto::Reference::Population,
         baseline_check: None,
+        baseline_refused: None,
+        level_breaks: Vec::new(),
         life,
         freshness: Freshness::default(),
     }

@@ -1196,6 +1196,7 @@ mod tests {
             high: if check.is_multiple_of(4) { None } else { Some(2000.0) },
             fault: FaultName::SpoolFriction,
             faults: BTreeMap::new(),
+            at_limit: Vec::new(),
         });
         HealthReport {
             unit: unit.into(),
@@ -1217,6 +1218,8 @@ mod tests {
                 eha_proto::Reference::Population
             },
             baseline_check: check.is_multiple_of(3).then_some(1),
+            baseline_refused: None,
+            level_breaks: Vec::new(),
             life: 0,
             freshness: match check % 5 == 3 {
                 true => eha_proto::Freshness {

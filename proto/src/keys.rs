@@ -10,6 +10,8 @@
 //! | `<prefix>/<unit>/health/history` | queryable: selector parameters ([`crate::HistoryQuery`]) in, JSON array of [`crate::HealthReport`] out, oldest first | prognostics node | operator |
 //! | `<prefix>/<unit>/preflight` | queryable: no payload in, [`crate::HealthReport`] out (JSON) | prognostics node | operator |
 //! | `<prefix>/<unit>/maintenance` | queryable: [`crate::MaintenanceCommand`] in, the new [`crate::MaintenanceRecord`] out; no payload: the unit's records as a JSON array, oldest first | prognostics node | operator |
+//! | `<prefix>/<unit>/alert` | [`crate::AlertEvent`] (JSON), on each change of the unit's alert level or status | prognostics node | health |
+//! | `<prefix>/<unit>/alerts` | queryable: no payload in, JSON array of [`crate::AlertRecord`] out (the latest, oldest first); [`crate::AlertCommand`] in, the updated [`crate::AlertRecord`] out | prognostics node | operator |
 //! | `<prefix>/alive/node/<name>` | liveliness token | each node | presence, once ready |
 //! | `<prefix>/alive/unit/<unit>` | liveliness token | plant node | presence, once it answers checks |
 //! | `<prefix>/status/<node>` | queryable: no payload in, JSON [`crate::NodeStatus`] out | each node | operator |
@@ -132,6 +134,26 @@ pub fn maintenance(prefix: &str, unit: &str) -> String {
 /// `<prefix>/*/maintenance`.
 pub fn maintenance_all(prefix: &str) -> String {
     format!("{prefix}/*/maintenance")
+}
+
+/// `<prefix>/<unit>/alert`: the unit's alert events.
+pub fn alert(prefix: &str, unit: &str) -> String {
+    format!("{prefix}/{unit}/alert")
+}
+
+/// `<prefix>/*/alert`.
+pub fn alert_all(prefix: &str) -> String {
+    format!("{prefix}/*/alert")
+}
+
+/// `<prefix>/<unit>/alerts`: the unit's alerts (queryable).
+pub fn alerts(prefix: &str, unit: &str) -> String {
+    format!("{prefix}/{unit}/alerts")
+}
+
+/// `<prefix>/*/alerts`.
+pub fn alerts_all(prefix: &str) -> String {
+    format!("{prefix}/*/alerts")
 }
 
 /// `<prefix>/alive/node/<name>`.

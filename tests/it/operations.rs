@@ -342,3 +342,154 @@ fn a_standby_prognostics_node_takes_over_and_continues_the_check_ids() {
     assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stderr).contains("no liveliness token"));
 }
+
+/// Alert events over a run of 40 flight cycles and more of a unit whose torque motor wears fast: one event per
+/// change of the unit's alert level or status, never a repeat, each stored with its report; an operator's
+/// acknowledgement is stored and survives a `kill -9` of the prognostics process (the restarted one resumes from
+/// the store and repeats no event); a bad command is refused with why.
+#[test]
+fn alert_events_are_edge_triggered_and_an_acknowledgement_survives_sigkill() {
+    let _serial = crate::util::serial();
+    let dir = tempfile::tempdir().unwrap();
+    let ep = format!("tcp/127.0.0.1:{}", free_port());
+    let prefix = format!("al{}", free_port());
+    let path = dir.path().join("fleet.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "prefix = \"{prefix}\"\ncycle_period_s = 0.5\nbatch_samples = 400\ncheck_timeout_s = 10.0\n\
+             data_dir = \"{}\"\n[[units]]\nid = \"u1\"\nseed = 9\ngrowth = {{ torque_motor = 0.015 }}\n",
+            dir.path().join("data").display()
+        ),
+    )
+    .unwrap();
+    let fleet = path.to_str().unwrap();
+    let client = ["-e", ep.as_str(), "--no-multicast-scouting", "--prefix", prefix.as_str()];
+    let follow = |what: &[&str]| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_eha"))
+            .args([what, &client[..]].concat())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let lines = collect_lines(c.stdout.take().unwrap());
+        (c, lines)
+    };
+    let (watch, reports) = follow(&["watch", "--json"]);
+    let (alerts, events) = follow(&["alerts", "--follow", "--json"]);
+    let mut nodes = Killed(vec![
+        watch,
+        alerts,
+        spawn(&["plant", "--config", fleet, "-l", &ep, "--no-multicast-scouting"]),
+        spawn(&["monitor", "--config", fleet, "-e", &ep, "--no-multicast-scouting"]),
+        spawn(&["prognostics", "--config", fleet, "-e", &ep, "--no-multicast-scouting"]),
+    ]);
+    let wait = |what: &str, until: &dyn Fn() -> bool| {
+        let start = Instant::now();
+        while !until() {
+            assert!(start.elapsed() < Duration::from_secs(180), "waited for {what}");
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    };
+    wait("an alert raised", &|| !events.lock().unwrap().is_empty());
+    let first: serde_json::Value = serde_json::from_str(&events.lock().unwrap()[0]).unwrap();
+    assert_eq!(first["change"], "raised", "{first}");
+    let id = first["alert"].as_u64().unwrap();
+    assert_eq!(id, first["check"].as_u64().unwrap(), "an alert's id is the check that raised it");
+    let id_s = id.to_string();
+    let ack = crate::util::eha_ok(
+        &[
+            &["alerts", "--unit", "u1", "--ack", &id_s, "--by", "j.doe", "--note", "work order 7", "--json"][..],
+            &client[..],
+        ]
+        .concat(),
+    );
+    let acked: serde_json::Value = serde_json::from_str(&ack).unwrap();
+    assert_eq!(acked["actions"][0]["by"], "j.doe", "{acked}");
+    // Refused, naming why: an alert the unit does not have, and an operator without a name.
+    let out = eha(&[&["alerts", "--unit", "u1", "--ack", "999999", "--by", "j.doe"][..], &client[..]].concat());
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("no alert 999999"));
+    let out = eha(&[&["alerts", "--unit", "u1", "--ack", &id_s, "--by", " "][..], &client[..]].concat());
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("by"));
+
+    // 40 reports and more, then the prognostics process killed outright and started again on the same store.
+    wait("40 reports", &|| reports.lock().unwrap().len() >= 40);
+    nodes.0[4].kill().unwrap(); // SIGKILL
+    nodes.0[4].wait().unwrap();
+    let mut restarted = Command::new(env!("CARGO_BIN_EXE_eha"))
+        .args(["prognostics", "--config", fleet, "-e", &ep, "--no-multicast-scouting"])
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let log = collect_lines(restarted.stderr.take().unwrap());
+    nodes.0[4] = restarted;
+    let n = reports.lock().unwrap().len();
+    let start = Instant::now();
+    while reports.lock().unwrap().len() < n + 4 {
+        let tail = || {
+            let l = log.lock().unwrap();
+            l[l.len().saturating_sub(30)..].join("\n")
+        };
+        assert!(start.elapsed() < Duration::from_secs(180), "no reports after the restart; its log ends:\n{}", tail());
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    // Until the killed process's lease expires (10 s), zenoh may still route a query to its queryable: ask again.
+    let start = Instant::now();
+    let listed = loop {
+        let out = eha(&[&["alerts", "--unit", "u1", "--all", "--json"][..], &client[..]].concat());
+        if out.status.success() {
+            break String::from_utf8(out.stdout).unwrap();
+        }
+        assert!(start.elapsed() < Duration::from_secs(60), "{}", String::from_utf8_lossy(&out.stderr));
+    };
+    let listed: Vec<serde_json::Value> = serde_json::from_str(&listed).unwrap();
+    let alert = listed.iter().find(|a| a["id"] == id).unwrap_or_else(|| panic!("alert {id} not listed: {listed:?}"));
+    assert_eq!(alert["actions"][0]["by"], "j.doe", "the acknowledgement survives: {alert}");
+    assert_eq!(alert["actions"][0]["note"], "work order 7");
+
+    // Every event published is a change from the one before (per alert level and status), none repeats, and the
+    // events are exactly the changes along the stored history.
+    let published: Vec<serde_json::Value> =
+        events.lock().unwrap().iter().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let history = crate::util::eha_ok(&[&["history", "--unit", "u1", "--format", "json"][..], &client[..]].concat());
+    let history: Vec<serde_json::Value> = serde_json::from_str(&history).unwrap();
+    let state = |r: &serde_json::Value| (r["alert"].clone(), r["status"].as_str().unwrap_or("fresh").to_owned());
+    let changes: Vec<u64> = std::iter::once(None)
+        .chain(history.iter().map(Some))
+        .collect::<Vec<_>>()
+        .windows(2)
+        .filter(|w| {
+            let before = w[0].map_or((serde_json::json!("nominal"), "fresh".to_owned()), state);
+            before != state(w[1].unwrap())
+        })
+        .map(|w| w[1].unwrap()["check"].as_u64().unwrap())
+        .collect();
+    let stored: Vec<u64> = listed
+        .iter()
+        .flat_map(|a| a["events"].as_array().unwrap().iter().map(|e| e["check"].as_u64().unwrap()))
+        .collect();
+    let mut stored_sorted = stored.clone();
+    stored_sorted.sort_unstable();
+    // Events of no alert (a unit at `nominal` going stale) are not in any alert's list.
+    let at_nominal: Vec<u64> =
+        published.iter().filter(|e| e["alert"] == 0).map(|e| e["check"].as_u64().unwrap()).collect();
+    let mut expected: Vec<u64> = changes.iter().copied().filter(|c| !at_nominal.contains(c)).collect();
+    expected.sort_unstable();
+    assert_eq!(stored_sorted, expected, "one stored event per change along the history");
+    for w in published.windows(2) {
+        assert!(
+            (&w[0]["to"], &w[0]["status"]) != (&w[1]["to"], &w[1]["status"]),
+            "a repeated event: {} then {}",
+            w[0],
+            w[1]
+        );
+    }
+    for e in &published {
+        let c = e["check"].as_u64().unwrap();
+        assert!(changes.contains(&c), "event at check {c} is no change of the history");
+        assert_eq!(e["report"]["check"], e["check"], "the event carries its report");
+    }
+    assert!(published.len() >= 2, "raised and escalated at least: {published:?}");
+}

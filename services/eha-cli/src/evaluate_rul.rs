@@ -114,6 +114,10 @@ pub struct EvaluateRulArgs {
     /// or the oracle.
     #[arg(long)]
     no_cross_talk: bool,
+    /// Do not look for changes of level in the estimates (the prognostics node's `rul.level_breaks = false`): each
+    /// fault's trend runs across a jump.
+    #[arg(long)]
+    no_level_breaks: bool,
     /// Also score the operational scenarios, each class separately (comma-separated; bare: all): abrupt damage
     /// (a jump of 0.1 to 0.5, then wear; scored from the jump), a recorded repair mid-life (scored from it), a unit
     /// first seen worn under each baseline policy, a check disturbed once, a fault that stops growing (its
@@ -434,6 +438,7 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
         settings.bias_corrected = v.iter().flatten().map(|f| f.as_str().to_owned()).collect();
     }
     settings.cross_talk = !args.no_cross_talk;
+    settings.level_breaks = !args.no_level_breaks;
     let oracle = match args.oracle_noise {
         Some(sd) => {
             anyhow::ensure!(sd > 0.0 && sd < 0.5, "--oracle-noise must be in (0, 0.5), got {sd}");

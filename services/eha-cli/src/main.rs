@@ -2,6 +2,7 @@
 //!
 //! Only argument parsing, logging set-up and output formatting live here; the physics is in `eha-model`.
 
+mod alerts_cmd;
 mod artifacts;
 mod demo;
 mod evaluate;
@@ -55,6 +56,8 @@ enum Cmd {
     Preflight(nodes_cmd::PreflightArgs),
     /// Record a maintenance (repair or replacement) of a unit on the prognostics node, or list its records.
     Maintenance(nodes_cmd::MaintenanceArgs),
+    /// List the fleet's or a unit's alerts, acknowledge or shelve one, or follow the alert events.
+    Alerts(alerts_cmd::AlertsArgs),
     /// Run a zenoh router (zenoh's own routing, in router mode) that the nodes and tools connect to as clients.
     Router(nodes_cmd::RouterArgs),
     /// Whether a node is ready (exit status 0) or not (2): for container health checks.
@@ -97,6 +100,7 @@ fn main() -> ExitCode {
         Cmd::Inject(args) => nodes_cmd::inject(args),
         Cmd::Preflight(args) => nodes_cmd::preflight(args),
         Cmd::Maintenance(args) => nodes_cmd::maintenance(args),
+        Cmd::Alerts(args) => alerts_cmd::run(args),
         Cmd::Router(args) => nodes_cmd::router(args),
         Cmd::Status(args) => nodes_cmd::status(args),
         Cmd::Ready(args) => nodes_cmd::ready(args),

@@ -13,6 +13,7 @@
 //! preflight definition, counts it by reason ([`Counters`], in its status reply on `<prefix>/status/<node>`) and
 //! keeps running with its state unchanged; every queue it holds is bounded.
 
+pub mod alerts;
 pub mod config;
 pub mod monitor;
 pub mod plant;

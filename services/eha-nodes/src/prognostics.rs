@@ -44,6 +44,11 @@
 //! followed through their tokens (`<prefix>/alive/node/*`). The fleet status (`<prefix>/status`, [`FleetStatus`])
 //! is served, and published when it changes.
 //!
+//! **Alerts.** Each report that changes the unit's alert level or status causes one alert event
+//! (`crate::alerts::transition`), committed with the report and published on `<prefix>/<unit>/alert` after it;
+//! `<prefix>/<unit>/alerts` lists the unit's alerts and records an operator's acknowledgement or shelving (committed
+//! before the reply).
+//!
 //! **Standby.** The node works only while it holds its store's directory lock; `eha prognostics` waits on it, so a
 //! second node on the same data directory is a standby that takes over, from the store, when the first dies.
 //!
@@ -56,6 +61,7 @@
 //! queue is bounded. An assessment that fails, even by a panic, is stored and published as an incomplete report
 //! with its reason.
 
+use crate::alerts::{AlertMark, StoredAction};
 use crate::config::{BaselinePolicy, FleetConfig, RulSettings};
 use crate::store::{Store, StoreError};
 use crate::telemetry::{Shape, Side};
@@ -66,9 +72,10 @@ use eha_estimation::precursors;
 use eha_model::{Fault, Preflight};
 use eha_prognostics::{Baseline, BaselineChange, CheckInput, CheckRecord, Prognosis};
 use eha_proto::{
-    keys, AlertLevel, CheckRequest, ErrorReply, FaultEstimate, FaultRul, FleetStatus, Freshness, HealthReport,
-    HistoryQuery, LevelBreak, MaintenanceAction, MaintenanceCommand, MaintenanceRecord, NodeLiveliness, Rul,
-    StoreStatus, TelemetryBatchView, UnitFleetStatus, UnitStatus,
+    keys, AlertAction, AlertActionKind, AlertCommand, AlertLevel, AlertRecord, AlertState, CheckRequest, ErrorReply,
+    FaultEstimate, FaultRul, FleetStatus, Freshness, HealthReport, HistoryQuery, LevelBreak, MaintenanceAction,
+    MaintenanceCommand, MaintenanceRecord, NodeLiveliness, Rul, StoreStatus, TelemetryBatchView, UnitFleetStatus,
+    UnitStatus,
 };
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::future::Future;
@@ -141,6 +148,8 @@ struct State {
     freshness: HashMap<String, Freshness>,
     /// The fleet status last published on `<prefix>/status`, but for its time: published again when it changes.
     published: Option<FleetStatus>,
+    /// Each unit's alert mark: what its next alert event is relative to (its last stored report's).
+    alert_marks: HashMap<String, AlertMark>,
 }
 
 impl State {
@@ -375,6 +384,11 @@ pub async fn run(
             if let Some(r) = u.reports.last() {
                 st.freshness.insert(u.unit.clone(), r.freshness.clone());
             }
+            let last_event = deps.store.last_alert_event(&u.unit).unwrap_or_else(|e| {
+                tracing::error!(unit = %u.unit, error = %e, "latest alert event unreadable: the next follows the last report");
+                None
+            });
+            st.alert_marks.insert(u.unit.clone(), AlertMark::resume(u.reports.last(), last_event.as_ref()));
             let last_complete = u.reports.iter().rev().find(|r| r.complete);
             if let Some(r) = last_complete {
                 st.last.insert(u.unit.clone(), (r.health_index, r.alert));
@@ -444,6 +458,7 @@ pub async fn run(
     let preflight_q = session.declare_queryable(keys::preflight_all(&prefix)).await.map_err(zerr)?;
     let history_q = session.declare_queryable(keys::health_history_all(&prefix)).await.map_err(zerr)?;
     let maintenance_q = session.declare_queryable(keys::maintenance_all(&prefix)).await.map_err(zerr)?;
+    let alerts_q = session.declare_queryable(keys::alerts_all(&prefix)).await.map_err(zerr)?;
     let status_q = session.declare_queryable(keys::status(&prefix, "prognostics")).await.map_err(zerr)?;
     // The token last: a node that is alive has its history loaded and its subscribers and queryables declared.
     let _token = session.liveliness().declare_token(keys::node_token(&prefix, "prognostics")).await.map_err(zerr)?;
@@ -604,10 +619,7 @@ pub async fn run(
             }
             q = history_q.recv_async() => {
                 let Ok(query) = q else { break };
-                let Ok(permit) = cx.reads.clone().try_acquire_owned() else {
-                    refuse(&query, &counters, "busy", ErrorReply::new("busy: too many history and maintenance queries at once; ask again")).await;
-                    continue;
-                };
+                let Some(permit) = read_permit(&cx, &query).await else { continue };
                 let cx = cx.clone();
                 tokio::spawn(async move {
                     for unit in query_units(&cx, &query, keys::health_history, false).await {
@@ -618,14 +630,26 @@ pub async fn run(
             }
             q = maintenance_q.recv_async() => {
                 let Ok(query) = q else { break };
-                if crate::is_wildcard(query.key_expr().as_str()) && query.payload().is_some_and(|p| !p.is_empty()) {
-                    let msg = format!("a maintenance command names one unit: `{}` is a wildcard selector", query.key_expr());
-                    refuse(&query, &counters, "bad_command", ErrorReply::new(msg)).await;
+                if refused_wildcard_command(&cx, &query, "a maintenance").await {
                     continue;
                 }
                 for unit in query_units(&cx, &query, keys::maintenance, false).await {
                     serve_maintenance(&cx, query.clone(), unit).await;
                 }
+            }
+            q = alerts_q.recv_async() => {
+                let Ok(query) = q else { break };
+                if refused_wildcard_command(&cx, &query, "an alert").await {
+                    continue;
+                }
+                let Some(permit) = read_permit(&cx, &query).await else { continue };
+                let cx = cx.clone();
+                tokio::spawn(async move {
+                    for unit in query_units(&cx, &query, keys::alerts, false).await {
+                        serve_alerts(&cx, query.clone(), unit).await;
+                    }
+                    drop(permit);
+                });
             }
             q = status_q.recv_async() => {
                 let Ok(query) = q else { break };
@@ -754,6 +778,29 @@ async fn refuse(query: &zenoh::query::Query, counters: &Counters, reason: &'stat
     let _ = query.reply_err(eha_proto::to_json(&reply)).await;
 }
 
+/// A permit to serve a history, maintenance or alerts read, or `None` once `query` is refused as busy (at most
+/// `limits.max_concurrent_reads` at once).
+async fn read_permit(cx: &Ctx, query: &zenoh::query::Query) -> Option<tokio::sync::OwnedSemaphorePermit> {
+    match cx.reads.clone().try_acquire_owned() {
+        Ok(p) => Some(p),
+        Err(_) => {
+            let msg = "busy: too many history, maintenance and alerts queries at once; ask again";
+            refuse(query, &cx.counters, "busy", ErrorReply::new(msg)).await;
+            None
+        }
+    }
+}
+
+/// Whether `query` is a command (a payload) on a wildcard selector, and so refused: a command names one unit.
+async fn refused_wildcard_command(cx: &Ctx, query: &zenoh::query::Query, what: &str) -> bool {
+    let wild = crate::is_wildcard(query.key_expr().as_str()) && query.payload().is_some_and(|p| !p.is_empty());
+    if wild {
+        let msg = format!("{what} command names one unit: `{}` is a wildcard selector", query.key_expr());
+        refuse(query, &cx.counters, "bad_command", ErrorReply::new(msg)).await;
+    }
+    wild
+}
+
 /// The units a per-unit query names: the one of a unit's key (none once the query is refused for a bad key), or
 /// each known unit a wildcard selector (`<prefix>/*/health/history`, `<prefix>/**`) matches on its key `key_of` —
 /// the monitored units, and with `alive_only` false also those the store knows —, possibly none: a query that names
@@ -812,6 +859,88 @@ async fn reply_stored<T: serde::Serialize + Send + 'static>(
     }
 }
 
+/// The most alerts a reply of `<prefix>/<unit>/alerts` lists (the latest).
+pub const ALERTS_REPLY_MAX: usize = 100;
+
+/// Serves `<prefix>/<unit>/alerts`: without payload, the unit's latest alerts ([`ALERTS_REPLY_MAX`], oldest first);
+/// with an [`AlertCommand`], records the acknowledgement or shelving (committed before the reply, the audit trail)
+/// and replies with the alert as it now stands. A bad command, an unknown alert, or shelving a cleared one is
+/// refused with why, and changes nothing.
+async fn serve_alerts(cx: &Ctx, query: zenoh::query::Query, unit: String) {
+    let (state, store, counters) = (&cx.state, &cx.deps.store, &cx.counters);
+    let known = {
+        let st = lock(state);
+        st.units.contains(&unit) || st.next_check.contains_key(&unit)
+    };
+    if !known {
+        return refuse(&query, counters, "unknown_unit", ErrorReply::new(format!("unknown unit `{unit}`"))).await;
+    }
+    let key = keys::alerts(&cx.prefix, &unit);
+    let read = |store: Store, unit: String| {
+        move || -> Result<Vec<AlertRecord>, StoreError> {
+            let events = store.alert_events(&unit, ALERTS_REPLY_MAX)?;
+            let from = events.iter().map(|e| e.alert).filter(|a| *a > 0).min().unwrap_or(u64::MAX);
+            Ok(crate::alerts::alerts(&events, &store.alert_actions(&unit, from)?))
+        }
+    };
+    let Some(payload) = query.payload().map(|p| p.to_bytes().into_owned()) else {
+        if reply_stored(&query, key, "alerts", read(store.clone(), unit.clone())).await {
+            counters.ok();
+        }
+        return;
+    };
+    let command = match eha_proto::from_json::<AlertCommand>(&payload).and_then(|c| c.validate().map(|()| c)) {
+        Ok(c) => c,
+        Err(e) => return refuse(&query, counters, "bad_command", ErrorReply::new(format!("alert command: {e}"))).await,
+    };
+    let current = match tokio::task::spawn_blocking(read(store.clone(), unit.clone())).await {
+        Ok(Ok(a)) => a,
+        Ok(Err(e)) => {
+            let _ = query.reply_err(ErrorReply::json(e)).await;
+            return;
+        }
+        Err(_) => {
+            let _ = query.reply_err(ErrorReply::json("the alerts read failed")).await;
+            return;
+        }
+    };
+    let Some(alert) = current.iter().find(|a| a.id == command.alert) else {
+        let msg = format!("alert: unit `{unit}` has no alert {} among its latest {ALERTS_REPLY_MAX}", command.alert);
+        return refuse(&query, counters, "bad_command", ErrorReply::new(msg)).await;
+    };
+    if alert.state == AlertState::Cleared && command.action == AlertActionKind::Shelve {
+        let msg = format!("action: alert {} of `{unit}` is cleared: there is nothing to shelve", alert.id);
+        return refuse(&query, counters, "bad_command", ErrorReply::new(msg)).await;
+    }
+    let action = StoredAction {
+        action: AlertAction {
+            action: command.action,
+            by: command.by.trim().to_owned(),
+            note: command.note.clone(),
+            time: now_rfc3339(),
+        },
+        after_check: alert.last_check.max(lock(state).next_check.get(&unit).copied().unwrap_or(0)),
+    };
+    if let Err(e) = store.record_alert_action(&unit, alert.id, &action).await {
+        tracing::error!(%unit, alert = alert.id, error = %e, "alert action not recorded");
+        let _ = query.reply_err(ErrorReply::json(e)).await;
+        return;
+    }
+    tracing::info!(%unit, alert = alert.id, action = ?command.action, by = %action.action.by, "alert action recorded");
+    let (s, u, id) = (store.clone(), unit.clone(), alert.id);
+    let updated = move || -> Result<AlertRecord, StoreError> {
+        let all = read(s, u.clone())()?;
+        all.into_iter().find(|a| a.id == id).ok_or_else(|| StoreError::Corrupt {
+            unit: u,
+            check: id,
+            reason: "the alert is gone after its action was recorded".into(),
+        })
+    };
+    if reply_stored(&query, key, "alerts", updated).await {
+        counters.ok();
+    }
+}
+
 /// Serves `<prefix>/<unit>/maintenance`: with a [`MaintenanceCommand`] payload, records it (committed before the
 /// reply) and starts the unit's next life; without one, replies with the unit's records. A bad command is refused
 /// with the field named, and changes nothing.
@@ -826,10 +955,7 @@ async fn serve_maintenance(cx: &Ctx, query: zenoh::query::Query, unit: String) {
     }
     let key = keys::maintenance(&cx.prefix, &unit);
     let Some(payload) = query.payload().map(|p| p.to_bytes().into_owned()) else {
-        let Ok(permit) = cx.reads.clone().try_acquire_owned() else {
-            let msg = "busy: too many history and maintenance queries at once; ask again";
-            return refuse(&query, counters, "busy", ErrorReply::new(msg)).await;
-        };
+        let Some(permit) = read_permit(cx, &query).await else { return };
         let (s, u) = (store.clone(), unit.clone());
         if reply_stored(&query, key, "maintenance", move || s.maintenance(&u)).await {
             counters.ok();
@@ -1249,22 +1375,41 @@ async fn publish(cx: &Ctx, mut report: HealthReport, waiters: Vec<oneshot::Sende
             "health_index": r.health_index, "alert": r.alert })
         .to_string()
     };
-    let mut stored = store.append(&report, Some(trend(&report))).await;
+    // The alert event the report causes, committed with it (both or neither), so that a restart resumes the mark.
+    let event_of = |r: &HealthReport| {
+        let mark = lock(state).alert_marks.get(&r.unit).copied().unwrap_or_default();
+        crate::alerts::transition(mark, r)
+    };
+    let (mut event, mut mark) = event_of(&report);
+    let mut stored = store.append_with_event(&report, Some(trend(&report)), event.as_ref()).await;
     if let Err(StoreError::Unencodable { reason, .. }) = &stored {
         tracing::error!(unit = %report.unit, check = report.check, %reason, "report not encodable: stored as incomplete");
         report = incomplete(state, &report.unit, report.check, report.cycle, format!("report not encodable: {reason}"));
         lock(state).freshen(&mut report);
-        stored = store.append(&report, Some(trend(&report))).await;
+        (event, mark) = event_of(&report);
+        stored = store.append_with_event(&report, Some(trend(&report)), event.as_ref()).await;
     }
     if let Err(e) = stored {
         tracing::error!(unit = %report.unit, check = report.check, error = %e, "report not stored, so not published");
         return;
     }
-    lock(state).stored(&report);
+    {
+        let mut st = lock(state);
+        st.stored(&report);
+        st.alert_marks.insert(report.unit.clone(), mark);
+    }
     let body = eha_proto::to_json(&report);
     let key = keys::health(&cx.prefix, &report.unit);
     if let Err(e) = cx.session.put(key, body).encoding(Encoding::APPLICATION_JSON).await {
         tracing::warn!(error = %e, "health report not published");
+    }
+    if let Some(e) = &event {
+        let w = &e.what;
+        tracing::warn!(unit = %e.unit, alert = e.alert, change = w.change.as_str(), from = %w.from, to = %w.to, status = %w.status, "alert");
+        let key = keys::alert(&cx.prefix, &e.unit);
+        if let Err(err) = cx.session.put(key, eha_proto::to_json(e)).encoding(Encoding::APPLICATION_JSON).await {
+            tracing::warn!(error = %err, "alert event not published");
+        }
     }
     tracing::info!(unit = %report.unit, check = report.check, complete = report.complete, alert = %report.alert, "health");
     for w in waiters {

@@ -32,19 +32,24 @@
 //! names it in the unit's [`UnitResume::damaged`]; only a file SQLite cannot read fails it. [`Store::history`] and
 //! [`Store::maintenance`] still fail on an unreadable row they would return, naming it.
 //!
-//! Schema, version 2 (`meta.schema_version`; a version-1 file is upgraded in place on open by adding the
-//! `maintenance` table):
+//! Schema, version 3 (`meta.schema_version`; a version-1 or -2 file is upgraded in place on open by adding the
+//! tables it lacks):
 //!
 //! - `meta(key TEXT PRIMARY KEY, value TEXT NOT NULL)`;
 //! - `reports(unit, check_id, cycle, time, complete, json)`, primary key `(unit, check_id)`, without rowid: the
 //!   report's indexed fields and its JSON ([`eha_proto::to_json`]);
 //! - `units(unit TEXT PRIMARY KEY, last_check INTEGER NOT NULL, trend TEXT)`;
 //! - `maintenance(unit, life, after_check, json)`, primary key `(unit, life)`, without rowid: each recorded
-//!   maintenance ([`eha_proto::MaintenanceRecord`], its JSON), which starts the unit's life `life`.
+//!   maintenance ([`eha_proto::MaintenanceRecord`], its JSON), which starts the unit's life `life`;
+//! - `alert_events(unit, check_id, alert, json)`, primary key `(unit, check_id)`, without rowid: the alert event
+//!   ([`eha_proto::AlertEvent`], its JSON) a report caused, committed in the report's transaction;
+//! - `alert_actions(unit, alert, seq, json)`, primary key `(unit, alert, seq)`, without rowid: each operator action
+//!   on an alert ([`crate::alerts::StoredAction`], its JSON), numbered from 1: the audit trail.
 //!
 //! Check ids and cycles are stored as SQLite integers (i64): larger values are refused.
 
-use eha_proto::{HealthReport, HistoryQuery, MaintenanceRecord};
+use crate::alerts::StoredAction;
+use eha_proto::{AlertEvent, HealthReport, HistoryQuery, MaintenanceRecord};
 use rusqlite::types::ValueRef;
 use rusqlite::{params, Connection, OptionalExtension};
 use std::collections::BTreeMap;
@@ -56,7 +61,7 @@ use std::time::Duration;
 use tokio::sync::{mpsc, oneshot};
 
 /// The schema version this code reads and writes (`meta.schema_version`).
-const SCHEMA_VERSION: u32 = 2;
+const SCHEMA_VERSION: u32 = 3;
 
 /// The file name of the store inside its directory.
 const FILE_NAME: &str = "health.sqlite";
@@ -97,6 +102,20 @@ CREATE TABLE IF NOT EXISTS maintenance (
     after_check INTEGER NOT NULL,
     json TEXT NOT NULL,
     PRIMARY KEY (unit, life)
+) WITHOUT ROWID;
+CREATE TABLE IF NOT EXISTS alert_events (
+    unit TEXT NOT NULL,
+    check_id INTEGER NOT NULL,
+    alert INTEGER NOT NULL,
+    json TEXT NOT NULL,
+    PRIMARY KEY (unit, check_id)
+) WITHOUT ROWID;
+CREATE TABLE IF NOT EXISTS alert_actions (
+    unit TEXT NOT NULL,
+    alert INTEGER NOT NULL,
+    seq INTEGER NOT NULL,
+    json TEXT NOT NULL,
+    PRIMARY KEY (unit, alert, seq)
 ) WITHOUT ROWID;
 ";
 
@@ -405,6 +424,13 @@ enum Op {
         complete: bool,
         json: String,
         trend: Option<String>,
+        /// The alert event the report caused: its alert id and JSON.
+        event: Option<(i64, String)>,
+    },
+    AlertAction {
+        unit: String,
+        alert: i64,
+        json: String,
     },
     Maintenance {
         unit: String,
@@ -600,12 +626,32 @@ impl Store {
     /// full; [`StoreError::Closed`] if the writer thread is gone; SQL and commit errors. Waits while the write queue
     /// is full. If the future is dropped before it completes, the write may or may not be committed.
     pub async fn append(&self, report: &HealthReport, trend: Option<String>) -> Result<(), StoreError> {
+        self.append_with_event(report, trend, None).await
+    }
+
+    /// [`Store::append`], with the alert event the report caused committed in the same transaction: both or
+    /// neither are stored. The event's `check` must be the report's.
+    pub async fn append_with_event(
+        &self,
+        report: &HealthReport,
+        trend: Option<String>,
+        event: Option<&AlertEvent>,
+    ) -> Result<(), StoreError> {
         let check = to_i64("check", report.check)?;
         let cycle = to_i64("cycle", report.cycle)?;
         let unencodable =
             |reason: String| StoreError::Unencodable { unit: report.unit.clone(), check: report.check, reason };
         let json = String::from_utf8(eha_proto::to_json(report)).map_err(|e| unencodable(e.to_string()))?;
         eha_proto::from_json::<HealthReport>(json.as_bytes()).map_err(|e| unencodable(e.to_string()))?;
+        let event = match event {
+            Some(e) => {
+                let alert = to_i64("alert", e.alert)?;
+                let json = String::from_utf8(eha_proto::to_json(e)).map_err(|e| unencodable(e.to_string()))?;
+                eha_proto::from_json::<AlertEvent>(json.as_bytes()).map_err(|e| unencodable(e.to_string()))?;
+                Some((alert, json))
+            }
+            None => None,
+        };
         self.submit(Op::Append {
             unit: report.unit.clone(),
             check,
@@ -614,8 +660,85 @@ impl Store {
             complete: report.complete,
             json,
             trend,
+            event,
         })
         .await
+    }
+
+    /// Durably records an operator's action on alert `alert` of `unit` (numbered after the alert's earlier
+    /// actions). Returns once committed. Errors as [`Store::record_maintenance`].
+    pub async fn record_alert_action(&self, unit: &str, alert: u64, action: &StoredAction) -> Result<(), StoreError> {
+        let alert = to_i64("alert", alert)?;
+        let json = serde_json::to_string(action).expect("an action is plain data");
+        self.submit(Op::AlertAction { unit: unit.to_owned(), alert, json }).await
+    }
+
+    /// The alert events of `unit`'s latest `max_alerts` alerts (and the events of no alert among them), oldest
+    /// first. Blocking.
+    ///
+    /// Errors: [`StoreError::Corrupt`] naming the check if a row is unreadable; SQL errors.
+    pub fn alert_events(&self, unit: &str, max_alerts: usize) -> Result<Vec<AlertEvent>, StoreError> {
+        let conn = self.read_connection();
+        let mut stmt = conn.prepare_cached(
+            "SELECT check_id, json FROM alert_events WHERE unit = ?1 AND check_id >= coalesce((
+                 SELECT min(alert) FROM (SELECT DISTINCT alert FROM alert_events
+                                         WHERE unit = ?1 AND alert > 0 ORDER BY alert DESC LIMIT ?2)), 0)
+             ORDER BY check_id",
+        )?;
+        let limit = i64::try_from(max_alerts).unwrap_or(i64::MAX);
+        let mut rows = stmt.query(params![unit, limit])?;
+        let mut out = Vec::new();
+        while let Some(row) = rows.next()? {
+            let check: i64 = row.get(0)?;
+            let corrupt = |reason: String| StoreError::Corrupt {
+                unit: unit.to_owned(),
+                check: u64::try_from(check).unwrap_or(0),
+                reason: format!("alert event: {reason}"),
+            };
+            let json = row.get_ref(1)?.as_bytes().map_err(|e| corrupt(e.to_string()))?;
+            out.push(eha_proto::from_json::<AlertEvent>(json).map_err(|e| corrupt(e.to_string()))?);
+        }
+        Ok(out)
+    }
+
+    /// The operators' actions on `unit`'s alerts from alert id `from_alert` on, per alert in the order recorded.
+    /// Blocking.
+    pub fn alert_actions(&self, unit: &str, from_alert: u64) -> Result<Vec<(u64, StoredAction)>, StoreError> {
+        let conn = self.read_connection();
+        let mut stmt = conn.prepare_cached(
+            "SELECT alert, json FROM alert_actions WHERE unit = ?1 AND alert >= ?2 ORDER BY alert, seq",
+        )?;
+        let mut rows = stmt.query(params![unit, i64::try_from(from_alert).unwrap_or(i64::MAX)])?;
+        let mut out = Vec::new();
+        while let Some(row) = rows.next()? {
+            let alert: i64 = row.get(0)?;
+            let alert = u64::try_from(alert).unwrap_or(0);
+            let corrupt = |reason: String| StoreError::Corrupt {
+                unit: unit.to_owned(),
+                check: alert,
+                reason: format!("action on alert {alert}: {reason}"),
+            };
+            let json = row.get_ref(1)?.as_bytes().map_err(|e| corrupt(e.to_string()))?;
+            out.push((alert, serde_json::from_slice(json).map_err(|e| corrupt(e.to_string()))?));
+        }
+        Ok(out)
+    }
+
+    /// The latest alert event of `unit`, if any (what its next event follows). Blocking.
+    pub fn last_alert_event(&self, unit: &str) -> Result<Option<AlertEvent>, StoreError> {
+        let conn = self.read_connection();
+        let json: Option<String> = conn
+            .prepare_cached("SELECT json FROM alert_events WHERE unit = ? ORDER BY check_id DESC LIMIT 1")?
+            .query_row(params![unit], |r| r.get(0))
+            .optional()?;
+        json.map(|j| {
+            eha_proto::from_json::<AlertEvent>(j.as_bytes()).map_err(|e| StoreError::Corrupt {
+                unit: unit.to_owned(),
+                check: 0,
+                reason: format!("latest alert event: {e}"),
+            })
+        })
+        .transpose()
     }
 
     /// Durably records a maintenance of `record.unit` (the start of its life `record.life`); `last_check` of the
@@ -934,14 +1057,14 @@ fn init_schema(conn: &Connection, path: &Path) -> Result<(), StoreError> {
                 .map_err(open)?;
             }
             Some(v) if v.trim() == SCHEMA_VERSION.to_string() => {}
-            // Version 1 lacks only the maintenance table, which SCHEMA below creates.
-            Some(v) if v.trim() == "1" => {
+            // Versions 1 and 2 lack only tables (maintenance; the alert tables), which SCHEMA below creates.
+            Some(v) if v.trim() == "1" || v.trim() == "2" => {
                 conn.execute(
                     "UPDATE meta SET value = ?1 WHERE key = 'schema_version'",
                     params![SCHEMA_VERSION.to_string()],
                 )
                 .map_err(open)?;
-                tracing::info!(path = %path.display(), "store upgraded from schema version 1 to 2");
+                tracing::info!(path = %path.display(), from = v.trim(), "store upgraded to schema version 3");
             }
             Some(found) => {
                 return Err(StoreError::SchemaVersion { path: path.to_path_buf(), found, expected: SCHEMA_VERSION })
@@ -1092,6 +1215,7 @@ fn op_summary(op: &Op) -> (&str, &str, i64) {
     match op {
         Op::CheckStarted { unit, check } => ("check started", unit, *check),
         Op::Append { unit, check, .. } => ("append", unit, *check),
+        Op::AlertAction { unit, alert, .. } => ("alert action", unit, *alert),
         Op::Maintenance { unit, after_check, .. } => ("maintenance", unit, *after_check),
         Op::SetMaxBytes { max_bytes } => {
             ("set max_bytes", "", max_bytes.map_or(-1, |b| i64::try_from(b).unwrap_or(-1)))
@@ -1149,7 +1273,13 @@ fn apply(conn: &Connection, op: &Op) -> Result<(), rusqlite::Error> {
             )?
             .execute(params![unit, check])?;
         }
-        Op::Append { unit, check, cycle, time, complete, json, trend } => {
+        Op::Append { unit, check, cycle, time, complete, json, trend, event } => {
+            if let Some((alert, event)) = event {
+                conn.prepare_cached(
+                    "INSERT OR REPLACE INTO alert_events (unit, check_id, alert, json) VALUES (?1, ?2, ?3, ?4)",
+                )?
+                .execute(params![unit, check, alert, event])?;
+            }
             conn.prepare_cached(
                 "INSERT OR REPLACE INTO reports (unit, check_id, cycle, time, complete, json)
                  VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
@@ -1161,6 +1291,13 @@ fn apply(conn: &Connection, op: &Op) -> Result<(), rusqlite::Error> {
                                                   trend = coalesce(excluded.trend, trend)",
             )?
             .execute(params![unit, check, trend])?;
+        }
+        Op::AlertAction { unit, alert, json } => {
+            conn.prepare_cached(
+                "INSERT INTO alert_actions (unit, alert, seq, json)
+                 SELECT ?1, ?2, coalesce(max(seq), 0) + 1, ?3 FROM alert_actions WHERE unit = ?1 AND alert = ?2",
+            )?
+            .execute(params![unit, alert, json])?;
         }
         Op::Maintenance { unit, life, after_check, json } => {
             conn.prepare_cached("INSERT INTO maintenance (unit, life, after_check, json) VALUES (?1, ?2, ?3, ?4)")?
@@ -1508,7 +1645,52 @@ mod tests {
         store.record_maintenance(&maintenance("u1", 1, 1)).await.expect("the new table is there");
         let raw = Connection::open(&path).expect("raw");
         let v: String = raw.query_row("SELECT value FROM meta WHERE key = 'schema_version'", [], |r| r.get(0)).unwrap();
-        assert_eq!(v, "2");
+        assert_eq!(v, "3");
+    }
+
+    #[tokio::test]
+    async fn a_version_2_file_gets_the_alert_tables_and_an_event_is_stored_with_its_report() {
+        use eha_proto::{AlertChange, AlertEvent, AlertLevel};
+        let dir = tempfile::tempdir().expect("tempdir");
+        let store = Store::open(dir.path()).expect("open");
+        store.append(&report("u1", 1, 1), None).await.expect("append");
+        let path = store.path().to_path_buf();
+        drop(store);
+        let raw = Connection::open(&path).expect("raw");
+        raw.execute_batch(
+            "DROP TABLE alert_events; DROP TABLE alert_actions; UPDATE meta SET value = '2' WHERE key = 'schema_version'",
+        )
+        .expect("downgrade");
+        drop(raw);
+        let store = Store::open(dir.path()).expect("a version-2 file opens");
+        let r = report("u1", 2, 2);
+        let what = eha_proto::AlertEventSummary {
+            change: AlertChange::Raised,
+            from: AlertLevel::Nominal,
+            to: AlertLevel::Caution,
+            status: eha_proto::UnitStatus::Fresh,
+            check: 2,
+            time: r.time.clone(),
+        };
+        let event = AlertEvent { unit: "u1".into(), alert: 2, what, report: r.clone() };
+        store.append_with_event(&r, None, Some(&event)).await.expect("report and event");
+        let action = StoredAction {
+            action: eha_proto::AlertAction {
+                action: eha_proto::AlertActionKind::Acknowledge,
+                by: "j.doe".into(),
+                note: Some("wo 7".into()),
+                time: "t".into(),
+            },
+            after_check: 2,
+        };
+        store.record_alert_action("u1", 2, &action).await.expect("first action");
+        store.record_alert_action("u1", 2, &action).await.expect("second action");
+        drop(store);
+        let store = Store::open(dir.path()).expect("reopen");
+        assert_eq!(store.alert_events("u1", 10).expect("events"), vec![event.clone()]);
+        assert_eq!(store.last_alert_event("u1").expect("last"), Some(event));
+        assert_eq!(store.alert_actions("u1", 0).expect("actions"), vec![(2, action.clone()), (2, action)]);
+        assert_eq!(store.alert_events("u2", 10).expect("another unit's"), vec![]);
     }
 
     #[test]
@@ -1519,7 +1701,7 @@ mod tests {
         raw.execute("UPDATE meta SET value = '42' WHERE key = 'schema_version'", []).expect("update");
         drop(raw);
         let err = Store::open(dir.path()).expect_err("version 42 must be refused");
-        assert!(matches!(&err, StoreError::SchemaVersion { found, expected: 2, .. } if found == "42"), "{err:?}");
+        assert!(matches!(&err, StoreError::SchemaVersion { found, expected: 3, .. } if found == "42"), "{err:?}");
         assert!(err.to_string().contains("42"), "{err}");
 
         // A regular file where a directory is needed.
@@ -1633,6 +1815,7 @@ mod tests {
                 complete: r.complete,
                 json: String::from_utf8(eha_proto::to_json(&r)).expect("utf-8"),
                 trend: Some(format!("t{check}")),
+                event: None,
             };
             let (reply, answer) = oneshot::channel();
             (Job { op, reply }, answer)

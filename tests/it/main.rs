@@ -5,6 +5,7 @@ mod cli_sim;
 mod cli_train;
 mod hostile;
 mod invariants;
+mod metrics;
 mod nodes;
 mod operations;
 mod processes;

@@ -53,8 +53,29 @@ pub struct NodeArgs {
     /// Fleet configuration (format of configs/nodes/fleet.toml) instead of the built-in one.
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
+    /// Serve Prometheus metrics (OpenMetrics text) on `http://ADDR/metrics`, e.g. `127.0.0.1:9464` (off by
+    /// default). The list: docs/metrics.md.
+    #[arg(long, value_name = "ADDR")]
+    metrics: Option<std::net::SocketAddr>,
     #[command(flatten)]
     zenoh: ZenohArgs,
+}
+
+/// The node's counters, and with `--metrics` its metrics endpoint served on the runtime until the node stops.
+async fn counters_served(args: &NodeArgs, session: &zenoh::Session) -> Result<Arc<Counters>> {
+    let counters = Arc::new(Counters::default());
+    if let Some(addr) = args.metrics {
+        // Bound now, so that a bad address stops the start with its error.
+        let listener = std::net::TcpListener::bind(addr).with_context(|| format!("--metrics {addr}: cannot listen"))?;
+        drop(listener);
+        let (c, s) = (counters.clone(), session.clone());
+        tokio::spawn(async move {
+            if let Err(e) = eha_nodes::metrics::serve(addr, c, s, std::future::pending()).await {
+                tracing::error!(error = %e, "metrics endpoint stopped");
+            }
+        });
+    }
+    Ok(counters)
 }
 
 fn fleet_config(path: &Option<PathBuf>) -> Result<FleetConfig> {
@@ -116,7 +137,8 @@ pub fn plant(args: PlantArgs) -> Result<()> {
     };
     runtime()?.block_on(async {
         let session = eha_nodes::open(args.node.zenoh.config()?).await?;
-        plant::run_with(session, cfg, fleet, saved, Arc::new(Counters::default()), ctrl_c()).await
+        let counters = counters_served(&args.node, &session).await?;
+        plant::run_with(session, cfg, fleet, saved, counters, ctrl_c()).await
     })
 }
 
@@ -125,7 +147,8 @@ pub fn monitor(args: NodeArgs) -> Result<()> {
     let cfg = fleet_config(&args.config)?;
     runtime()?.block_on(async {
         let session = eha_nodes::open(args.zenoh.config()?).await?;
-        monitor::run(session, cfg, Arc::new(Counters::default()), ctrl_c()).await
+        let counters = counters_served(&args, &session).await?;
+        monitor::run(session, cfg, counters, ctrl_c()).await
     })
 }
 
@@ -153,7 +176,8 @@ pub fn prognostics(args: PrognosticsArgs) -> Result<()> {
     runtime()?.block_on(async {
         let session = eha_nodes::open(args.node.zenoh.config()?).await?;
         let deps = prognostics::Deps { estimator, thresholds: AlertThresholds::default(), store, rul: cfg.rul.clone() };
-        prognostics::run(session, cfg, deps, Arc::new(Counters::default()), ctrl_c()).await
+        let counters = counters_served(&args.node, &session).await?;
+        prognostics::run(session, cfg, deps, counters, ctrl_c()).await
     })
 }
 

@@ -15,6 +15,7 @@
 
 pub mod alerts;
 pub mod config;
+pub mod metrics;
 pub mod monitor;
 pub mod plant;
 pub mod plant_state;
@@ -160,6 +161,8 @@ pub struct Counters {
     /// Messages handled successfully.
     pub handled: AtomicU64,
     by_reason: Mutex<BTreeMap<&'static str, Reason>>,
+    /// The node's Prometheus metrics (`--metrics ADDR`).
+    pub metrics: metrics::NodeMetrics,
 }
 
 impl Counters {
@@ -233,6 +236,11 @@ impl Queue {
         let s = self.rx.recv().await?;
         self.bytes.fetch_sub(s.payload().len(), Ordering::Relaxed);
         Some(s)
+    }
+
+    /// Samples waiting.
+    pub(crate) fn len(&self) -> usize {
+        self.rx.len()
     }
 }
 

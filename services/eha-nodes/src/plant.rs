@@ -214,9 +214,11 @@ pub async fn run_with(
         tokio::select! {
             _ = &mut shutdown => break,
             _ = cycle.tick() => {
-                for u in lock(&fleet).values_mut() {
+                for (id, u) in lock(&fleet).iter_mut() {
                     u.fly();
+                    counters.metrics.flight_cycles(id, u.cycle);
                 }
+                counters.metrics.queue("check_requests", checks.len());
                 let _ = save(&fleet);
             }
             q = async { match &faults_q { Some(q) => q.recv_async().await, None => std::future::pending().await } } => {

@@ -535,6 +535,8 @@ pub async fn run(
                 }
             }
             _ = sweep.tick() => {
+                counters.metrics.queue("telemetry_plant", plant.len());
+                counters.metrics.queue("telemetry_monitor", monitor.len());
                 let expired: Vec<((String, u64), Pending)> = {
                     let mut st = lock(&state);
                     let keys: Vec<(String, u64)> = st.pending.iter()
@@ -1002,6 +1004,7 @@ async fn serve_maintenance(cx: &Ctx, query: zenoh::query::Query, unit: String) {
 /// Starts a check: its id and pending entry now (so the caller's "busy" test sees it at once), then, on its own
 /// task, the durable record of the id and the request. Many units starting together share one store commit.
 async fn start_check(cx: &Ctx, unit: &str, waiter: Option<oneshot::Sender<HealthReport>>) {
+    cx.counters.metrics.check("started");
     let check = {
         let mut st = lock(&cx.state);
         let n = st.next_check.entry(unit.to_owned()).or_insert(0);
@@ -1039,6 +1042,7 @@ async fn start_check(cx: &Ctx, unit: &str, waiter: Option<oneshot::Sender<Health
 /// two sides are complete is assessed off the event loop.
 async fn on_batch(cx: &Ctx, sample: &zenoh::sample::Sample, from_plant: bool) {
     let counters = &cx.counters;
+    counters.metrics.batch(if from_plant { "plant" } else { "monitor" });
     let payload = sample.payload().to_bytes();
     let key = sample.key_expr().as_str();
     let batch: TelemetryBatchView<'_> = match eha_proto::decode(&payload) {
@@ -1156,6 +1160,7 @@ fn assess(cx: &Ctx, unit: &str, check: u64, plant: &Side, monitor: &Side) -> Hea
     };
     let earlier: Vec<&CheckRecord> = records.iter().map(|r| &**r).collect();
     let input = CheckInput { check, cycle, life, before_maintenance: stale, policy, baseline: base.as_deref() };
+    let t0 = Instant::now();
     let step = match eha_prognostics::identify(&deps.estimator, &deps.thresholds, &p, &input, &earlier) {
         Ok(s) => s,
         Err(e) => return incomplete(state, unit, check, cycle, format!("identification: {e}")),
@@ -1194,7 +1199,10 @@ fn assess(cx: &Ctx, unit: &str, check: u64, plant: &Side, monitor: &Side) -> Hea
     let health_index = (1.0 - worst).clamp(0.0, 1.0);
     let mut earlier = earlier;
     earlier.push(&record);
+    let t1 = Instant::now();
+    cx.counters.metrics.identification_seconds.observe((t1 - t0).as_secs_f64());
     let assessment = eha_prognostics::assess(&earlier, &cx.prognosis);
+    cx.counters.metrics.rul_seconds.observe(t1.elapsed().as_secs_f64());
     let mut report = HealthReport {
         unit: unit.to_owned(),
         check,
@@ -1381,7 +1389,9 @@ async fn publish(cx: &Ctx, mut report: HealthReport, waiters: Vec<oneshot::Sende
         crate::alerts::transition(mark, r)
     };
     let (mut event, mut mark) = event_of(&report);
+    let t0 = Instant::now();
     let mut stored = store.append_with_event(&report, Some(trend(&report)), event.as_ref()).await;
+    cx.counters.metrics.store_commit_seconds.observe(t0.elapsed().as_secs_f64());
     if let Err(StoreError::Unencodable { reason, .. }) = &stored {
         tracing::error!(unit = %report.unit, check = report.check, %reason, "report not encodable: stored as incomplete");
         report = incomplete(state, &report.unit, report.check, report.cycle, format!("report not encodable: {reason}"));
@@ -1397,6 +1407,8 @@ async fn publish(cx: &Ctx, mut report: HealthReport, waiters: Vec<oneshot::Sende
         let mut st = lock(state);
         st.stored(&report);
         st.alert_marks.insert(report.unit.clone(), mark);
+        let since = st.cycles.get(&report.unit).map_or(0, |l| report.cycle.saturating_sub(l.cycle));
+        cx.counters.metrics.report(&report, since);
     }
     let body = eha_proto::to_json(&report);
     let key = keys::health(&cx.prefix, &report.unit);
@@ -1406,6 +1418,11 @@ async fn publish(cx: &Ctx, mut report: HealthReport, waiters: Vec<oneshot::Sende
     if let Some(e) = &event {
         let w = &e.what;
         tracing::warn!(unit = %e.unit, alert = e.alert, change = w.change.as_str(), from = %w.from, to = %w.to, status = %w.status, "alert");
+        cx.counters
+            .metrics
+            .alert_events
+            .get_or_create(&vec![("change".to_owned(), w.change.as_str().to_owned())])
+            .inc();
         let key = keys::alert(&cx.prefix, &e.unit);
         if let Err(err) = cx.session.put(key, eha_proto::to_json(e)).encoding(Encoding::APPLICATION_JSON).await {
             tracing::warn!(error = %err, "alert event not published");

@@ -296,15 +296,17 @@ fn run_one(bench: &Bench, traj: Trajectory) -> Result<Run> {
             "baseline_check": baseline_check,
             "baseline_dropped": dropped,
         }));
+        // A prediction of the profile the metrics score (from the first one on, from the class's scoring start).
+        let scored = started && t >= traj.score_from && (life.life.is_some() || !predictions.is_empty());
         if let Some(l) = &life.life {
             with_rul += 1;
             rul_alarms += usize::from(assessment.rul_alert.is_some());
-            if traj.eol.is_finite() {
+            if traj.eol.is_finite() && scored {
                 let r = traj.eol - t;
                 covered += usize::from(l.low <= r && (r <= l.high || l.high.is_infinite()));
             }
         }
-        if started && t >= traj.score_from && (life.life.is_some() || !predictions.is_empty()) {
+        if scored {
             // From the first prediction on, a check without one counts as a prediction at +∞.
             predictions.push(Prediction { t, draws: if life.life.is_some() { life.draws } else { Vec::new() } });
         }

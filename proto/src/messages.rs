@@ -831,6 +831,9 @@ pub enum AlertChange {
     Stale,
     /// The unit's health is current again, at the same alert level.
     Fresh,
+    /// At the same level and status, a fault's estimates changed level at this check (`report.level_breaks`): a
+    /// jump, which restarts the fault's trend.
+    LevelBreak,
 }
 
 impl AlertChange {
@@ -843,6 +846,7 @@ impl AlertChange {
             AlertChange::Cleared => "cleared",
             AlertChange::Stale => "stale",
             AlertChange::Fresh => "fresh",
+            AlertChange::LevelBreak => "level_break",
         }
     }
 }

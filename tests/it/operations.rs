@@ -451,8 +451,14 @@ fn alert_events_are_edge_triggered_and_an_acknowledgement_survives_sigkill() {
 
     // Every event published is a change from the one before (per alert level and status), none repeats, and the
     // events are exactly the changes along the stored history.
-    let published: Vec<serde_json::Value> =
-        events.lock().unwrap().iter().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let all: Vec<serde_json::Value> = events.lock().unwrap().iter().map(|l| serde_json::from_str(l).unwrap()).collect();
+    // A jump in a fault's estimates at the same level is an event of its own (carrying the break at its check).
+    let (breaks, published): (Vec<serde_json::Value>, Vec<serde_json::Value>) =
+        all.into_iter().partition(|e| e["change"] == "level_break");
+    for e in &breaks {
+        let at = e["report"]["level_breaks"].as_array().unwrap();
+        assert!(at.iter().any(|b| b["check"] == e["check"]), "{e}");
+    }
     let history = crate::util::eha_ok(&[&["history", "--unit", "u1", "--format", "json"][..], &client[..]].concat());
     let history: Vec<serde_json::Value> = serde_json::from_str(&history).unwrap();
     let state = |r: &serde_json::Value| (r["alert"].clone(), r["status"].as_str().unwrap_or("fresh").to_owned());
@@ -468,7 +474,9 @@ fn alert_events_are_edge_triggered_and_an_acknowledgement_survives_sigkill() {
         .collect();
     let stored: Vec<u64> = listed
         .iter()
-        .flat_map(|a| a["events"].as_array().unwrap().iter().map(|e| e["check"].as_u64().unwrap()))
+        .flat_map(|a| a["events"].as_array().unwrap().iter())
+        .filter(|e| e["change"] != "level_break")
+        .map(|e| e["check"].as_u64().unwrap())
         .collect();
     let mut stored_sorted = stored.clone();
     stored_sorted.sort_unstable();

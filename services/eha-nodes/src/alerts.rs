@@ -2,7 +2,8 @@
 //!
 //! An **event** ([`AlertEvent`]) marks a change between two consecutive reports of a unit: of its alert level
 //! (`raised` from `nominal`, `escalated`, `lowered`, `cleared` back to `nominal`) or, at the same level, of whether
-//! its health is current (`stale`, `fresh`). It is edge-triggered: a report that changes neither causes none, so a
+//! its health is current (`stale`, `fresh`), or, at the same level and status, a jump in a fault's estimates at
+//! this check (`level_break`). It is edge-triggered: a report that changes neither causes none, so a
 //! subscriber gets each change once. An **alert** ([`AlertRecord`]) runs from the check that raised the unit from
 //! `nominal` (its id) to the one that cleared it; an operator acknowledges or shelves it, and an escalation after
 //! that opens it again, as alarm-management practice (ISA-18.2) has it.
@@ -58,6 +59,8 @@ pub fn transition(mark: AlertMark, report: &HealthReport) -> (Option<AlertEvent>
         } else {
             AlertChange::Stale
         }
+    } else if report.level_breaks.iter().any(|b| b.check == report.check) {
+        AlertChange::LevelBreak
     } else {
         return (None, mark);
     };
@@ -231,5 +234,29 @@ mod tests {
         );
         assert_eq!(a.events.len(), 4);
         assert_eq!(a.actions.len(), 2);
+    }
+}
+
+#[cfg(test)]
+mod break_tests {
+    use super::*;
+
+    #[test]
+    fn a_jump_at_the_same_alert_level_is_an_event_of_its_own_once() {
+        let mut r: HealthReport = serde_json::from_value(serde_json::json!({
+            "unit": "u1", "check": 7, "cycle": 70, "time": "t", "complete": true, "faults": {}, "alerts": {},
+            "health_index": 0.5, "alert": "warning", "rul": null, "precursors": {},
+            "level_breaks": [{"fault": "spool_friction", "check": 7, "cycle": 70, "jump": 0.3, "before": 0.4,
+                              "after": 0.7, "provisional": true}]
+        }))
+        .unwrap();
+        let mark = AlertMark { level: AlertLevel::Warning, status: UnitStatus::Fresh, open: Some(3) };
+        let (e, m) = transition(mark, &r);
+        let e = e.expect("an event");
+        assert_eq!((e.what.change, e.alert), (AlertChange::LevelBreak, 3));
+        assert_eq!(m, mark);
+        // The next check still lists the break (confirmed), but it is not at this check: no event.
+        r.check = 8;
+        assert!(transition(m, &r).0.is_none());
     }
 }

@@ -1240,7 +1240,7 @@ fn assess(cx: &Ctx, unit: &str, check: u64, plant: &Side, monitor: &Side) -> Hea
         freshness: Freshness::default(),
     };
     for b in report.level_breaks.iter().filter(|b| b.check == check) {
-        tracing::warn!(unit, check, fault = %b.fault, jump = b.jump, "change of level: the fault's trend restarts here");
+        tracing::info!(unit, check, fault = %b.fault, jump = b.jump, "change of level: the fault's trend restarts here");
     }
     remaining_life(&mut report, &assessment);
     lock(state).last.insert(unit.to_owned(), (report.health_index, report.alert));
@@ -1417,7 +1417,7 @@ async fn publish(cx: &Ctx, mut report: HealthReport, waiters: Vec<oneshot::Sende
     }
     if let Some(e) = &event {
         let w = &e.what;
-        tracing::warn!(unit = %e.unit, alert = e.alert, change = w.change.as_str(), from = %w.from, to = %w.to, status = %w.status, "alert");
+        tracing::info!(unit = %e.unit, alert = e.alert, change = w.change.as_str(), from = %w.from, to = %w.to, status = %w.status, "alert");
         cx.counters
             .metrics
             .alert_events

@@ -729,13 +729,19 @@ impl MaintenanceCommand {
                 })
             }
         };
-        match &self.note {
-            Some(n) if n.len() > MAX_NOTE_BYTES => Err(ProtoError::Invalid {
-                field: "note".into(),
-                reason: format!("{} bytes, at most {MAX_NOTE_BYTES}", n.len()),
-            }),
-            _ => Ok(action),
-        }
+        validate_note(&self.note)?;
+        Ok(action)
+    }
+}
+
+/// Checks a command's free-text note: at most [`MAX_NOTE_BYTES`].
+fn validate_note(note: &Option<String>) -> Result<(), ProtoError> {
+    match note {
+        Some(n) if n.len() > MAX_NOTE_BYTES => Err(ProtoError::Invalid {
+            field: "note".into(),
+            reason: format!("{} bytes, at most {MAX_NOTE_BYTES}", n.len()),
+        }),
+        _ => Ok(()),
     }
 }
 
@@ -936,13 +942,7 @@ impl AlertCommand {
                 reason: format!("1 to {MAX_OPERATOR_BYTES} bytes of printable text needed"),
             });
         }
-        match &self.note {
-            Some(n) if n.len() > MAX_NOTE_BYTES => Err(ProtoError::Invalid {
-                field: "note".into(),
-                reason: format!("{} bytes, at most {MAX_NOTE_BYTES}", n.len()),
-            }),
-            _ => Ok(()),
-        }
+        validate_note(&self.note)
     }
 }
 

@@ -861,6 +861,18 @@ async fn reply_stored<T: serde::Serialize + Send + 'static>(
     }
 }
 
+/// Whether `unit` is monitored or in the store; if not, `query` is refused naming it.
+async fn known_unit(cx: &Ctx, query: &zenoh::query::Query, unit: &str) -> bool {
+    let known = {
+        let st = lock(&cx.state);
+        st.units.contains(unit) || st.next_check.contains_key(unit)
+    };
+    if !known {
+        refuse(query, &cx.counters, "unknown_unit", ErrorReply::new(format!("unknown unit `{unit}`"))).await;
+    }
+    known
+}
+
 /// The most alerts a reply of `<prefix>/<unit>/alerts` lists (the latest).
 pub const ALERTS_REPLY_MAX: usize = 100;
 
@@ -870,12 +882,8 @@ pub const ALERTS_REPLY_MAX: usize = 100;
 /// refused with why, and changes nothing.
 async fn serve_alerts(cx: &Ctx, query: zenoh::query::Query, unit: String) {
     let (state, store, counters) = (&cx.state, &cx.deps.store, &cx.counters);
-    let known = {
-        let st = lock(state);
-        st.units.contains(&unit) || st.next_check.contains_key(&unit)
-    };
-    if !known {
-        return refuse(&query, counters, "unknown_unit", ErrorReply::new(format!("unknown unit `{unit}`"))).await;
+    if !known_unit(cx, &query, &unit).await {
+        return;
     }
     let key = keys::alerts(&cx.prefix, &unit);
     let read = |store: Store, unit: String| {
@@ -948,12 +956,8 @@ async fn serve_alerts(cx: &Ctx, query: zenoh::query::Query, unit: String) {
 /// with the field named, and changes nothing.
 async fn serve_maintenance(cx: &Ctx, query: zenoh::query::Query, unit: String) {
     let (state, store, counters) = (&cx.state, &cx.deps.store, &cx.counters);
-    let known = {
-        let st = lock(state);
-        st.units.contains(&unit) || st.next_check.contains_key(&unit)
-    };
-    if !known {
-        return refuse(&query, counters, "unknown_unit", ErrorReply::new(format!("unknown unit `{unit}`"))).await;
+    if !known_unit(cx, &query, &unit).await {
+        return;
     }
     let key = keys::maintenance(&cx.prefix, &unit);
     let Some(payload) = query.payload().map(|p| p.to_bytes().into_owned()) else {

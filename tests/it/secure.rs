@@ -176,6 +176,10 @@ async fn roles_on_a_tls_router_do_what_they_may_and_nothing_else() {
         let r = serde_json::from_slice::<HealthReport>(&s.payload().to_bytes());
         assert!(r.is_ok(), "no health report but the prognostics node's reaches a subscriber");
     }
+    // Alert events reach the operator and the viewer alike.
+    let operator_alerts = operator.declare_subscriber(keys::alert(&p, "u1")).await.unwrap();
+    let viewer_alerts = viewer.declare_subscriber(keys::alert(&p, "u1")).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
     // The operator's injection lands and is reported.
     let state = ztimeout!(ask_ready(&operator, &keys::fault(&p, "u1"), Some(r#"{"set": {"torque_motor": 0.8}}"#)));
     assert!(state.as_deref().is_ok_and(|s| s.contains("\"torque_motor\":0.8")), "{state:?}");
@@ -191,6 +195,24 @@ async fn roles_on_a_tls_router_do_what_they_may_and_nothing_else() {
     let seen: HealthReport =
         serde_json::from_slice(&ztimeout!(viewer_health.recv_async()).unwrap().payload().to_bytes()).unwrap();
     assert_eq!(seen.unit, "u1");
+    // The fault raised an alert: its event reaches both roles; the operator lists the unit's alerts and may
+    // acknowledge one, the viewer may do neither (the list shares its key with the commands).
+    let event = |s: zenoh::sample::Sample| serde_json::from_slice::<eha_proto::AlertEvent>(&s.payload().to_bytes());
+    let raised = event(ztimeout!(operator_alerts.recv_async()).unwrap()).unwrap();
+    assert_eq!(raised.what.change, eha_proto::AlertChange::Raised, "{raised:?}");
+    assert_eq!(event(ztimeout!(viewer_alerts.recv_async()).unwrap()).unwrap(), raised);
+    let r = ask(&viewer, &keys::alerts(&p, "u1"), None, 3).await;
+    assert!(r.is_none(), "a viewer's alerts query gets no answer: {r:?}");
+    let ack = format!(r#"{{"alert": {}, "action": "acknowledge", "by": "mallory"}}"#, raised.alert);
+    let r = ask(&viewer, &keys::alerts(&p, "u1"), Some(&ack), 3).await;
+    assert!(r.is_none(), "a viewer's acknowledgement gets no answer: {r:?}");
+    let listed = ztimeout!(ask_ready(&operator, &keys::alerts(&p, "u1"), None)).unwrap();
+    let listed: Vec<eha_proto::AlertRecord> = serde_json::from_str(&listed).unwrap();
+    let open_alert = listed.iter().find(|a| a.id == raised.alert).expect("the raised alert is listed");
+    assert!(open_alert.actions.is_empty(), "the viewer's acknowledgement recorded nothing: {open_alert:?}");
+    let ack = format!(r#"{{"alert": {}, "action": "acknowledge", "by": "j.doe"}}"#, raised.alert);
+    let acked = ztimeout!(ask_ready(&operator, &keys::alerts(&p, "u1"), Some(&ack))).unwrap();
+    assert!(acked.contains("\"acknowledged\"") && acked.contains("j.doe"), "{acked}");
 
     // The plant restarts behind the router: it rejoins, and the others never lost each other.
     let _ = plant_stop.send(true);

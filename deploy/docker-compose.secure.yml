@@ -115,6 +115,23 @@ services:
   prognostics-standby:
     <<: *prognostics
 
+  # The fleet dashboard, with the viewer's certificate: reports, trends and alert events, no acknowledgement (give
+  # it the operator's certificate and `--operator NAME` for those). Published on the host's loopback only.
+  dashboard:
+    <<: *eha
+    environment: *env
+    command: dashboard --http 0.0.0.0:8080 --config /etc/eha/fleet.toml
+    ports:
+      - "127.0.0.1:${EHA_DASHBOARD_PORT:-8080}:8080"
+    mem_limit: 256m
+    volumes:
+      - ./fleet.toml:/etc/eha/fleet.toml:ro
+      - ./secure/viewer.json5:/etc/eha/zenoh.json5:ro
+      - ${EHA_CERTS}/ca.pem:/certs/ca.pem:ro
+      - ${EHA_CERTS}/viewer.pem:/certs/viewer.pem:ro
+      - ${EHA_CERTS}/viewer.key:/certs/viewer.key:ro
+    depends_on: [router]
+
   # A maintenance engineer's tools (watch, history, preflight, maintenance, status, fault injection on the
   # simulator): `docker-compose -f docker-compose.secure.yml run --rm operator ...`.
   operator:

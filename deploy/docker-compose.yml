@@ -6,6 +6,7 @@
 #   docker-compose -f deploy/docker-compose.yml run --rm cli status
 #   docker-compose -f deploy/docker-compose.yml run --rm cli inject --unit u1 --fault spool_friction=0.6
 #   docker-compose -f deploy/docker-compose.yml run --rm cli history --unit u1
+#   open http://127.0.0.1:8080/ (the fleet dashboard)
 #
 # The router (`eha router`: a router-mode zenoh session of the same binary, so of the same zenoh version) is the
 # bus: every node and every tool is its client (`EHA_ZENOH_CONFIG` below: client mode, connect to tcp/router:7447,
@@ -24,6 +25,11 @@
 # volumes and a /tmp tmpfs), with no capability, no privilege escalation, a memory limit, rotated logs, and a health
 # check (`eha ready`: the node's liveliness token is present and it answers its status query); the nodes start once
 # the router is healthy.
+#
+# The fleet dashboard (`eha dashboard`) is published on the host's loopback only (EHA_DASHBOARD_PORT, 8080): it has
+# no authentication of its own; its acknowledgements are stored in the name of EHA_OPERATOR. Each node serves its
+# Prometheus metrics on port 9464 of the deployment's network (docs/metrics.md): a Prometheus container on the
+# network scrapes `plant:9464`, `monitor:9464`, `prognostics:9464`, `prognostics-standby:9464`.
 #
 # The estimator ships in the image (embedded in the binary), so the prognostics node answers its first preflight
 # within seconds of starting. EHA_ESTIMATOR_ARGS (training options, e.g. "--training 12000") asks for another one:
@@ -79,7 +85,7 @@ services:
 
   plant:
     <<: *eha
-    command: plant --config /etc/eha/fleet.toml --data-dir /data
+    command: plant --config /etc/eha/fleet.toml --data-dir /data --metrics 0.0.0.0:9464
     volumes:
       - ./fleet.toml:/etc/eha/fleet.toml:ro
       - ./zenoh-client.json5:/etc/eha/zenoh.json5:ro
@@ -91,7 +97,7 @@ services:
 
   monitor:
     <<: *eha
-    command: monitor --config /etc/eha/fleet.toml
+    command: monitor --config /etc/eha/fleet.toml --metrics 0.0.0.0:9464
     mem_limit: 512m
     healthcheck:
       <<: *check
@@ -100,7 +106,7 @@ services:
   # The active prognostics node, and its standby on the same volume (whichever takes the store's lock first works).
   prognostics: &prognostics
     <<: *eha
-    command: prognostics --config /etc/eha/fleet.toml --data-dir /data --quiet ${EHA_ESTIMATOR_ARGS:-}
+    command: prognostics --config /etc/eha/fleet.toml --data-dir /data --metrics 0.0.0.0:9464 --quiet ${EHA_ESTIMATOR_ARGS:-}
     volumes:
       - ./fleet.toml:/etc/eha/fleet.toml:ro
       - ./zenoh-client.json5:/etc/eha/zenoh.json5:ro
@@ -113,6 +119,14 @@ services:
 
   prognostics-standby:
     <<: *prognostics
+
+  # The fleet dashboard: http://127.0.0.1:8080/ on the host (docs/dashboard.md).
+  dashboard:
+    <<: *eha
+    command: dashboard --http 0.0.0.0:8080 --config /etc/eha/fleet.toml --operator ${EHA_OPERATOR:-operator}
+    ports:
+      - "127.0.0.1:${EHA_DASHBOARD_PORT:-8080}:8080"
+    mem_limit: 256m
 
   # Operator tools (`eha watch`, `status`, `inject`, `history`, `preflight`, `maintenance`) on the same network:
   # `docker-compose run --rm cli ...`.

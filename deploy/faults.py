@@ -35,6 +35,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 PROJECT = os.environ.get("EHA_FAULTS_PROJECT", "ehafaults")
 PORT = os.environ.get("EHA_PORT", "17448")
+DASHBOARD_PORT = os.environ.get("EHA_DASHBOARD_PORT", "18081")
 UNITS = ["u1", "u2", "u3", "u4"]
 CYCLE_S = 5.0  # deploy/fleet.toml's cycle_period_s
 T0 = time.monotonic()
@@ -50,7 +51,7 @@ class Failed(Exception):
 
 def dc(*args, check=True, capture=True):
     cmd = ["docker-compose", "-p", PROJECT, "-f", os.path.join(HERE, "docker-compose.yml"), *args]
-    r = subprocess.run(cmd, capture_output=capture, text=True, env={**os.environ, "EHA_PORT": PORT})
+    r = subprocess.run(cmd, capture_output=capture, text=True, env={**os.environ, "EHA_PORT": PORT, "EHA_DASHBOARD_PORT": DASHBOARD_PORT})
     if check and r.returncode != 0:
         raise Failed(f"{' '.join(cmd)}: {r.stderr.strip()[-2000:]}")
     return r.stdout if capture else ""

@@ -16,6 +16,7 @@ cd "$(dirname "$0")"
 project="${EHA_SMOKE_PROJECT:-ehasecure}"
 export EHA_ESTIMATOR_ARGS=""
 export EHA_PORT="${EHA_PORT:-17448}"
+export EHA_DASHBOARD_PORT="${EHA_DASHBOARD_PORT:-18082}"
 certs=$(mktemp -d "${TMPDIR:-/tmp}/eha-certs.XXXXXX")
 other=$(mktemp -d "${TMPDIR:-/tmp}/eha-other.XXXXXX")
 export EHA_CERTS="$certs"

@@ -4,7 +4,7 @@
 # spool friction of 0.6 into u1 from a tools container and waits for the prognostics node to report it, kills the
 # prognostics process with SIGKILL (Docker restarts it) and checks that u1's stored history lost nothing and grows
 # again (the standby taking over, or the restarted container), then removes the containers and volumes. Prints each step's elapsed time; exits non-zero on the first
-# failure. Runs the shipped estimator (the one in the image): the first reports must come within two minutes, and
+# failure. Also checks the dashboard lists every unit, u1 on top once its fault is reported. Runs the shipped estimator (the one in the image): the first reports must come within two minutes, and
 # the prognostics node's log must show it loaded that estimator rather than trained one.
 #
 #   deploy/smoke.sh [--no-build]     (EHA_PROFILE=dev: build the image from the tests' dev build)
@@ -13,6 +13,7 @@ cd "$(dirname "$0")"
 project="${EHA_SMOKE_PROJECT:-ehasmoke}"
 export EHA_ESTIMATOR_ARGS=""
 export EHA_PORT="${EHA_PORT:-17447}"
+export EHA_DASHBOARD_PORT="${EHA_DASHBOARD_PORT:-18080}"
 dc() { docker-compose -p "$project" -f docker-compose.yml "$@"; }
 # An operator command in a tools container on the deployment's network (its logs on stderr are dropped).
 # The tools container is a client of the router (EHA_ZENOH_CONFIG in docker-compose.yml).
@@ -52,6 +53,20 @@ print(" ".join("%.2f:%s" % (x["faults"]["spool_friction"]["level"], x["alerts"][
 done
 [ -n "$seen" ] || fail "u1's spool friction 0.6 never reported at caution or warning"
 step "u1 after injecting spool_friction=0.6: estimate:alert $seen"
+
+# 2b. The dashboard, on the host's loopback, lists every unit with u1 (the one at caution or warning) on top.
+top=""
+for _ in $(seq 1 30); do
+  top=$(python3 -c "
+import json, urllib.request
+f = json.load(urllib.request.urlopen('http://127.0.0.1:$EHA_DASHBOARD_PORT/api/fleet', timeout=5))
+print(' '.join(r['unit'] + ':' + r['alert'] for r in f['units']))" 2>/dev/null) || true
+  if [ "$(wc -w <<<"$top")" = 4 ] && [[ "$top" =~ ^u1:(caution|warning) ]]; then break; fi
+  top=""
+  sleep 2
+done
+[ -n "$top" ] || fail "the dashboard does not list the four units with u1 on top"
+step "dashboard fleet table (by urgency): $top"
 
 # 3. SIGKILL the active prognostics process (not `docker kill`, which Docker takes for an operator's stop): the
 #    standby (or the restarted container) takes over, the history it had acknowledged is still there, and it grows

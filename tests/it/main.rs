@@ -3,6 +3,7 @@
 mod cli_identify;
 mod cli_sim;
 mod cli_train;
+mod dashboard;
 mod hostile;
 mod invariants;
 mod metrics;

@@ -241,51 +241,20 @@ async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::e
             eprintln!("history of {}: {e:#}; drawing the reports received instead", u.id);
             rs.clone()
         });
-        let records: Vec<eha_prognostics::CheckRecord> = stored.iter().filter_map(eha_nodes::wire::record).collect();
-        let refs: Vec<&eha_prognostics::CheckRecord> = records.iter().collect();
-        let assessment = eha_prognostics::assess(&refs, &prognosis);
-        let series = &assessment.series;
-        let outcome = assessment.life.as_ref().ok();
+        let views = crate::trend_view::unit_view(&stored, &prognosis);
         let hist: Vec<plot::FaultPanel> = Fault::ALL
             .iter()
-            .map(|f| {
-                let h = stored
-                    .iter()
-                    .filter(|r| r.complete)
-                    .map(|r| {
-                        let e = r.faults[&eha_nodes::wire::fault_name(*f)];
-                        (r.cycle as f64, e.level, e.low, e.high, truth(*f, r.cycle))
-                    })
-                    .collect();
-                let trend = outcome.and_then(|o| o.faults.iter().find(|t| t.name == f.as_str())).map(|t| {
-                    let last = t.trend.last_cycle;
-                    let first =
-                        series.iter().find(|s| s.name == t.name).and_then(|s| s.obs.first()).map_or(0.0, |o| o.cycle);
-                    let reach = if t.life.high.is_finite() { t.life.high } else { 2.0 * (last - first).max(10.0) };
-                    let ahead = reach.min(2.0 * (last - first).max(10.0)).max(1.0);
-                    plot::TrendPlot {
-                        fitted: (0..=50)
-                            .map(|i| first + (last - first) * i as f64 / 50.0)
-                            .map(|c| (c, t.trend.mean_level(c - last)))
-                            .collect(),
-                        cone: (0..=40)
-                            .map(|i| {
-                                let tau = ahead * i as f64 / 40.0;
-                                let q = t.trend.level_quantiles(tau, &[0.05, 0.5, 0.95]);
-                                (last + tau, q[0], q[1], q[2])
-                            })
-                            .collect(),
-                        crossing: t.life.median.is_finite().then_some((
-                            last + t.life.median,
-                            last + t.life.low,
-                            last + t.life.high,
-                        )),
-                    }
+            .zip(views)
+            .map(|(f, v)| {
+                let h = v.points.iter().map(|p| (p.cycle as f64, p.level, p.low, p.high, truth(*f, p.cycle))).collect();
+                let trend = v.trend.map(|t| plot::TrendPlot {
+                    fitted: t.fitted,
+                    cone: t.cone,
+                    crossing: t.crossing.map(|(m, lo, hi)| (m, lo, hi.unwrap_or(f64::INFINITY))),
                 });
                 // The points are the reports' estimates; a corrected fault's trend is fitted to them less the
                 // estimator's mean error at their level, which the title says.
-                let corrected = assessment.bias_corrected.contains(f);
-                let title = if corrected && trend.is_some() {
+                let title = if v.bias_corrected && trend.is_some() {
                     format!("{} (trend: bias-corrected)", f.as_str())
                 } else {
                     f.as_str().to_owned()

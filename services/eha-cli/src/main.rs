@@ -4,6 +4,7 @@
 
 mod alerts_cmd;
 mod artifacts;
+mod dashboard;
 mod demo;
 mod evaluate;
 mod evaluate_rul;
@@ -14,6 +15,7 @@ mod nodes_cmd;
 mod plot;
 mod sim;
 mod train;
+mod trend_view;
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use std::process::ExitCode;
@@ -58,6 +60,8 @@ enum Cmd {
     Maintenance(nodes_cmd::MaintenanceArgs),
     /// List the fleet's or a unit's alerts, acknowledge or shelve one, or follow the alert events.
     Alerts(alerts_cmd::AlertsArgs),
+    /// Serve a live fleet dashboard in the browser (fleet table by urgency, unit trends, alerts).
+    Dashboard(dashboard::DashboardArgs),
     /// Run a zenoh router (zenoh's own routing, in router mode) that the nodes and tools connect to as clients.
     Router(nodes_cmd::RouterArgs),
     /// Whether a node is ready (exit status 0) or not (2): for container health checks.
@@ -101,6 +105,7 @@ fn main() -> ExitCode {
         Cmd::Preflight(args) => nodes_cmd::preflight(args),
         Cmd::Maintenance(args) => nodes_cmd::maintenance(args),
         Cmd::Alerts(args) => alerts_cmd::run(args),
+        Cmd::Dashboard(args) => dashboard::run(args),
         Cmd::Router(args) => nodes_cmd::router(args),
         Cmd::Status(args) => nodes_cmd::status(args),
         Cmd::Ready(args) => nodes_cmd::ready(args),

@@ -78,7 +78,7 @@ async fn counters_served(args: &NodeArgs, session: &zenoh::Session) -> Result<Ar
     Ok(counters)
 }
 
-fn fleet_config(path: &Option<PathBuf>) -> Result<FleetConfig> {
+pub(crate) fn fleet_config(path: &Option<PathBuf>) -> Result<FleetConfig> {
     match path {
         None => Ok(FleetConfig::default()),
         Some(p) => {
@@ -94,7 +94,7 @@ pub(crate) fn runtime() -> Result<tokio::runtime::Runtime> {
 
 /// Completes on Ctrl-C (SIGINT) or SIGTERM (`docker stop`, systemd): the nodes then stop cleanly, the store
 /// committing what it holds.
-async fn ctrl_c() {
+pub(crate) async fn ctrl_c() {
     #[cfg(unix)]
     {
         use tokio::signal::unix::{signal, SignalKind};

@@ -57,6 +57,25 @@ done
 [ -n "$seen" ] || fail "u1's spool friction 0.6 never reported at caution or warning"
 step "operator injected spool_friction=0.6 into u1: estimate:alert $seen"
 
+# The dashboard (viewer's certificate) lists every unit, u1 on top, and draws u1's history.
+top=""
+for _ in $(seq 1 30); do
+  top=$(python3 -c "
+import json, urllib.request
+f = json.load(urllib.request.urlopen('http://127.0.0.1:$EHA_DASHBOARD_PORT/api/fleet', timeout=5))
+print(' '.join(r['unit'] + ':' + r['alert'] for r in f['units']))" 2>/dev/null) || true
+  if [ "$(wc -w <<<"$top")" = 4 ] && [[ "$top" =~ ^u1:(caution|warning) ]]; then break; fi
+  top=""
+  sleep 2
+done
+[ -n "$top" ] || fail "the dashboard (viewer) does not list the four units with u1 on top"
+points=$(python3 -c "
+import json, urllib.request
+u = json.load(urllib.request.urlopen('http://127.0.0.1:$EHA_DASHBOARD_PORT/api/unit/u1', timeout=30))
+print(sum(len(f['points']) for f in u['faults']), 'estimates, alerts list', 'not answered (viewer)' if u['alerts_error'] else 'answered')") \
+  || fail "the dashboard's unit page"
+step "dashboard as viewer: $top; u1's page: $points"
+
 # 3. A viewer reads the history; its fault command and maintenance record go nowhere.
 as viewer history --unit u2 --last 1 >/dev/null || fail "a viewer cannot read u2's history"
 before=$(as operator inject --unit u2) || fail "the operator cannot read u2's fault state"

@@ -43,6 +43,8 @@ const STYLE_CSS: &str = include_str!("assets/style.css");
 const EVENT_BUFFER: usize = 256;
 /// Pages following the live events at once; more are refused (503).
 const MAX_EVENT_STREAMS: usize = 64;
+/// Unit pages (history queries and trend fits) served at once; more are refused (503) until one is done.
+const MAX_UNIT_REQUESTS: usize = 4;
 /// The largest request body (an acknowledgement), bytes.
 const MAX_BODY_BYTES: usize = 16 * 1024;
 /// How long a unit page waits for each of the prognostics node's replies.
@@ -91,6 +93,7 @@ struct Shared {
     prognosis: eha_prognostics::Prognosis,
     history_checks: usize,
     streams: AtomicUsize,
+    unit_requests: tokio::sync::Semaphore,
     reports: AtomicU64,
     refused: AtomicU64,
 }
@@ -146,6 +149,7 @@ pub fn run(args: DashboardArgs) -> Result<()> {
             prognosis,
             history_checks: args.history_checks as usize,
             streams: AtomicUsize::new(0),
+            unit_requests: tokio::sync::Semaphore::new(MAX_UNIT_REQUESTS),
             reports: AtomicU64::new(0),
             refused: AtomicU64::new(0),
         });
@@ -440,6 +444,12 @@ async fn unit(State(s): State<Arc<Shared>>, Path(unit): Path<String>) -> Respons
     if let Err(e) = keys::validate_unit("unit", &unit) {
         return error(StatusCode::BAD_REQUEST, e.to_string());
     }
+    let Ok(_permit) = s.unit_requests.try_acquire() else {
+        return error(
+            StatusCode::SERVICE_UNAVAILABLE,
+            format!("{MAX_UNIT_REQUESTS} unit pages are being served: ask again"),
+        );
+    };
     let maintenance_key = keys::maintenance(&s.prefix, &unit);
     let alerts_key = keys::alerts(&s.prefix, &unit);
     let (hist, maintenance, alerts) = tokio::join!(

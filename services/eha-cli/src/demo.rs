@@ -290,7 +290,10 @@ async fn demo(args: DemoArgs, cfg: FleetConfig, estimator: Arc<eha_estimation::e
     }
 
     if args.serve {
-        println!("serving on {endpoint} until Ctrl-C: try `eha watch -e {endpoint} --no-multicast-scouting`");
+        println!(
+            "serving on {endpoint} until Ctrl-C: try `eha watch -e {endpoint} --no-multicast-scouting`, or the \
+             fleet dashboard: `eha dashboard -e {endpoint} --no-multicast-scouting`, then http://127.0.0.1:8080/"
+        );
         let _ = tokio::signal::ctrl_c().await;
     }
     let _ = stop.send(true);

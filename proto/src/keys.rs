@@ -146,7 +146,7 @@ pub fn alert_all(prefix: &str) -> String {
     format!("{prefix}/*/alert")
 }
 
-/// `<prefix>/<unit>/alerts`: the unit's alerts (queryable).
+/// `<prefix>/<unit>/alerts`: the unit's alerts (queryable, read only).
 pub fn alerts(prefix: &str, unit: &str) -> String {
     format!("{prefix}/{unit}/alerts")
 }
@@ -154,6 +154,17 @@ pub fn alerts(prefix: &str, unit: &str) -> String {
 /// `<prefix>/*/alerts`.
 pub fn alerts_all(prefix: &str) -> String {
     format!("{prefix}/*/alerts")
+}
+
+/// `<prefix>/<unit>/alerts/command`: acknowledge or shelve one of the unit's alerts (queryable, an `AlertCommand`
+/// payload). A key of its own, so that access control can let a role read the alerts and not act on them.
+pub fn alert_command(prefix: &str, unit: &str) -> String {
+    format!("{prefix}/{unit}/alerts/command")
+}
+
+/// `<prefix>/*/alerts/command`.
+pub fn alert_command_all(prefix: &str) -> String {
+    format!("{prefix}/*/alerts/command")
 }
 
 /// `<prefix>/alive/node/<name>`.

@@ -195,23 +195,28 @@ async fn roles_on_a_tls_router_do_what_they_may_and_nothing_else() {
     let seen: HealthReport =
         serde_json::from_slice(&ztimeout!(viewer_health.recv_async()).unwrap().payload().to_bytes()).unwrap();
     assert_eq!(seen.unit, "u1");
-    // The fault raised an alert: its event reaches both roles; the operator lists the unit's alerts and may
-    // acknowledge one, the viewer may do neither (the list shares its key with the commands).
+    // The fault raised an alert: its event reaches both roles; both list the unit's alerts; the operator may
+    // acknowledge one, the viewer may not (commands have a key of their own, which its role may not ask).
     let event = |s: zenoh::sample::Sample| serde_json::from_slice::<eha_proto::AlertEvent>(&s.payload().to_bytes());
     let raised = event(ztimeout!(operator_alerts.recv_async()).unwrap()).unwrap();
     assert_eq!(raised.what.change, eha_proto::AlertChange::Raised, "{raised:?}");
     assert_eq!(event(ztimeout!(viewer_alerts.recv_async()).unwrap()).unwrap(), raised);
-    let r = ask(&viewer, &keys::alerts(&p, "u1"), None, 3).await;
-    assert!(r.is_none(), "a viewer's alerts query gets no answer: {r:?}");
+    let listed = ztimeout!(ask_ready(&viewer, &keys::alerts(&p, "u1"), None));
+    assert!(
+        listed.as_deref().is_ok_and(|l| l.contains(&format!("\"id\":{}", raised.alert))),
+        "a viewer lists: {listed:?}"
+    );
     let ack = format!(r#"{{"alert": {}, "action": "acknowledge", "by": "mallory"}}"#, raised.alert);
-    let r = ask(&viewer, &keys::alerts(&p, "u1"), Some(&ack), 3).await;
+    let r = ask(&viewer, &keys::alert_command(&p, "u1"), Some(&ack), 3).await;
     assert!(r.is_none(), "a viewer's acknowledgement gets no answer: {r:?}");
+    let r = ask(&viewer, &keys::alerts(&p, "u1"), Some(&ack), 10).await;
+    assert!(matches!(&r, Some(Err(e)) if e.contains("read only")), "the list's key takes no command: {r:?}");
     let listed = ztimeout!(ask_ready(&operator, &keys::alerts(&p, "u1"), None)).unwrap();
     let listed: Vec<eha_proto::AlertRecord> = serde_json::from_str(&listed).unwrap();
     let open_alert = listed.iter().find(|a| a.id == raised.alert).expect("the raised alert is listed");
-    assert!(open_alert.actions.is_empty(), "the viewer's acknowledgement recorded nothing: {open_alert:?}");
+    assert!(open_alert.actions.is_empty(), "the viewer's acknowledgements recorded nothing: {open_alert:?}");
     let ack = format!(r#"{{"alert": {}, "action": "acknowledge", "by": "j.doe"}}"#, raised.alert);
-    let acked = ztimeout!(ask_ready(&operator, &keys::alerts(&p, "u1"), Some(&ack))).unwrap();
+    let acked = ztimeout!(ask_ready(&operator, &keys::alert_command(&p, "u1"), Some(&ack))).unwrap();
     assert!(acked.contains("\"acknowledged\"") && acked.contains("j.doe"), "{acked}");
 
     // The plant restarts behind the router: it rejoins, and the others never lost each other.

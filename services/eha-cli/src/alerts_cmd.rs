@@ -1,5 +1,5 @@
 //! `eha alerts`: the fleet's or a unit's alerts (`<prefix>/*/alerts`, one reply per unit), an acknowledgement or
-//! a shelving (`<prefix>/<unit>/alerts` with an `AlertCommand`), and with `--follow` the alert events as they come
+//! a shelving (`<prefix>/<unit>/alerts/command` with an `AlertCommand`), and with `--follow` the alert events as they come
 //! (`<prefix>/*/alert`).
 
 use crate::nodes_cmd::{query_json, runtime, ClientArgs};
@@ -114,7 +114,7 @@ pub fn run(args: AlertsArgs) -> Result<()> {
         }
         if let Some(c) = command {
             let unit = args.unit.as_deref().expect("clap requires --unit");
-            let body = query_json(&session, &keys::alerts(prefix, unit), Some(eha_proto::to_json(&c))).await?;
+            let body = query_json(&session, &keys::alert_command(prefix, unit), Some(eha_proto::to_json(&c))).await?;
             if args.json {
                 println!("{body}");
             } else {

@@ -459,6 +459,7 @@ pub async fn run(
     let history_q = session.declare_queryable(keys::health_history_all(&prefix)).await.map_err(zerr)?;
     let maintenance_q = session.declare_queryable(keys::maintenance_all(&prefix)).await.map_err(zerr)?;
     let alerts_q = session.declare_queryable(keys::alerts_all(&prefix)).await.map_err(zerr)?;
+    let alert_command_q = session.declare_queryable(keys::alert_command_all(&prefix)).await.map_err(zerr)?;
     let status_q = session.declare_queryable(keys::status(&prefix, "prognostics")).await.map_err(zerr)?;
     // The token last: a node that is alive has its history loaded and its subscribers and queryables declared.
     let _token = session.liveliness().declare_token(keys::node_token(&prefix, "prognostics")).await.map_err(zerr)?;
@@ -641,7 +642,10 @@ pub async fn run(
             }
             q = alerts_q.recv_async() => {
                 let Ok(query) = q else { break };
-                if refused_wildcard_command(&cx, &query, "an alert").await {
+                if query.payload().is_some_and(|p| !p.is_empty()) {
+                    // Read only: commands have their own key, which access control can refuse a reader.
+                    let msg = format!("`{}` is read only: send alert commands to <prefix>/<unit>/alerts/command", query.key_expr());
+                    refuse(&query, &cx.counters, "bad_command", ErrorReply::new(msg)).await;
                     continue;
                 }
                 let Some(permit) = read_permit(&cx, &query).await else { continue };
@@ -650,6 +654,27 @@ pub async fn run(
                     for unit in query_units(&cx, &query, keys::alerts, false).await {
                         serve_alerts(&cx, query.clone(), unit).await;
                     }
+                    drop(permit);
+                });
+            }
+            q = alert_command_q.recv_async() => {
+                let Ok(query) = q else { break };
+                // A command names one unit: a wildcard (`<prefix>/**` browsing included) gets no reply, or a refusal
+                // if it carries a command.
+                if crate::is_wildcard(query.key_expr().as_str()) {
+                    refused_wildcard_command(&cx, &query, "an alert").await;
+                    continue;
+                }
+                if query.payload().is_none_or(|p| p.is_empty()) {
+                    let msg = "an alert command needs its payload (`AlertCommand`); the list is <prefix>/<unit>/alerts";
+                    refuse(&query, &cx.counters, "bad_command", ErrorReply::new(msg)).await;
+                    continue;
+                }
+                let Some(unit) = query_unit(&cx.prefix, &cx.counters, &query).await else { continue };
+                let Some(permit) = read_permit(&cx, &query).await else { continue };
+                let cx = cx.clone();
+                tokio::spawn(async move {
+                    serve_alerts(&cx, query, unit).await;
                     drop(permit);
                 });
             }
@@ -876,16 +901,15 @@ async fn known_unit(cx: &Ctx, query: &zenoh::query::Query, unit: &str) -> bool {
 /// The most alerts a reply of `<prefix>/<unit>/alerts` lists (the latest).
 pub const ALERTS_REPLY_MAX: usize = 100;
 
-/// Serves `<prefix>/<unit>/alerts`: without payload, the unit's latest alerts ([`ALERTS_REPLY_MAX`], oldest first);
-/// with an [`AlertCommand`], records the acknowledgement or shelving (committed before the reply, the audit trail)
-/// and replies with the alert as it now stands. A bad command, an unknown alert, or shelving a cleared one is
+/// Serves `<prefix>/<unit>/alerts` (no payload): the unit's latest alerts ([`ALERTS_REPLY_MAX`], oldest first);
+/// and `<prefix>/<unit>/alerts/command` (an [`AlertCommand`]): records the acknowledgement or shelving (committed
+/// before the reply, the audit trail) and replies with the alert as it now stands. A bad command, an unknown alert, or shelving a cleared one is
 /// refused with why, and changes nothing.
 async fn serve_alerts(cx: &Ctx, query: zenoh::query::Query, unit: String) {
     let (state, store, counters) = (&cx.state, &cx.deps.store, &cx.counters);
     if !known_unit(cx, &query, &unit).await {
         return;
     }
-    let key = keys::alerts(&cx.prefix, &unit);
     let read = |store: Store, unit: String| {
         move || -> Result<Vec<AlertRecord>, StoreError> {
             let events = store.alert_events(&unit, ALERTS_REPLY_MAX)?;
@@ -894,6 +918,7 @@ async fn serve_alerts(cx: &Ctx, query: zenoh::query::Query, unit: String) {
         }
     };
     let Some(payload) = query.payload().map(|p| p.to_bytes().into_owned()) else {
+        let key = keys::alerts(&cx.prefix, &unit);
         if reply_stored(&query, key, "alerts", read(store.clone(), unit.clone())).await {
             counters.ok();
         }
@@ -946,7 +971,7 @@ async fn serve_alerts(cx: &Ctx, query: zenoh::query::Query, unit: String) {
             reason: "the alert is gone after its action was recorded".into(),
         })
     };
-    if reply_stored(&query, key, "alerts", updated).await {
+    if reply_stored(&query, keys::alert_command(&cx.prefix, &unit), "alerts", updated).await {
         counters.ok();
     }
 }

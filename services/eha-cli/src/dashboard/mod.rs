@@ -527,7 +527,7 @@ async fn act(
     if let Err(e) = command.validate() {
         return error(StatusCode::BAD_REQUEST, e.to_string());
     }
-    let key = keys::alerts(&s.prefix, &unit);
+    let key = keys::alert_command(&s.prefix, &unit);
     match ask(&s, &key, Some(eha_proto::to_json(&command)), COMMAND_WAIT).await {
         Ok((body, _)) => match eha_proto::from_json::<AlertRecord>(body.as_bytes()) {
             Ok(record) => {

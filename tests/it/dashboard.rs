@@ -156,18 +156,24 @@ fn the_dashboard_lists_every_unit_moves_a_faulty_one_to_the_top_live_and_draws_i
     let check_before = at(&target);
     let out = eha(&[&["inject", "--unit", &target, "--fault", "torque_motor=0.8"][..], &client[..]].concat());
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // On top with its alert raised. (The check in flight when the fault lands may read part of it: a lower health
+    // index, which can already move the unit up, with no alert yet; the next check reads it whole.)
+    let top_alert = || eval(&tab, "document.querySelector('#fleet tbody tr.unit-row').dataset.alert");
     let start = Instant::now();
     loop {
-        if table_units(&tab).first() == Some(&target) {
+        let alert = top_alert();
+        if table_units(&tab).first() == Some(&target) && (alert == "caution" || alert == "warning") {
             break;
         }
-        assert!(start.elapsed() < Duration::from_secs(180), "{target} never reached the top: {:?}", table_units(&tab));
+        assert!(
+            start.elapsed() < Duration::from_secs(180),
+            "{target} never reached the top with an alert: {:?}, top alert {alert}",
+            table_units(&tab)
+        );
         std::thread::sleep(Duration::from_millis(200));
     }
     let check_top = at(&target);
     assert_eq!(eval(&tab, "window.ehaMarker"), serde_json::json!(42), "the page was not reloaded");
-    let alert = eval(&tab, "document.querySelector('#fleet tbody tr.unit-row').dataset.alert");
-    assert!(alert == "caution" || alert == "warning", "the faulty unit's alert: {alert}");
     // The checks that began before the injection cannot see it; within a few after it, the unit is on top.
     assert!(check_top <= check_before + 4, "{target} on top at check {check_top}, injected after check {check_before}");
     let fleet_png = screenshot(&tab, "fleet.png");

@@ -314,8 +314,12 @@ fn a_standby_prognostics_node_takes_over_and_continues_the_check_ids() {
     for v in &seen {
         assert!(stored.iter().any(|s| s == v), "report {} seen but not in the history as seen", v["check"]);
     }
-    // The same history as CSV, for spreadsheets: a header, then one row per report with the same values.
-    let text = crate::util::eha_ok(&[&["history", "--unit", "u1", "--format", "csv"][..], &client[..]].concat());
+    // The same history as CSV, for spreadsheets: a header, then one row per report with the same values (up to the
+    // last check read above: the checks go on meanwhile).
+    let last = stored.last().and_then(|s| s["check"].as_u64()).unwrap().to_string();
+    let text = crate::util::eha_ok(
+        &[&["history", "--unit", "u1", "--format", "csv", "--to-check", &last][..], &client[..]].concat(),
+    );
     let mut csv = csv::Reader::from_reader(text.as_bytes());
     let header: Vec<String> = csv.headers().unwrap().iter().map(str::to_owned).collect();
     assert_eq!(&header[..3], ["unit", "check", "cycle"]);

@@ -19,7 +19,8 @@ use std::sync::Arc;
 use std::time::Duration;
 
 /// The precursors the demo report draws per unit (the paper's three families and the ramp).
-const DEMO_PRECURSORS: [&str; 5] = ["fft_xs_distance", "c_xs", "e_ratio_5hz", "rho_xs_5hz", "hyst_xs_0.3mmps"];
+pub(crate) const DEMO_PRECURSORS: [&str; 5] =
+    ["fft_xs_distance", "c_xs", "e_ratio_5hz", "rho_xs_5hz", "hyst_xs_0.3mmps"];
 
 /// Arguments of `eha demo`.
 #[derive(Debug, Args)]

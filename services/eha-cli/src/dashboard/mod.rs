@@ -51,8 +51,9 @@ const MAX_BODY_BYTES: usize = 16 * 1024;
 const QUERY_WAIT: Duration = Duration::from_secs(5);
 /// How long an acknowledgement waits for the prognostics node's reply.
 const COMMAND_WAIT: Duration = Duration::from_secs(10);
-/// The precursors a unit page shows first (the paper's three families and the ramp); the report's others follow.
-const FIRST_PRECURSORS: [&str; 5] = ["fft_xs_distance", "c_xs", "e_ratio_5hz", "rho_xs_5hz", "hyst_xs_0.3mmps"];
+/// The precursors a unit page shows first: the demo report's (the paper's three families and the ramp); the
+/// report's others follow.
+const FIRST_PRECURSORS: [&str; 5] = crate::demo::DEMO_PRECURSORS;
 /// At most this many precursors on a unit page.
 const MAX_PRECURSORS: usize = 12;
 

@@ -903,8 +903,8 @@ pub const ALERTS_REPLY_MAX: usize = 100;
 
 /// Serves `<prefix>/<unit>/alerts` (no payload): the unit's latest alerts ([`ALERTS_REPLY_MAX`], oldest first);
 /// and `<prefix>/<unit>/alerts/command` (an [`AlertCommand`]): records the acknowledgement or shelving (committed
-/// before the reply, the audit trail) and replies with the alert as it now stands. A bad command, an unknown alert, or shelving a cleared one is
-/// refused with why, and changes nothing.
+/// before the reply, the audit trail) and replies with the alert as it now stands. A bad command, an unknown alert,
+/// or shelving a cleared one is refused with why, and changes nothing.
 async fn serve_alerts(cx: &Ctx, query: zenoh::query::Query, unit: String) {
     let (state, store, counters) = (&cx.state, &cx.deps.store, &cx.counters);
     if !known_unit(cx, &query, &unit).await {

@@ -10,8 +10,13 @@
 //! - Latency: `UNITS` simulated units checked at once by the three nodes (one process); the delay from the last plant
 //!   batch of a check (seen by a prognostics-role client) to its health report (seen by an operator-role client).
 //!
+//! Four topologies: plain TCP peers, a TCP router, a TLS router without the access control (what TLS costs on its
+//! own) and the deployment's TLS router with it.
+//!
 //! Needs `bash` and `openssl`. `cargo run --release -p eha-nodes --example secure_bus -- [UNITS] [ROUNDS] [SAMPLES]
-//! [BATCHES]`
+//! [BATCHES]`; `UNITS` 0 measures the throughput only; `SECURE_BUS_ONLY=NAME` runs only the topologies whose name
+//! starts with NAME (`TLS router` for both TLS legs). A leg whose batches do not all arrive within 60 s of the last
+//! put is reported as stalled, not averaged. CPU time is read from `/proc` (Linux).
 #![allow(missing_docs)]
 
 use eha_estimation::alerts::AlertThresholds;
@@ -42,6 +47,8 @@ enum Topology {
     Peers,
     /// A plain TCP router (an `eha router` process), every node its client.
     TcpRouter,
+    /// A router over mutual TLS without the access control: what TLS costs apart from the access control.
+    TlsRouterNoAcl,
     /// A router over mutual TLS with the access control (an `eha router` process), every node its client.
     TlsRouter,
 }
@@ -102,11 +109,16 @@ impl Bus {
                 let router = spawn_router(&args, port);
                 Bus { topology, certs: certs.into(), endpoint: format!("tcp/127.0.0.1:{port}"), _router: Some(router) }
             }
-            Topology::TlsRouter => {
+            Topology::TlsRouter | Topology::TlsRouterNoAcl => {
                 let text = std::fs::read_to_string(repo().join("deploy/secure/router.json5")).unwrap();
-                let text = text
+                let mut text = text
                     .replace("/certs/", &format!("{}/", certs.display()))
                     .replace("tls/0.0.0.0:7447", &format!("tls/127.0.0.1:{port}"));
+                if topology == Topology::TlsRouterNoAcl {
+                    assert!(text.contains("enabled: true,\n    default_permission"), "router.json5's access control");
+                    text = text
+                        .replace("enabled: true,\n    default_permission", "enabled: false,\n    default_permission");
+                }
                 let file = certs.join(format!("router-{port}.json5"));
                 std::fs::write(&file, text).unwrap();
                 let router = spawn_router(&["-c".to_owned(), file.display().to_string()], port);
@@ -126,7 +138,7 @@ impl Bus {
                 c.insert_json5("mode", "\"client\"").unwrap();
                 c
             }
-            Topology::TlsRouter => role_config(role, &self.certs, &self.endpoint),
+            Topology::TlsRouter | Topology::TlsRouterNoAcl => role_config(role, &self.certs, &self.endpoint),
         };
         eha_nodes::open(config).await.unwrap_or_else(|e| panic!("{role} session: {e}"))
     }
@@ -142,8 +154,28 @@ fn role_config(role: &str, certs: &Path, endpoint: &str) -> zenoh::Config {
     c
 }
 
+/// CPU time (user + system) a process has used, s, from `/proc/<pid>/stat` (Linux; clock ticks of 1/100 s).
+fn cpu_s(pid: &str) -> f64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    // The command name (field 2) is in parentheses and may hold spaces: count the fields after it.
+    let fields: Vec<&str> = stat.rsplit_once(')').map(|(_, r)| r.split_whitespace().collect()).unwrap_or_default();
+    let tick = |i: usize| fields.get(i).and_then(|f| f.parse::<f64>().ok()).unwrap_or(0.0);
+    (tick(11) + tick(12)) / 100.0
+}
+
+/// One throughput leg's outcome.
+struct Throughput {
+    /// Samples per second from the first batch received to the last, when every batch arrived.
+    rate: Option<f64>,
+    /// Batches received within 60 s of the last put.
+    received: u64,
+    /// CPU time over the leg, s: this process (publisher and subscriber sessions) and the router process.
+    cpu_ends_s: f64,
+    cpu_router_s: f64,
+}
+
 /// Telemetry samples per second, plant role to prognostics role.
-async fn throughput(bus: &Bus, samples: u64, batches: u64) -> f64 {
+async fn throughput(bus: &Bus, samples: u64, batches: u64) -> Throughput {
     let sub_s = bus.open("prognostics", true).await;
     let pub_s = bus.open("plant", false).await;
     tokio::time::sleep(Duration::from_millis(800)).await;
@@ -182,6 +214,9 @@ async fn throughput(bus: &Bus, samples: u64, batches: u64) -> f64 {
             .collect(),
     });
     let publisher = pub_s.declare_publisher(&key).congestion_control(CongestionControl::Block).await.unwrap();
+    let router_pid = bus._router.as_ref().map(|r| r.0.id().to_string());
+    let cpu = || (cpu_s("self"), router_pid.as_deref().map_or(0.0, cpu_s));
+    let cpu0 = cpu();
     for _ in 0..batches {
         publisher.put(payload.clone()).await.unwrap();
     }
@@ -189,16 +224,18 @@ async fn throughput(bus: &Bus, samples: u64, batches: u64) -> f64 {
     while got.load(Ordering::Relaxed) < batches && Instant::now() < deadline {
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
+    let cpu1 = cpu();
     let n = got.load(Ordering::Relaxed);
     if n < batches {
-        eprintln!("{:?}: only {n} of {batches} batches received within 60 s", bus.topology);
+        eprintln!("{:?}: only {n} of {batches} batches received within 60 s (stalled)", bus.topology);
     }
     let _ = (sub_s.close().await, pub_s.close().await);
     let (first, last) = *span.lock().unwrap();
-    match (n == batches, first, last) {
-        (true, Some(f), Some(l)) => n as f64 * samples as f64 / (l - f).as_secs_f64(),
-        _ => 0.0,
-    }
+    let rate = match (n == batches, first, last) {
+        (true, Some(f), Some(l)) => Some(n as f64 * samples as f64 / (l - f).as_secs_f64()),
+        _ => None,
+    };
+    Throughput { rate, received: n, cpu_ends_s: cpu1.0 - cpu0.0, cpu_router_s: cpu1.1 - cpu0.1 }
 }
 
 /// The fleet of the latency run: `units` healthy units, one check each at the prognostics node's first tick.
@@ -310,59 +347,102 @@ async fn main() {
         .expect("bash runs make-certs.sh");
     assert!(out.status.success(), "make-certs.sh: {}", String::from_utf8_lossy(&out.stderr));
 
-    let (nominal, tol, pf) = (Params::nominal(), Tolerances::default(), Preflight::default());
-    let expected = preflight::run_monitor(&nominal, &pf).unwrap();
-    let cases = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 400, 1, 0.4, &|| {}).unwrap();
-    let calib = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 60, 2, 0.4, &|| {}).unwrap();
-    let healthy = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 30, 3, 1.0, &|| {}).unwrap();
-    let est = Arc::new(
-        Estimator::new(Surrogate::fit(&TrainingSet::from_cases(&cases), 3, "secure-bus".into()).unwrap())
-            .unwrap()
-            .calibrate(&calib, &healthy)
-            .unwrap(),
-    );
+    // The latency leg's estimator (trained here, a small one: the assessments are not what is measured).
+    let est = (units > 0).then(|| {
+        let (nominal, tol, pf) = (Params::nominal(), Tolerances::default(), Preflight::default());
+        let expected = preflight::run_monitor(&nominal, &pf).unwrap();
+        let cases = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 400, 1, 0.4, &|| {}).unwrap();
+        let calib = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 60, 2, 0.4, &|| {}).unwrap();
+        let healthy = estimator::simulate_cases(&nominal, &tol, &pf, &expected, 30, 3, 1.0, &|| {}).unwrap();
+        Arc::new(
+            Estimator::new(Surrogate::fit(&TrainingSet::from_cases(&cases), 3, "secure-bus".into()).unwrap())
+                .unwrap()
+                .calibrate(&calib, &healthy)
+                .unwrap(),
+        )
+    });
 
-    let mut rate: HashMap<&str, Vec<f64>> = HashMap::new();
-    let mut lat: HashMap<&str, Vec<f64>> = HashMap::new();
-    let mut reports: HashMap<&str, usize> = HashMap::new();
+    const LEGS: [(&str, Topology); 4] = [
+        ("plain TCP peers", Topology::Peers),
+        ("TCP router", Topology::TcpRouter),
+        ("TLS router", Topology::TlsRouterNoAcl),
+        ("TLS router + ACL", Topology::TlsRouter),
+    ];
+    let only = std::env::var("SECURE_BUS_ONLY").unwrap_or_default();
+    let legs: Vec<(&str, Topology)> = LEGS.into_iter().filter(|(name, _)| name.starts_with(&only)).collect();
+    assert!(!legs.is_empty(), "SECURE_BUS_ONLY={only} names no topology");
+    #[derive(Default)]
+    struct Leg {
+        rates: Vec<f64>,
+        latencies: Vec<f64>,
+        reports: usize,
+        stalls: usize,
+        /// CPU s per million samples delivered: this process's, the router's.
+        cpu_ends: Vec<f64>,
+        cpu_router: Vec<f64>,
+    }
+    let mut out: HashMap<&str, Leg> = HashMap::new();
     for round in 0..rounds {
-        for (name, topology) in [
-            ("plain TCP peers", Topology::Peers),
-            ("TCP router", Topology::TcpRouter),
-            ("TLS router + ACL", Topology::TlsRouter),
-        ] {
+        for &(name, topology) in &legs {
             // A bus (and router) of its own for each measurement: nothing queued by one is left for the other.
-            let r = throughput(&Bus::new(topology, &certs).await, samples, batches).await;
-            let (mut l, got) = latency(&Bus::new(topology, &certs).await, units, est.clone(), round).await;
+            let t = throughput(&Bus::new(topology, &certs).await, samples, batches).await;
+            let (mut l, got) = match &est {
+                None => (Vec::new(), 0),
+                Some(est) => latency(&Bus::new(topology, &certs).await, units, est.clone(), round).await,
+            };
             let m = median(&mut l);
-            println!(
-                "round {round} {name:>16}: telemetry {:.2} M samples/s; {got}/{units} reports, latency median {m:.1} ms",
-                r / 1e6
-            );
-            rate.entry(name).or_default().push(r);
-            lat.entry(name).or_default().push(m);
-            *reports.entry(name).or_default() += got;
+            let leg = out.entry(name).or_default();
+            let delivered = t.received as f64 * samples as f64 / 1e6;
+            match t.rate {
+                Some(r) => {
+                    println!(
+                        "round {round} {name:>16}: telemetry {:.2} M samples/s, CPU {:.3} + {:.3} (router) s per M \
+                         samples; {got}/{units} reports, latency median {m:.1} ms",
+                        r / 1e6,
+                        t.cpu_ends_s / delivered,
+                        t.cpu_router_s / delivered
+                    );
+                    leg.rates.push(r);
+                    leg.cpu_ends.push(t.cpu_ends_s / delivered);
+                    leg.cpu_router.push(t.cpu_router_s / delivered);
+                }
+                None => {
+                    println!(
+                        "round {round} {name:>16}: telemetry STALLED, {} of {batches} batches; {got}/{units} reports, \
+                         latency median {m:.1} ms",
+                        t.received
+                    );
+                    leg.stalls += 1;
+                }
+            }
+            if !l.is_empty() {
+                leg.latencies.push(m);
+            }
+            leg.reports += got;
         }
     }
     let _ = std::fs::remove_dir_all(&certs);
-    let m = |map: &mut HashMap<&str, Vec<f64>>, k: &str| median(map.get_mut(k).unwrap());
-    let (rp, rr, rt) = (m(&mut rate, "plain TCP peers"), m(&mut rate, "TCP router"), m(&mut rate, "TLS router + ACL"));
-    let (lp, lr, lt) = (m(&mut lat, "plain TCP peers"), m(&mut lat, "TCP router"), m(&mut lat, "TLS router + ACL"));
     println!("medians over {rounds} rounds ({samples}-sample batches x {batches}; {units} units checked at once):");
-    println!(
-        "  telemetry, M samples/s: plain peers {:.2}, TCP router {:.2}, TLS router {:.2}; TLS/plain {:.2}",
-        rp / 1e6,
-        rr / 1e6,
-        rt / 1e6,
-        rt / rp
-    );
-    println!(
-        "  report latency, ms: plain peers {lp:.1}, TCP router {lr:.1}, TLS router {lt:.1}; plain/TLS {:.2}",
-        lp / lt
-    );
-    println!(
-        "  reports: plain {}, TCP router {}, TLS router {}",
-        reports["plain TCP peers"], reports["TCP router"], reports["TLS router + ACL"]
-    );
+    let mut plain = None;
+    for &(name, _) in &legs {
+        let leg = out.get_mut(name).unwrap();
+        let (r, l) = (median(&mut leg.rates), median(&mut leg.latencies));
+        let (ce, cr) = (median(&mut leg.cpu_ends), median(&mut leg.cpu_router));
+        let (pr, pl) = *plain.get_or_insert((r, l));
+        println!(
+            "  {name:>16}: telemetry {:.2} M samples/s ({:.2} of {}), {} stalled of {rounds}; CPU per M samples \
+             {:.3} s + {:.3} s router; report latency {l:.1} ms ({:.2} of {}); reports {}/{}",
+            r / 1e6,
+            r / pr,
+            legs[0].0,
+            leg.stalls,
+            ce,
+            cr,
+            l / pl,
+            legs[0].0,
+            leg.reports,
+            units * rounds
+        );
+    }
     std::process::exit(0);
 }

@@ -58,17 +58,7 @@ done
 step "operator injected spool_friction=0.6 into u1: estimate:alert $seen"
 
 # The dashboard (viewer's certificate) lists every unit, u1 on top, and draws u1's history.
-top=""
-for _ in $(seq 1 30); do
-  top=$(python3 -c "
-import json, urllib.request
-f = json.load(urllib.request.urlopen('http://127.0.0.1:$EHA_DASHBOARD_PORT/api/fleet', timeout=5))
-print(' '.join(r['unit'] + ':' + r['alert'] for r in f['units']))" 2>/dev/null) || true
-  if [ "$(wc -w <<<"$top")" = 4 ] && [[ "$top" =~ ^u1:(caution|warning) ]]; then break; fi
-  top=""
-  sleep 2
-done
-[ -n "$top" ] || fail "the dashboard (viewer) does not list the four units with u1 on top"
+top=$(python3 dashboard-top.py "$EHA_DASHBOARD_PORT" u1 4) || fail "the dashboard (viewer) does not list the four units with u1 on top"
 points=$(python3 -c "
 import json, urllib.request
 u = json.load(urllib.request.urlopen('http://127.0.0.1:$EHA_DASHBOARD_PORT/api/unit/u1', timeout=30))

@@ -55,17 +55,7 @@ done
 step "u1 after injecting spool_friction=0.6: estimate:alert $seen"
 
 # 2b. The dashboard, on the host's loopback, lists every unit with u1 (the one at caution or warning) on top.
-top=""
-for _ in $(seq 1 30); do
-  top=$(python3 -c "
-import json, urllib.request
-f = json.load(urllib.request.urlopen('http://127.0.0.1:$EHA_DASHBOARD_PORT/api/fleet', timeout=5))
-print(' '.join(r['unit'] + ':' + r['alert'] for r in f['units']))" 2>/dev/null) || true
-  if [ "$(wc -w <<<"$top")" = 4 ] && [[ "$top" =~ ^u1:(caution|warning) ]]; then break; fi
-  top=""
-  sleep 2
-done
-[ -n "$top" ] || fail "the dashboard does not list the four units with u1 on top"
+top=$(python3 dashboard-top.py "$EHA_DASHBOARD_PORT" u1 4) || fail "the dashboard does not list the four units with u1 on top"
 step "dashboard fleet table (by urgency): $top"
 
 # 3. SIGKILL the active prognostics process (not `docker kill`, which Docker takes for an operator's stop): the

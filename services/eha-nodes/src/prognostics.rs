@@ -652,7 +652,7 @@ pub async fn run(
                 let cx = cx.clone();
                 tokio::spawn(async move {
                     for unit in query_units(&cx, &query, keys::alerts, false).await {
-                        serve_alerts(&cx, query.clone(), unit).await;
+                        serve_alerts_list(&cx, query.clone(), unit).await;
                     }
                     drop(permit);
                 });
@@ -674,7 +674,7 @@ pub async fn run(
                 let Some(permit) = read_permit(&cx, &query).await else { continue };
                 let cx = cx.clone();
                 tokio::spawn(async move {
-                    serve_alerts(&cx, query, unit).await;
+                    serve_alert_command(&cx, query, unit).await;
                     drop(permit);
                 });
             }
@@ -901,34 +901,42 @@ async fn known_unit(cx: &Ctx, query: &zenoh::query::Query, unit: &str) -> bool {
 /// The most alerts a reply of `<prefix>/<unit>/alerts` lists (the latest).
 pub const ALERTS_REPLY_MAX: usize = 100;
 
-/// Serves `<prefix>/<unit>/alerts` (no payload): the unit's latest alerts ([`ALERTS_REPLY_MAX`], oldest first);
-/// and `<prefix>/<unit>/alerts/command` (an [`AlertCommand`]): records the acknowledgement or shelving (committed
-/// before the reply, the audit trail) and replies with the alert as it now stands. A bad command, an unknown alert,
-/// or shelving a cleared one is refused with why, and changes nothing.
-async fn serve_alerts(cx: &Ctx, query: zenoh::query::Query, unit: String) {
+/// Reads a unit's latest alerts ([`ALERTS_REPLY_MAX`], oldest first) with their actions: a blocking read for
+/// `spawn_blocking`.
+fn alerts_reader(store: Store, unit: String) -> impl FnOnce() -> Result<Vec<AlertRecord>, StoreError> + Send + 'static {
+    move || {
+        let events = store.alert_events(&unit, ALERTS_REPLY_MAX)?;
+        let from = events.iter().map(|e| e.alert).filter(|a| *a > 0).min().unwrap_or(u64::MAX);
+        Ok(crate::alerts::alerts(&events, &store.alert_actions(&unit, from)?))
+    }
+}
+
+/// Serves `<prefix>/<unit>/alerts` (read only, no payload: the dispatcher refuses one): the unit's latest alerts
+/// ([`ALERTS_REPLY_MAX`], oldest first).
+async fn serve_alerts_list(cx: &Ctx, query: zenoh::query::Query, unit: String) {
+    if !known_unit(cx, &query, &unit).await {
+        return;
+    }
+    let key = keys::alerts(&cx.prefix, &unit);
+    if reply_stored(&query, key, "alerts", alerts_reader(cx.deps.store.clone(), unit)).await {
+        cx.counters.ok();
+    }
+}
+
+/// Serves `<prefix>/<unit>/alerts/command` (an [`AlertCommand`]; the dispatcher refuses an empty payload): records
+/// the acknowledgement or shelving (committed before the reply, the audit trail) and replies with the alert as it
+/// now stands. A bad command, an unknown alert, or shelving a cleared one is refused with why, and changes nothing.
+async fn serve_alert_command(cx: &Ctx, query: zenoh::query::Query, unit: String) {
     let (state, store, counters) = (&cx.state, &cx.deps.store, &cx.counters);
     if !known_unit(cx, &query, &unit).await {
         return;
     }
-    let read = |store: Store, unit: String| {
-        move || -> Result<Vec<AlertRecord>, StoreError> {
-            let events = store.alert_events(&unit, ALERTS_REPLY_MAX)?;
-            let from = events.iter().map(|e| e.alert).filter(|a| *a > 0).min().unwrap_or(u64::MAX);
-            Ok(crate::alerts::alerts(&events, &store.alert_actions(&unit, from)?))
-        }
-    };
-    let Some(payload) = query.payload().map(|p| p.to_bytes().into_owned()) else {
-        let key = keys::alerts(&cx.prefix, &unit);
-        if reply_stored(&query, key, "alerts", read(store.clone(), unit.clone())).await {
-            counters.ok();
-        }
-        return;
-    };
+    let payload = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
     let command = match eha_proto::from_json::<AlertCommand>(&payload).and_then(|c| c.validate().map(|()| c)) {
         Ok(c) => c,
         Err(e) => return refuse(&query, counters, "bad_command", ErrorReply::new(format!("alert command: {e}"))).await,
     };
-    let current = match tokio::task::spawn_blocking(read(store.clone(), unit.clone())).await {
+    let current = match tokio::task::spawn_blocking(alerts_reader(store.clone(), unit.clone())).await {
         Ok(Ok(a)) => a,
         Ok(Err(e)) => {
             let _ = query.reply_err(ErrorReply::json(e)).await;
@@ -964,7 +972,7 @@ async fn serve_alerts(cx: &Ctx, query: zenoh::query::Query, unit: String) {
     tracing::info!(%unit, alert = alert.id, action = ?command.action, by = %action.action.by, "alert action recorded");
     let (s, u, id) = (store.clone(), unit.clone(), alert.id);
     let updated = move || -> Result<AlertRecord, StoreError> {
-        let all = read(s, u.clone())()?;
+        let all = alerts_reader(s, u.clone())()?;
         all.into_iter().find(|a| a.id == id).ok_or_else(|| StoreError::Corrupt {
             unit: u,
             check: id,

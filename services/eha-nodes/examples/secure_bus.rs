@@ -94,7 +94,7 @@ struct Bus {
     topology: Topology,
     certs: PathBuf,
     endpoint: String,
-    _router: Option<RouterProcess>,
+    router: Option<RouterProcess>,
 }
 
 impl Bus {
@@ -102,12 +102,12 @@ impl Bus {
         let port = free_port();
         match topology {
             Topology::Peers => {
-                Bus { topology, certs: certs.into(), endpoint: format!("tcp/127.0.0.1:{port}"), _router: None }
+                Bus { topology, certs: certs.into(), endpoint: format!("tcp/127.0.0.1:{port}"), router: None }
             }
             Topology::TcpRouter => {
                 let args = ["-l".to_owned(), format!("tcp/127.0.0.1:{port}"), "--no-multicast-scouting".to_owned()];
                 let router = spawn_router(&args, port);
-                Bus { topology, certs: certs.into(), endpoint: format!("tcp/127.0.0.1:{port}"), _router: Some(router) }
+                Bus { topology, certs: certs.into(), endpoint: format!("tcp/127.0.0.1:{port}"), router: Some(router) }
             }
             Topology::TlsRouter | Topology::TlsRouterNoAcl => {
                 let text = std::fs::read_to_string(repo().join("deploy/secure/router.json5")).unwrap();
@@ -122,7 +122,7 @@ impl Bus {
                 let file = certs.join(format!("router-{port}.json5"));
                 std::fs::write(&file, text).unwrap();
                 let router = spawn_router(&["-c".to_owned(), file.display().to_string()], port);
-                Bus { topology, certs: certs.into(), endpoint: format!("tls/localhost:{port}"), _router: Some(router) }
+                Bus { topology, certs: certs.into(), endpoint: format!("tls/localhost:{port}"), router: Some(router) }
             }
         }
     }
@@ -214,7 +214,7 @@ async fn throughput(bus: &Bus, samples: u64, batches: u64) -> Throughput {
             .collect(),
     });
     let publisher = pub_s.declare_publisher(&key).congestion_control(CongestionControl::Block).await.unwrap();
-    let router_pid = bus._router.as_ref().map(|r| r.0.id().to_string());
+    let router_pid = bus.router.as_ref().map(|r| r.0.id().to_string());
     let cpu = || (cpu_s("self"), router_pid.as_deref().map_or(0.0, cpu_s));
     let cpu0 = cpu();
     for _ in 0..batches {

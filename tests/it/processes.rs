@@ -48,21 +48,11 @@ fn nodes_as_processes_inject_then_preflight() {
     .unwrap();
     let fleet = fleet.to_str().unwrap();
     let small = crate::util::small_estimator_args("240");
-    let _nodes = Killed(vec![
-        spawn(&["plant", "--config", fleet, "-l", &ep, "--no-multicast-scouting"]),
-        spawn(&["monitor", "--config", fleet, "-e", &ep, "--no-multicast-scouting"]),
-        spawn(
-            &[
-                &["prognostics", "--config", fleet, "-e", &ep, "--no-multicast-scouting"][..],
-                &["--data-dir", dir.join("data").to_str().unwrap()][..],
-                &small[..],
-            ]
-            .concat(),
-        ),
-    ]);
+    let mut nodes = Killed(vec![spawn(&["plant", "--config", fleet, "-l", &ep, "--no-multicast-scouting"])]);
     let client = ["-e", ep.as_str(), "--no-multicast-scouting", "--prefix", prefix.as_str()];
 
-    // The plant answers fault commands once it is up.
+    // The plant answers fault commands once it is up. The other nodes start after the injection: the check the
+    // prognostics node starts on a unit it first sees (which a preflight query then joins) would otherwise race it.
     let start = Instant::now();
     let injected = loop {
         let out = eha(&[&["inject", "--unit", "u1", "--fault", "torque_motor=0.8"][..], &client[..]].concat());
@@ -76,6 +66,15 @@ fn nodes_as_processes_inject_then_preflight() {
     assert_eq!(state["levels"]["torque_motor"], 0.8);
     let bad = eha(&[&["inject", "--unit", "u1", "--fault", "torque_motor=3"][..], &client[..]].concat());
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("torque_motor"));
+    nodes.0.push(spawn(&["monitor", "--config", fleet, "-e", &ep, "--no-multicast-scouting"]));
+    nodes.0.push(spawn(
+        &[
+            &["prognostics", "--config", fleet, "-e", &ep, "--no-multicast-scouting"][..],
+            &["--data-dir", dir.join("data").to_str().unwrap()][..],
+            &small[..],
+        ]
+        .concat(),
+    ));
 
     // The prognostics process trains its (small) estimator first; then a preflight on demand.
     let report = loop {

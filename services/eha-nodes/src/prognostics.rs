@@ -40,7 +40,8 @@
 //!
 //! **Staleness.** Every report says how current the unit's health is (`status`, `since`, `missing`): `stale` after
 //! `stale_after_checks` incomplete checks in a row, `unreachable` once the unit's token is gone (reported once, in a
-//! report of its own check id, and no check is started until the token is back); the nodes a check needs are
+//! report of its own check id — by the check in flight if it expires, after it if it completes — and no check is
+//! started until the token is back); the nodes a check needs are
 //! followed through their tokens (`<prefix>/alive/node/*`). The fleet status (`<prefix>/status`, [`FleetStatus`])
 //! is served, and published when it changes.
 //!
@@ -140,8 +141,15 @@ struct State {
     missed: HashMap<String, u32>,
     /// Monitored units whose liveliness token is gone, or was not seen within two flight cycles (at least a check
     /// timeout) of the node's start:
-    /// no check can be started on them. Each was reported `unreachable` once when it was added.
+    /// no check can be started on them. Each is reported `unreachable` once: at once when no check of it is in
+    /// flight, else by that check (see `owed_unreachable`).
     unreachable: BTreeSet<String>,
+    /// Unreachable units whose check was in flight when their token went: their `unreachable` report is owed. A
+    /// check that then expires is that report; one that completes is published first and the owed report follows
+    /// on its own id, so the reports stay in check order and the unit is said unreachable once either way.
+    owed_unreachable: BTreeSet<String>,
+    /// Checks whose telemetry is complete and which are being assessed and published (no longer `pending`).
+    assessing: BTreeSet<(String, u64)>,
     /// The liveliness of the nodes a check needs (`plant`, `monitor`), from their tokens.
     nodes: BTreeMap<String, NodeLiveliness>,
     /// Each unit's freshness in its last report (what the fleet status says of it).
@@ -162,9 +170,9 @@ impl State {
         }
     }
 
-    /// Whether a check of `unit` is in flight.
+    /// Whether a check of `unit` is in flight: waiting for its telemetry, or being assessed and published.
     fn checking(&self, unit: &str) -> bool {
-        self.pending.keys().any(|(u, _)| u == unit)
+        self.pending.keys().chain(self.assessing.iter()).any(|(u, _)| u == unit)
     }
 
     /// The unit's missed checks in a row once `report` is stored: 0 after a complete check, one more otherwise.
@@ -547,7 +555,11 @@ pub async fn run(
                 for ((unit, check), p) in expired {
                     let mut reason = format!("telemetry incomplete after {:.1} s: plant {}; monitor {}",
                         cx.timeout.as_secs_f64(), describe(&p.plant, &cx.shape), describe(&p.monitor, &cx.shape));
-                    if lock(&state).unreachable.contains(&unit) {
+                    let owed = {
+                        let mut st = lock(&state);
+                        st.owed_unreachable.remove(&unit) || st.unreachable.contains(&unit)
+                    };
+                    if owed {
                         reason = format!("the unit's liveliness token went during the check (its plant is down, or \
                             cut off from this node); {reason}");
                     }
@@ -601,7 +613,9 @@ pub async fn run(
                         report_unreachable(&cx, &unit).await;
                     }
                     SampleKind::Put => {
-                        if lock(&state).unreachable.remove(&unit) {
+                        let mut st = lock(&state);
+                        st.owed_unreachable.remove(&unit);
+                        if st.unreachable.remove(&unit) {
                             tracing::info!(%unit, "unit reachable again");
                         }
                     }
@@ -1135,6 +1149,7 @@ async fn on_batch(cx: &Ctx, sample: &zenoh::sample::Sample, from_plant: bool) {
         }
         counters.ok();
         if p.plant.complete(&cx.shape) && p.monitor.complete(&cx.shape) {
+            st.assessing.insert(pk.clone());
             st.pending.remove(&pk).map(|p| (pk, p))
         } else {
             None
@@ -1158,6 +1173,16 @@ async fn on_batch(cx: &Ctx, sample: &zenoh::sample::Sample, from_plant: bool) {
                 }
             };
             publish(&cx, report, p.waiters).await;
+            let owed = {
+                let mut st = lock(&cx.state);
+                st.assessing.remove(&(unit.clone(), check));
+                st.owed_unreachable.remove(&unit) && st.unreachable.contains(&unit) && !st.checking(&unit)
+            };
+            // The token went while this check was assessed, or after its telemetry was complete: the unit's
+            // unreachable report follows this one.
+            if owed {
+                publish_unreachable(&cx, &unit).await;
+            }
         });
     }
 }
@@ -1357,22 +1382,33 @@ fn incomplete(state: &Shared, unit: &str, check: u64, cycle: u64, reason: String
 /// incomplete report of its own check id (recorded as started, so ids never repeat), `unreachable`, naming the
 /// nodes missing and since when its health is unchanged. The history so explains the gap until the unit is back.
 async fn report_unreachable(cx: &Ctx, unit: &str) {
-    let next = {
+    let in_flight = {
         let mut st = lock(&cx.state);
         if !st.monitors(unit) || !st.unreachable.insert(unit.to_owned()) {
             return;
         }
-        // With a check in flight, that check says so when it expires (its report is `unreachable`, its reason says
-        // why): the reports stay in check order.
-        (!st.checking(unit)).then(|| {
-            let n = st.next_check.entry(unit.to_owned()).or_insert(0);
-            *n += 1;
-            (*n, st.cycles.get(unit).map_or(0, |l| l.cycle))
-        })
+        // With a check in flight, that check says so (its report if it expires, the next one after it if it
+        // completes): the reports stay in check order.
+        let busy = st.checking(unit);
+        if busy {
+            st.owed_unreachable.insert(unit.to_owned());
+        }
+        busy
     };
-    let Some((check, cycle)) = next else {
+    if in_flight {
         publish_fleet_status(cx).await;
         return;
+    }
+    publish_unreachable(cx, unit).await;
+}
+
+/// Publishes an unreachable unit's report on a check id of its own (see [`report_unreachable`]).
+async fn publish_unreachable(cx: &Ctx, unit: &str) {
+    let (check, cycle) = {
+        let mut st = lock(&cx.state);
+        let n = st.next_check.entry(unit.to_owned()).or_insert(0);
+        *n += 1;
+        (*n, st.cycles.get(unit).map_or(0, |l| l.cycle))
     };
     if let Err(e) = cx.deps.store.record_check_started(unit, check).await {
         tracing::error!(%unit, check, error = %e, "unreachable unit not reported: the store refused its check id");

@@ -308,6 +308,7 @@ async fn floods_are_bounded_and_the_genuine_unit_keeps_being_checked() {
         tokens.push(attacker.liveliness().declare_token(keys::unit_token(&p, &format!("fake{i}"))).await.unwrap());
     }
     // Check requests for the plant's unit, as fast as one client sends them.
+    let handled_before = [status(&n, "plant").await.handled, status(&n, "monitor").await.handled];
     for i in 0..200 {
         attacker
             .put(keys::check_request(&p, "u1"), eha_proto::encode(&CheckRequest::new("u1", 10_000 + i)))
@@ -334,6 +335,15 @@ async fn floods_are_bounded_and_the_genuine_unit_keeps_being_checked() {
     };
     // One check running and one waiting: the flood's other requests were superseded one by one.
     assert!(plant.rejected.get("superseded").copied().unwrap_or(0) >= 150, "{:?}", plant.rejected);
+    // The genuine request goes once both nodes have taken the whole flood: one that came before the flood's last
+    // requests would be superseded by them (the newest request is the one served), on either node.
+    for (node, before) in ["plant", "monitor"].into_iter().zip(handled_before) {
+        let deadline = std::time::Instant::now() + Duration::from_secs(30);
+        while status(&n, node).await.handled < before + 200 {
+            assert!(std::time::Instant::now() < deadline, "the {node} never took the flood's 200 requests");
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+    }
     // The genuine unit is still checked, complete.
     let after: HealthReport =
         serde_json::from_str(&ztimeout!(query(&n.client, &keys::preflight(&p, "u1"), None)).unwrap()).unwrap();

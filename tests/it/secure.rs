@@ -257,3 +257,80 @@ async fn without_fault_injection_the_plant_serves_no_fault_commands() {
     assert!(report.complete, "{:?}", report.reason);
     let _ = n.stop.send(true);
 }
+
+/// Bulk traffic in both directions at once through the TLS router arrives whole and in order: every link then reads
+/// and writes at the same time, what zenoh-link-tls 1.10.2 did on one rustls connection without synchronisation
+/// (eclipse-zenoh/zenoh#2557), which stalled or broke the secure bus under load (here: messages lost part-way). The
+/// patched link (`third_party/zenoh-link-tls`) takes turns on the connection; this has to keep holding when it goes.
+/// The access control is off here: it is the link under test, not the roles.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn bulk_traffic_both_ways_through_the_tls_router_arrives_whole_and_in_order() {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    const MESSAGES: u64 = 6000;
+    const BYTES: usize = 16 * 1024;
+    let _serial = crate::util::serial();
+    let certs = tempfile::tempdir().unwrap();
+    make_certs(certs.path());
+    let port = crate::nodes::free_port();
+    let ep = format!("tls/localhost:{port}");
+    let mut router = role_config("router", certs.path(), &format!("tls/127.0.0.1:{port}"));
+    router.insert_json5("access_control/enabled", "false").unwrap();
+    let _router = eha_nodes::open(router).await.unwrap();
+    let a = eha_nodes::open(role_config("plant", certs.path(), &ep)).await.unwrap();
+    let b = eha_nodes::open(role_config("prognostics", certs.path(), &ep)).await.unwrap();
+
+    // Each session receives what the other sends: message i is i (8 bytes, little-endian) then BYTES - 8 bytes of
+    // i's low byte. A receiver counts the messages that come whole and in turn, and stops at the first that does
+    // not (which it keeps, to say what came).
+    let receive = |s: zenoh::Session, key: &'static str| async move {
+        let sub = s.declare_subscriber(key).await.unwrap();
+        let (count, bad) = (Arc::new(AtomicU64::new(0)), Arc::new(std::sync::Mutex::new(None)));
+        let (c, w) = (count.clone(), bad.clone());
+        tokio::spawn(async move {
+            for next in 0..MESSAGES {
+                let Ok(sample) = sub.recv_async().await else { break };
+                let p = sample.payload().to_bytes();
+                if !(p.len() == BYTES && p[..8] == next.to_le_bytes() && p[8..].iter().all(|&x| x == next as u8)) {
+                    let head = u64::from_le_bytes(p.get(..8).and_then(|h| h.try_into().ok()).unwrap_or_default());
+                    *w.lock().unwrap() = Some(format!("message {next}: {} bytes, numbered {head}", p.len()));
+                    break;
+                }
+                c.store(next + 1, Ordering::Relaxed);
+            }
+        });
+        (count, bad)
+    };
+    let (at_b, bad_b) = receive(b.clone(), "load/a-to-b").await;
+    let (at_a, bad_a) = receive(a.clone(), "load/b-to-a").await;
+    // The subscribers are known at both ends before anything is sent.
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let send = |s: zenoh::Session, key: &'static str| {
+        tokio::spawn(async move {
+            let publisher =
+                s.declare_publisher(key).congestion_control(zenoh::qos::CongestionControl::Block).await.unwrap();
+            for i in 0..MESSAGES {
+                let mut m = vec![i as u8; BYTES];
+                m[..8].copy_from_slice(&i.to_le_bytes());
+                publisher.put(m).await.unwrap();
+            }
+        })
+    };
+    let _senders = (send(a.clone(), "load/a-to-b"), send(b.clone(), "load/b-to-a"));
+    // Generous for a loaded machine: a healthy link takes seconds, a stalled one never ends.
+    let deadline = std::time::Instant::now() + Duration::from_secs(120);
+    let counts = || (at_b.load(Ordering::Relaxed), at_a.load(Ordering::Relaxed));
+    while counts() != (MESSAGES, MESSAGES)
+        && bad_a.lock().unwrap().is_none()
+        && bad_b.lock().unwrap().is_none()
+        && std::time::Instant::now() < deadline
+    {
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert_eq!(
+        counts(),
+        (MESSAGES, MESSAGES),
+        "messages received whole and in order, a to b and b to a (then: {:?}, {:?})",
+        bad_b.lock().unwrap(),
+        bad_a.lock().unwrap()
+    );
+}

@@ -141,13 +141,10 @@ struct State {
     missed: HashMap<String, u32>,
     /// Monitored units whose liveliness token is gone, or was not seen within two flight cycles (at least a check
     /// timeout) of the node's start:
-    /// no check can be started on them. Each is reported `unreachable` once: at once when no check of it is in
-    /// flight, else by that check (see `owed_unreachable`).
+    /// no check can be started on them, so one in flight for a unit in here began before its token went. Each is
+    /// reported `unreachable` once: at once when no check of it is in flight; else the check that expires is that
+    /// report, and one that completes is published first and followed by it on its own id (reports in check order).
     unreachable: BTreeSet<String>,
-    /// Unreachable units whose check was in flight when their token went: their `unreachable` report is owed. A
-    /// check that then expires is that report; one that completes is published first and the owed report follows
-    /// on its own id, so the reports stay in check order and the unit is said unreachable once either way.
-    owed_unreachable: BTreeSet<String>,
     /// Checks whose telemetry is complete and which are being assessed and published (no longer `pending`).
     assessing: BTreeSet<(String, u64)>,
     /// The liveliness of the nodes a check needs (`plant`, `monitor`), from their tokens.
@@ -555,11 +552,7 @@ pub async fn run(
                 for ((unit, check), p) in expired {
                     let mut reason = format!("telemetry incomplete after {:.1} s: plant {}; monitor {}",
                         cx.timeout.as_secs_f64(), describe(&p.plant, &cx.shape), describe(&p.monitor, &cx.shape));
-                    let owed = {
-                        let mut st = lock(&state);
-                        st.owed_unreachable.remove(&unit) || st.unreachable.contains(&unit)
-                    };
-                    if owed {
+                    if lock(&state).unreachable.contains(&unit) {
                         reason = format!("the unit's liveliness token went during the check (its plant is down, or \
                             cut off from this node); {reason}");
                     }
@@ -613,9 +606,7 @@ pub async fn run(
                         report_unreachable(&cx, &unit).await;
                     }
                     SampleKind::Put => {
-                        let mut st = lock(&state);
-                        st.owed_unreachable.remove(&unit);
-                        if st.unreachable.remove(&unit) {
+                        if lock(&state).unreachable.remove(&unit) {
                             tracing::info!(%unit, "unit reachable again");
                         }
                     }
@@ -1176,10 +1167,10 @@ async fn on_batch(cx: &Ctx, sample: &zenoh::sample::Sample, from_plant: bool) {
             let owed = {
                 let mut st = lock(&cx.state);
                 st.assessing.remove(&(unit.clone(), check));
-                st.owed_unreachable.remove(&unit) && st.unreachable.contains(&unit) && !st.checking(&unit)
+                st.unreachable.contains(&unit) && !st.checking(&unit)
             };
-            // The token went while this check was assessed, or after its telemetry was complete: the unit's
-            // unreachable report follows this one.
+            // The token went during this check (none starts on an unreachable unit): the unit's unreachable report
+            // follows this one.
             if owed {
                 publish_unreachable(&cx, &unit).await;
             }
@@ -1389,11 +1380,7 @@ async fn report_unreachable(cx: &Ctx, unit: &str) {
         }
         // With a check in flight, that check says so (its report if it expires, the next one after it if it
         // completes): the reports stay in check order.
-        let busy = st.checking(unit);
-        if busy {
-            st.owed_unreachable.insert(unit.to_owned());
-        }
-        busy
+        st.checking(unit)
     };
     if in_flight {
         publish_fleet_status(cx).await;

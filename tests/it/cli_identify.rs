@@ -203,6 +203,19 @@ fn evaluate_rul_scores_trajectories_with_the_saxena_metrics() {
     // The clairvoyant predictor's fraction, at the same prediction times: a fraction.
     let clair = all["lambda_0.5"]["alpha_lambda_clairvoyant"].as_f64().unwrap();
     assert!((0.0..=1.0).contains(&clair), "clairvoyant α-λ {clair}");
+    // The peers at the same checks on the same estimates, each a fraction; on linear wear seen through near-perfect
+    // estimates, a least-squares line through all the checks is right late in life.
+    for lambda in ["lambda_0.5", "lambda_0.75"] {
+        let peers = all[lambda]["alpha_lambda_peers"].as_object().unwrap();
+        let names: Vec<&str> = peers.keys().map(String::as_str).collect();
+        assert_eq!(names, ["line_all", "line_last_8", "matlab_exponential"], "{lambda}");
+        assert!(peers.values().all(|v| v.as_f64().is_some_and(|v| (0.0..=1.0).contains(&v))), "{peers:?}");
+    }
+    let linear = &v["by_law_of_the_first_fault"]["linear"];
+    if linear["trajectories"].as_u64().unwrap() >= 2 {
+        let line = linear["lambda_0.75"]["alpha_lambda_peers"]["line_all"].as_f64().unwrap();
+        assert!(line >= 0.5, "the all-checks line on linear wear at λ = 0.75: {line}");
+    }
     let ph = all["horizon_over_life_median"].as_f64().unwrap();
     assert!((0.5..=1.0).contains(&ph), "prognostic horizon / life {ph}");
     assert_eq!(v["healthy"]["checks_with_rul_caution_or_warning"], 0);

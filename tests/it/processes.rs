@@ -281,3 +281,83 @@ fn history_survives_kill_9() {
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("action"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A unit of unknown history, as a real fleet has them (issue 49): spool friction at 0.35 before its first check and
+/// wearing 0.02 per flight cycle, under the built-in fleet's baseline policy (`first_healthy_check`), the nodes as
+/// processes with the shipped estimator. No check of it looks healthy, so it keeps no baseline and every report says
+/// so (`reference` population, no `baseline_check`, the first saying why it was refused); its remaining life comes
+/// from its population estimates, and from the sixth check on it is within 30 % of the truth in most checks, the
+/// truth inside the 90 % interval in most of them. The truth at a report's flight cycle `c` is `(1 − 0.35 − 0.02c) /
+/// 0.02` cycles.
+#[test]
+fn a_unit_first_seen_worn_gets_a_remaining_life_from_its_population_estimates() {
+    let _serial = crate::util::serial();
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let dir = tempfile::tempdir().unwrap();
+    let prefix = format!("worn{port}");
+    let fleet = dir.path().join("fleet.toml");
+    std::fs::write(
+        &fleet,
+        format!(
+            "prefix = \"{prefix}\"\ncycle_period_s = 1.0\nbatch_samples = 400\ncheck_timeout_s = 10.0\n\
+             [[units]]\nid = \"u1\"\nseed = 9\nfaults = {{ spool_friction = 0.35 }}\n\
+             growth = {{ spool_friction = 0.02 }}\n"
+        ),
+    )
+    .unwrap();
+    let fleet = fleet.to_str().unwrap();
+    let data = dir.path().join("data");
+    let nodes = Killed(vec![
+        spawn(&["plant", "--config", fleet, "-l", &ep, "--no-multicast-scouting"]),
+        spawn(&["monitor", "--config", fleet, "-e", &ep, "--no-multicast-scouting"]),
+        spawn(&[
+            "prognostics",
+            "--config",
+            fleet,
+            "-e",
+            &ep,
+            "--no-multicast-scouting",
+            "--data-dir",
+            data.to_str().unwrap(),
+        ]),
+    ]);
+    let client = ["-e", ep.as_str(), "--no-multicast-scouting", "--prefix", prefix.as_str()];
+    // Until the wear reaches its limit (cycle 32.5): the stored history, read as a user reads it.
+    let start = Instant::now();
+    let reports: Vec<serde_json::Value> = loop {
+        let out = eha(&[&["history", "--unit", "u1", "--format", "json"][..], &client[..]].concat());
+        if out.status.success() {
+            let h: Vec<serde_json::Value> = serde_json::from_slice(&out.stdout).unwrap();
+            if h.iter().any(|r| r["cycle"].as_u64().is_some_and(|c| c >= 32)) {
+                break h.into_iter().filter(|r| r["complete"] == true).collect();
+            }
+        }
+        assert!(start.elapsed() < Duration::from_secs(180), "the unit never reached its limit's cycle");
+        std::thread::sleep(Duration::from_millis(1000));
+    };
+    drop(nodes);
+    assert!(reports.len() >= 12, "{} complete checks", reports.len());
+    for r in &reports {
+        assert_eq!(r["reference"], "population", "check {}: {r}", r["check"]);
+        assert!(r.get("baseline_check").is_none_or(|b| b.is_null()), "check {}: {r}", r["check"]);
+    }
+    let why = reports[0]["baseline_refused"].as_str().unwrap_or_else(|| panic!("no reason given: {}", reports[0]));
+    assert!(why.contains("spool_friction"), "{why}");
+    // From the sixth check on, before the truth reaches 0: the remaining life against the truth.
+    let scored: Vec<(f64, &serde_json::Value)> = reports[5..]
+        .iter()
+        .map(|r| ((0.65 - 0.02 * r["cycle"].as_f64().unwrap()) / 0.02, &r["rul"]))
+        .filter(|(truth, _)| *truth > 0.0)
+        .collect();
+    assert!(scored.len() >= 8, "{} checks scored", scored.len());
+    let within = scored.iter().filter(|(t, rul)| rul["cycles"].as_f64().is_some_and(|m| (m - t).abs() <= 0.3 * t));
+    let inside = scored.iter().filter(|(t, rul)| {
+        let (lo, hi) = (rul["low"].as_f64(), rul["high"].as_f64().unwrap_or(f64::INFINITY));
+        lo.is_some_and(|lo| lo <= *t && *t <= hi)
+    });
+    let (within, inside, n) = (within.count(), inside.count(), scored.len());
+    let table: Vec<String> = scored.iter().map(|(t, rul)| format!("truth {t:.1}: {rul}")).collect();
+    assert!(2 * within > n, "within 30 % in {within} of {n} checks:\n{}", table.join("\n"));
+    assert!(2 * inside > n, "truth inside the interval in {inside} of {n} checks:\n{}", table.join("\n"));
+}

@@ -22,6 +22,7 @@ use eha_prognostics::scenario::{
 };
 use eha_prognostics::{Baseline, BaselineChange, BaselinePolicy, CheckRecord, Prognosis, RulSettings};
 use eha_rul::metrics::{Prediction, Profile};
+use eha_rul::peers::Peer;
 use rand::SeedableRng;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -158,6 +159,7 @@ fn run_one(bench: &Bench, traj: Trajectory) -> Result<Run, CampaignError> {
     let resolvable: Vec<Fault> = Fault::ALL.iter().copied().filter(|f| est.identifiable(*f)).collect();
     let end = if traj.eol.is_finite() { traj.eol } else { traj.step * 50.0 };
     let (mut predictions, mut rul_alarms, mut with_rul, mut covered, mut checks) = (Vec::new(), 0, 0, 0, 0);
+    let mut peers: Vec<Vec<Prediction>> = vec![Vec::new(); Peer::ALL.len()];
     let mut rul_ms = Vec::new();
     let mut errors = Vec::new();
     let mut log = Vec::new();
@@ -288,11 +290,19 @@ fn run_one(bench: &Bench, traj: Trajectory) -> Result<Run, CampaignError> {
         if scored {
             // From the first prediction on, a check without one counts as a prediction at +∞.
             predictions.push(Prediction { t, draws: if life.life.is_some() { life.draws } else { Vec::new() } });
+            // The peers on the trend's own input: the followed faults' estimates over the current segment.
+            let series: Vec<&[eha_rul::Observation]> = assessment.series.iter().map(|s| s.obs.as_slice()).collect();
+            for (p, preds) in Peer::ALL.iter().zip(&mut peers) {
+                let draws =
+                    eha_rul::peers::unit_rul(*p, &series, prognosis.unit.trend.limit).map_or(Vec::new(), |r| vec![r]);
+                preds.push(Prediction { t, draws });
+            }
         }
         k += 1;
     }
     let outcome = Outcome {
         profile: Profile { t_eol: traj.eol, predictions },
+        peers: peers.into_iter().map(|predictions| Profile { t_eol: traj.eol, predictions }).collect(),
         traj,
         rul_alarms,
         with_rul,
@@ -416,6 +426,7 @@ impl Evaluation {
                 "{}",
                 json!({"class": o.traj.class, "eol": if o.traj.eol.is_finite() { json!(o.traj.eol) } else { Value::Null },
                 "growing": growing, "alpha_lambda_0.5": t(0.5), "alpha_lambda_0.75": t(0.75),
+                "score_from": o.traj.score_from, "repair": o.traj.repair,
                 "bias_corrected": &r.bias_corrected, "level_bias": &self.level_bias, "cross_talk": &r.cross_talk,
                 "checks": log})
             )?;
@@ -707,6 +718,7 @@ pub fn write_text(r: &Report, w: &mut dyn Write) -> std::io::Result<()> {
             )?;
         }
     }
+    write_peers(r, w)?;
     writeln!(w, "RUL update: p50 {} ms, p95 {} ms", f(r.rul_update_ms.p50), f(r.rul_update_ms.p95))?;
     writeln!(w, "estimate error of the growing faults by true level (mean / rms, severity):")?;
     for (k, rows) in &r.estimate_error_by_level {
@@ -718,6 +730,43 @@ pub fn write_text(r: &Report, w: &mut dyn Write) -> std::io::Result<()> {
             })
             .collect();
         writeln!(w, "  {k:18} {}", cells.join(" "))?;
+    }
+    Ok(())
+}
+
+/// The chain beside the clairvoyant predictor and the peers ([`eha_rul::peers`]), class by class: α-λ (median)
+/// at λ = 0.5 / 0.75, at the same checks on the same estimates, and the chain's interval coverage.
+fn write_peers(r: &Report, w: &mut dyn Write) -> std::io::Result<()> {
+    let f = |v: f64| if v.is_finite() { format!("{v:.2}") } else { "-".to_owned() };
+    let pair = |s: &GroupScore, get: &dyn Fn(&LambdaScore) -> f64| {
+        format!("{} / {}", f(get(&s.lambda_half)), f(get(&s.lambda_three_quarters)))
+    };
+    writeln!(
+        w,
+        "the chain beside the peers, α-λ (median) at λ = 0.5 / 0.75 at the same checks on the same estimates:"
+    )?;
+    write!(w, "{:38} {:>5} {:>13} {:>13}", "class", "n", "chain", "clairvoyant")?;
+    for p in Peer::ALL {
+        write!(w, " {:>18}", p.as_str())?;
+    }
+    writeln!(w, " {:>8}", "cover")?;
+    let mut rows: Vec<(String, &GroupScore)> = vec![("smooth".into(), &r.all)];
+    rows.extend(r.by_law_of_the_first_fault.iter().map(|(k, v)| (format!("smooth, first fault {k}"), v)));
+    rows.extend(r.scenarios.iter().filter_map(|(k, s)| s.score.as_ref().map(|g| ((*k).to_owned(), g))));
+    for (name, s) in rows {
+        write!(
+            w,
+            "{:38} {:>5} {:>13} {:>13}",
+            name,
+            s.trajectories,
+            pair(s, &|l| l.alpha_lambda_median),
+            pair(s, &|l| l.alpha_lambda_clairvoyant)
+        )?;
+        for p in Peer::ALL {
+            let get = |l: &LambdaScore| l.alpha_lambda_peers.get(p.as_str()).copied().unwrap_or(f64::NAN);
+            write!(w, " {:>18}", pair(s, &get))?;
+        }
+        writeln!(w, " {:>8}", f(s.interval_coverage))?;
     }
     Ok(())
 }

@@ -22,7 +22,7 @@ mod settings;
 #[cfg(test)]
 mod tests;
 
-pub use settings::{rul_alert, BaselinePolicy, RulSettings, SettingsError};
+pub use settings::{rul_alert, BaselinePolicy, RulSettings, SettingsError, INTERVAL_SCALE, INTERVAL_SCALE_POPULATION};
 
 use eha_estimation::alerts::{Alert, AlertThresholds};
 use eha_estimation::estimator::{correct_by_curve, Estimator, LevelEstimate, Reference};
@@ -233,6 +233,9 @@ pub struct Prognosis {
     pub caution_cycles: f64,
     /// `warning` when it is at or under this, flight cycles.
     pub warning_cycles: f64,
+    /// The remaining life's widening for estimates against the population (`unit.interval_scale` is for those
+    /// against a baseline).
+    pub interval_scale_population: f64,
 }
 
 impl Prognosis {
@@ -262,6 +265,7 @@ impl Prognosis {
             unit: settings.unit_config(),
             caution_cycles: settings.caution_cycles,
             warning_cycles: settings.warning_cycles,
+            interval_scale_population: settings.interval_scale_population,
         }
     }
 
@@ -359,7 +363,9 @@ pub fn assess(records: &[&CheckRecord], prog: &Prognosis) -> Assessment {
         .collect();
     let bias_corrected = prog.trended(reference).iter().copied().filter(|f| curve(*f).is_some()).collect();
     let cross_talk = if reference == Reference::Baseline { prog.cross_talk.clone() } else { Vec::new() };
-    let unit = UnitConfig { cross_talk: cross_talk.clone(), ..prog.unit.clone() };
+    let interval_scale =
+        if reference == Reference::Population { prog.interval_scale_population } else { prog.unit.interval_scale };
+    let unit = UnitConfig { cross_talk: cross_talk.clone(), interval_scale, ..prog.unit.clone() };
     let life = eha_rul::unit::assess(&series, &unit);
     let own = latest.map_or([Alert::Nominal; 6], |r| r.alerts);
     let (mut alerts, mut alert) = (own, latest.map_or(Alert::Nominal, |r| r.alert));

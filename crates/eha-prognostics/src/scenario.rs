@@ -17,6 +17,7 @@
 use eha_estimation::estimator::Estimator;
 use eha_model::Fault;
 use eha_rul::metrics::{wilson_interval, Profile};
+use eha_rul::peers::Peer;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -366,6 +367,9 @@ pub struct Outcome {
     pub traj: Trajectory,
     /// Its predictions, for the Saxena metrics.
     pub profile: Profile,
+    /// Each peer's point predictions at the same checks on the same estimates ([`eha_rul::peers`], in the order
+    /// of [`Peer::ALL`]; a prediction's single draw is the peer's remaining life).
+    pub peers: Vec<Profile>,
     /// Checks whose remaining life raised caution or warning (on healthy trajectories: false alarms).
     pub rul_alarms: usize,
     /// Checks with a remaining life.
@@ -395,6 +399,9 @@ pub struct LambdaScore {
     /// Share a clairvoyant predictor passes at the same prediction times (it knows every law but not a change of
     /// rate still to come: the ceiling the past sets).
     pub alpha_lambda_clairvoyant: f64,
+    /// Share each peer predictor passes at the same prediction times on the same estimates, by name
+    /// ([`Peer::as_str`]).
+    pub alpha_lambda_peers: BTreeMap<&'static str, f64>,
     /// Median relative accuracy at λ.
     pub relative_accuracy_median: f64,
 }
@@ -445,7 +452,22 @@ pub fn score(runs: &[&Outcome], alpha: f64, beta: f64) -> GroupScore {
             .filter(|(r, t)| t.is_some_and(|t| (r.traj.foreseeable_eol(t.t) - r.traj.eol).abs() <= alpha * t.true_rul))
             .count();
         let mut ra: Vec<f64> = tests.iter().map(|t| t.map_or(f64::NEG_INFINITY, |t| t.relative_accuracy)).collect();
+        // The peers at the same checks (their profiles' prediction times are the chain's).
+        let alpha_lambda_peers = Peer::ALL
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let pass = runs
+                    .iter()
+                    .filter(|r| {
+                        r.peers.get(i).and_then(|q| q.alpha_lambda(lambda, alpha, beta)).is_some_and(|t| t.pass_median)
+                    })
+                    .count();
+                (p.as_str(), pass as f64 / n.max(1) as f64)
+            })
+            .collect();
         LambdaScore {
+            alpha_lambda_peers,
             alpha_lambda_median: pass_m as f64 / n.max(1) as f64,
             alpha_lambda_median_wilson95: wilson_interval(pass_m, n, WILSON_Z95),
             alpha_lambda_mass: pass_p as f64 / n.max(1) as f64,

@@ -31,6 +31,12 @@ pub enum BaselinePolicy {
     None,
 }
 
+/// Default [`RulSettings::interval_scale`].
+pub const INTERVAL_SCALE: f64 = 1.0;
+
+/// Default [`RulSettings::interval_scale_population`].
+pub const INTERVAL_SCALE_POPULATION: f64 = 1.3;
+
 /// Remaining-useful-life settings (a fleet file's `[rul]`), flight cycles.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -61,6 +67,13 @@ pub struct RulSettings {
     pub level_breaks: bool,
     /// Smallest change of level that counts as a break, severity.
     pub break_min_jump: f64,
+    /// Widening of the remaining life's distribution about its median for estimates against a baseline
+    /// (`eha_rul::unit::widen`; 1: the trend's own), calibrated so that the 90 % interval holds the true life
+    /// 90 % of the time on simulated trajectories (docs/validation/rul.md).
+    pub interval_scale: f64,
+    /// The same for estimates against the population (units of unknown history): their error is mostly a
+    /// per-unit offset the trend cannot see, so their intervals need more widening.
+    pub interval_scale_population: f64,
 }
 
 impl Default for RulSettings {
@@ -76,6 +89,8 @@ impl Default for RulSettings {
             cross_talk: true,
             level_breaks: u.breaks.enabled,
             break_min_jump: u.breaks.min_jump,
+            interval_scale: INTERVAL_SCALE,
+            interval_scale_population: INTERVAL_SCALE_POPULATION,
         }
     }
 }
@@ -91,6 +106,7 @@ impl RulSettings {
         u.trend.horizon_cycles = self.horizon_cycles;
         u.breaks.enabled = self.level_breaks;
         u.breaks.min_jump = self.break_min_jump;
+        u.interval_scale = self.interval_scale;
         u
     }
 
@@ -103,6 +119,13 @@ impl RulSettings {
     /// Checks every field, naming the bad one as the fleet file does (`rul.…`).
     pub fn validate(&self) -> Result<(), SettingsError> {
         self.unit_config().validate().map_err(|e| SettingsError { field: "rul".into(), reason: e.to_string() })?;
+        let v = self.interval_scale_population;
+        if !(1.0..=10.0).contains(&v) {
+            return Err(SettingsError {
+                field: "rul.interval_scale_population".into(),
+                reason: format!("{v} must be in [1, 10]"),
+            });
+        }
         for (name, v) in [("rul.caution_cycles", self.caution_cycles), ("rul.warning_cycles", self.warning_cycles)] {
             if !(v >= 0.0 && v.is_finite()) {
                 return Err(SettingsError { field: name.into(), reason: format!("{v} must be >= 0") });

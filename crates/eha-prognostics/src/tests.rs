@@ -34,6 +34,7 @@ fn prognosis() -> Prognosis {
         unit: RulSettings::default().unit_config(),
         caution_cycles: 30.0,
         warning_cycles: 10.0,
+        interval_scale_population: RulSettings::default().interval_scale_population,
     }
 }
 

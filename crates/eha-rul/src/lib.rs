@@ -6,10 +6,13 @@
 //! - [`unit`]: a unit's remaining life, the earliest (draw by draw) over its resolvable faults, with the fault that
 //!   drives it, or why there is none yet;
 //! - [`metrics`]: the Saxena et al. (2010) offline prognostic metrics (α-λ accuracy, prognostic horizon, relative
-//!   accuracy, convergence) over a run-to-failure prediction profile.
+//!   accuracy, convergence) over a run-to-failure prediction profile;
+//! - [`peers`]: the predictors a practitioner tries first (least-squares lines, MATLAB's exponential degradation
+//!   model), scored beside the chain.
 
 pub mod breaks;
 pub mod metrics;
+pub mod peers;
 #[cfg(test)]
 mod tests;
 pub mod trend;

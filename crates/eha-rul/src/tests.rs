@@ -629,3 +629,34 @@ fn a_jump_seen_before_the_history_is_long_enough_is_said_with_the_history_it_wai
     assert!(reason.contains("`torque_motor` changed level by +0.4") && reason.contains("restarts there"), "{reason}");
     assert_eq!(u.breaks.len(), 1, "{:?}", u.breaks);
 }
+
+/// Widening spreads the draws about their median in log cycles: the median, 0 and +∞ stay, every other draw moves
+/// away from the median, and the unit's remaining life widened holds the one not widened.
+#[test]
+fn widening_spreads_the_draws_about_their_median_and_keeps_it() {
+    let mut d = vec![0.0, 50.0, 100.0, 200.0, f64::INFINITY];
+    crate::unit::widen(&mut d, 2.0);
+    assert_eq!(d[0], 0.0);
+    assert!((d[1] - 25.0).abs() < 1e-9 && d[2] == 100.0 && (d[3] - 400.0).abs() < 1e-9, "{d:?}");
+    assert!(d[4].is_infinite());
+    let mut same = vec![10.0, 20.0, 30.0];
+    crate::unit::widen(&mut same, 1.0);
+    assert_eq!(same, vec![10.0, 20.0, 30.0]);
+    // Through the unit: a linear wear, its 90 % interval with and without widening.
+    let obs: Vec<Observation> = (0..20)
+        .map(|k| {
+            let c = k as f64 * 5.0;
+            let l = 0.2 + 0.004 * c + 0.01 * ((k * 7 % 5) as f64 - 2.0);
+            Observation { cycle: c, level: l, low: l - 0.04, high: l + 0.04 }
+        })
+        .collect();
+    let series = [FaultSeries { name: "spool_friction".into(), obs }];
+    let plain = assess(&series, &UnitConfig::default()).unwrap().life.unwrap();
+    let wide = assess(&series, &UnitConfig { interval_scale: 1.5, ..UnitConfig::default() }).unwrap();
+    let (w, f) = (wide.life.unwrap(), &wide.faults[0].life);
+    // The median stays, to the interpolation between the two draws either side of it.
+    assert!((w.median - plain.median).abs() < 1e-3 * plain.median, "{} vs {}", w.median, plain.median);
+    assert!(w.low < plain.low && w.high > plain.high, "{w:?} vs {plain:?}");
+    assert!((f.low - w.low).abs() < 1e-9 && (f.high - w.high).abs() < 1e-9, "one fault: its life is the unit's");
+    assert!(UnitConfig { interval_scale: 0.5, ..UnitConfig::default() }.validate().is_err());
+}

@@ -177,6 +177,11 @@ pub struct TrendConfig {
     pub error_correlation: f64,
     /// Correlation length `ℓ` of the correlated part of the errors, fraction of the history's span.
     pub error_correlation_length: f64,
+    /// At the limit, the upper end of the remaining life's interval is this quantile of the trend's own
+    /// crossings ([`Trend::limit_crossings`]; the median and the lower end are 0). Calibrated with the interval
+    /// widening on simulated trajectories: near the top of the scale the estimates read low, so the fault has less
+    /// life left than its trend's 95 % quantile says.
+    pub at_limit_high_quantile: f64,
     /// Seed of the sampler.
     pub seed: u64,
 }
@@ -204,6 +209,7 @@ impl Default for TrendConfig {
             memory: 1.0,
             error_correlation: 0.5,
             error_correlation_length: 0.5,
+            at_limit_high_quantile: 0.75,
             seed: 0x5eed,
         }
     }
@@ -242,6 +248,13 @@ impl TrendConfig {
             });
         }
         pos("error_correlation_length", self.error_correlation_length)?;
+        if !(0.0..=1.0).contains(&self.at_limit_high_quantile) {
+            return Err(RulError::Config {
+                field: "at_limit_high_quantile",
+                reason: format!("{} must be in [0, 1]", self.at_limit_high_quantile),
+            });
+        }
+
         if self.memory.is_nan() || self.memory <= 0.0 {
             return Err(RulError::Config { field: "memory", reason: format!("{} must be > 0", self.memory) });
         }
@@ -450,6 +463,8 @@ pub struct Trend {
     horizon: f64,
     /// The latest estimate is at the limit ([`at_limit`]): no life left.
     at_limit: bool,
+    /// [`TrendConfig::at_limit_high_quantile`].
+    at_limit_high_quantile: f64,
 }
 
 /// Summary of a fault's remaining life.
@@ -616,6 +631,7 @@ impl Trend {
             limit: cfg.limit,
             limit_sd,
             at_limit: at_limit(&obs[n - 1], cfg.limit),
+            at_limit_high_quantile: cfg.at_limit_high_quantile,
             horizon: cfg.horizon_cycles,
         };
         trend.draws = trend.sample(cfg.draws, cfg.seed ^ (n as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
@@ -677,6 +693,13 @@ impl Trend {
         if self.at_limit {
             return vec![0.0; self.draws.len()];
         }
+        self.free_crossings()
+    }
+
+    /// The trend's own sampled crossings, in draw order, whether or not the latest estimate is at the limit: what
+    /// the trend says of a fault at its limit whose remaining life [`Trend::crossings`] gives as 0 (the upper end
+    /// of its interval).
+    pub fn free_crossings(&self) -> Vec<f64> {
         self.draws
             .iter()
             .map(|d| {
@@ -690,9 +713,17 @@ impl Trend {
             .collect()
     }
 
-    /// The remaining-life summary (median and 90 % interval).
+    /// The remaining-life summary (median and 90 % interval). At the limit the median and the lower end are 0,
+    /// the upper end the trend's own ([`Trend::limit_crossings`] at `at_limit_high_quantile`): the estimates
+    /// there may read low, so the fault may have a few cycles left, no more than its trend gives.
     pub fn life(&self) -> FaultLife {
-        let mut c = self.crossings();
+        if self.at_limit {
+            let mut c = self.limit_crossings();
+            c.sort_by(f64::total_cmp);
+            let high = quantile(&c, self.at_limit_high_quantile);
+            return FaultLife { median: 0.0, low: 0.0, high, models: self.model_weights() };
+        }
+        let mut c = self.free_crossings();
         c.sort_by(f64::total_cmp);
         FaultLife {
             median: quantile(&c, 0.5),
@@ -700,6 +731,18 @@ impl Trend {
             high: quantile(&c, 0.95),
             models: self.model_weights(),
         }
+    }
+
+    /// What the trend says of the remaining life of a fault at its limit, in draw order: its own crossings
+    /// ([`Trend::free_crossings`]), a draw that never reaches the limit taken as already there (a trend that does
+    /// not move at the top of the scale is a fault sitting at its limit, its estimates reading low).
+    pub fn limit_crossings(&self) -> Vec<f64> {
+        self.free_crossings().into_iter().map(|c| if c.is_finite() { c } else { 0.0 }).collect()
+    }
+
+    /// Whether the latest estimate is at the limit ([`at_limit`]).
+    pub fn is_at_limit(&self) -> bool {
+        self.at_limit
     }
 
     /// Quantiles `qs` of the mean level `tau` cycles after the last observation, clamped to [0, limit·1.2]: the

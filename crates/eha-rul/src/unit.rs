@@ -19,6 +19,11 @@ pub struct UnitConfig {
     pub breaks: BreakConfig,
     /// Corrections of one fault's estimates by another's drift ([`CrossTalk`]), applied before the trends.
     pub cross_talk: Vec<CrossTalk>,
+    /// Widening of the remaining life's distribution about its median, in log cycles ([`widen`]): 1 leaves the
+    /// trend's draws as they are, above 1 spreads them. The trend's posterior takes the estimator's errors as
+    /// partly random; what is left systematic on one unit makes its intervals too narrow, and this factor,
+    /// calibrated on simulated trajectories, makes a 90 % interval hold the true life 90 % of the time.
+    pub interval_scale: f64,
 }
 
 impl Default for UnitConfig {
@@ -29,6 +34,7 @@ impl Default for UnitConfig {
             trend: TrendConfig::default(),
             breaks: BreakConfig::default(),
             cross_talk: Vec::new(),
+            interval_scale: 1.0,
         }
     }
 }
@@ -72,6 +78,12 @@ impl UnitConfig {
                     reason: format!("entry {i} ({c:?}): two different faults and a finite slope needed"),
                 });
             }
+        }
+        if !(self.interval_scale >= 1.0 && self.interval_scale <= 10.0) {
+            return Err(RulError::Config {
+                field: "interval_scale",
+                reason: format!("{} must be in [1, 10]", self.interval_scale),
+            });
         }
         self.breaks.validate()?;
         self.trend.validate()
@@ -251,10 +263,16 @@ pub fn assess(series: &[FaultSeries], cfg: &UnitConfig) -> Result<UnitLife, RulE
         return Ok(dressed(UnitLife { reason: Some(restarting.join("; ")), faults, ..not_yet(String::new()) }));
     }
     let mut draws: Vec<f64> = vec![f64::INFINITY; cfg.trend.draws];
-    for f in &faults {
-        for (d, c) in draws.iter_mut().zip(f.trend.crossings()) {
-            *d = d.min(c);
+    for f in &mut faults {
+        let mut crossings = f.trend.crossings();
+        widen(&mut crossings, cfg.interval_scale);
+        for (d, c) in draws.iter_mut().zip(&crossings) {
+            *d = d.min(*c);
         }
+        crossings.sort_by(f64::total_cmp);
+        f.life.low = quantile(&crossings, 0.05);
+        f.life.median = quantile(&crossings, 0.5);
+        f.life.high = quantile(&crossings, 0.95);
     }
     draws.sort_by(f64::total_cmp);
     let median = quantile(&draws, 0.5);
@@ -280,6 +298,24 @@ pub fn assess(series: &[FaultSeries], cfg: &UnitConfig) -> Result<UnitLife, RulE
     Ok(dressed(UnitLife { life: Some(life), reason: None, faults, draws, breaks: Vec::new(), at_limit: Vec::new() }))
 }
 
+/// Spreads remaining-life draws (flight cycles, in draw order) about their median by `scale` in log cycles:
+/// `d → m·(d/m)^scale`. A monotone map of each draw, so quantiles map to quantiles and a draw-by-draw minimum over
+/// faults stays one; the median, 0 and +∞ stay where they are (a median of 0 or +∞ leaves every draw as it is).
+pub fn widen(draws: &mut [f64], scale: f64) {
+    if scale == 1.0 || draws.is_empty() {
+        return;
+    }
+    let mut sorted = draws.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let m = quantile(&sorted, 0.5);
+    if !(m.is_finite() && m > 0.0) {
+        return;
+    }
+    for d in draws.iter_mut().filter(|d| d.is_finite() && **d > 0.0) {
+        *d = m * (*d / m).powf(scale);
+    }
+}
+
 /// Flight cycles between the first and the last of `obs`.
 fn span_of(obs: &[Observation]) -> f64 {
     let (lo, hi) = obs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), o| (l.min(o.cycle), h.max(o.cycle)));
@@ -290,10 +326,28 @@ fn span_of(obs: &[Observation]) -> f64 {
     }
 }
 
-/// No life left: `fault` is at its limit.
-fn zero_life(fault: &str, faults: Vec<FaultOutcome>, cfg: &UnitConfig) -> UnitLife {
+/// No life left: `fault` is at its limit. The upper end of the interval is what the fitted trends give (their own
+/// crossings, earliest draw by draw, widened as the unit's, at `at_limit_high_quantile`; 0 without a trend).
+fn zero_life(fault: &str, mut faults: Vec<FaultOutcome>, cfg: &UnitConfig) -> UnitLife {
+    let mut free: Vec<f64> = vec![f64::INFINITY; cfg.trend.draws];
+    for f in &mut faults {
+        let mut crossings = f.trend.free_crossings();
+        if f.trend.is_at_limit() {
+            crossings = f.trend.limit_crossings();
+        }
+        widen(&mut crossings, cfg.interval_scale);
+        for (d, c) in free.iter_mut().zip(&crossings) {
+            *d = d.min(*c);
+        }
+        crossings.sort_by(f64::total_cmp);
+        f.life.high = quantile(&crossings, if f.trend.is_at_limit() { cfg.trend.at_limit_high_quantile } else { 0.95 });
+    }
+    free.sort_by(f64::total_cmp);
+    // The at-limit fault's trend may be absent (not enough history): no trend, nothing but 0 to say.
+    let high =
+        if faults.iter().any(|f| f.name == fault) { quantile(&free, cfg.trend.at_limit_high_quantile) } else { 0.0 };
     UnitLife {
-        life: Some(Life { median: 0.0, low: 0.0, high: 0.0, driver: fault.to_owned() }),
+        life: Some(Life { median: 0.0, low: 0.0, high, driver: fault.to_owned() }),
         reason: None,
         faults,
         draws: vec![0.0; cfg.trend.draws],

@@ -32,7 +32,8 @@ pub struct Rul {
     /// Each resolvable fault's own remaining life and how its trend was modelled.
     pub faults: BTreeMap<FaultName, FaultRul>,
     /// The faults at their maintenance limit: the upper end of the estimate's 95 % interval reaches it, so it cannot
-    /// be excluded and the remaining life is 0 (`cycles`, `low` and `high` all 0), whatever the trend says. Reports
+    /// be excluded and the remaining life is 0 (`cycles` and `low` 0, `high` what the fault's trend still allows: the
+    /// estimates read low near the top of the scale; 0 without a trend), whatever the trend's median says. Reports
     /// stored before this field existed read as none.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub at_limit: Vec<FaultName>,

@@ -4,7 +4,8 @@
 //!
 //! `cargo run --release -p eha-lab --example rul_replay -- TRACE [FIELD=VALUE]...`
 //!
-//! FIELD is a `TrendConfig` field (`memory`, `systematic_scale`, `rate_prior_sd`, `level_prior_sd`, `sigma_floor`,
+//! FIELD is `interval_scale` or `interval_scale_population` (the remaining life's widening against a baseline and
+//! against the population), a `TrendConfig` field (`at_limit_high_quantile`, `memory`, `systematic_scale`, `rate_prior_sd`, `level_prior_sd`, `sigma_floor`,
 //! `noise_shape`, `noise_scale`, `change_latest`, `change_min_obs`, `change_grid`, `exp_grid`, `exp_shape_max`,
 //! `rate_change_prior`, `error_correlation`, `error_correlation_length`), `models` (`+`-separated, e.g.
 //! `models=stationary+linear+rate_change`) or `min_reports`. The trace keeps the estimator's own estimates and the
@@ -63,8 +64,11 @@ fn main() {
 struct Args {
     /// The trace, `eha evaluate-rul --trace FILE`.
     path: String,
-    /// The remaining-life settings (the trend's FIELD=VALUE, `models`, `min_reports`, `cross_talk`).
+    /// The remaining-life settings (the trend's FIELD=VALUE, `models`, `min_reports`, `cross_talk`,
+    /// `interval_scale`).
     cfg: UnitConfig,
+    /// `interval_scale_population`: the widening of remaining lives from estimates against the population.
+    population_scale: f64,
     /// `cross_talk=` given: those corrections for every line; else each line's own (the chain's).
     cross_talk_given: bool,
     /// `debias=REPORT`: the mean-error table of another run's report.
@@ -82,7 +86,8 @@ impl Args {
     fn parse() -> Args {
         let usage = "usage: rul_replay TRACE [FIELD=VALUE]...";
         let path = std::env::args().nth(1).expect(usage);
-        let mut cfg = UnitConfig::default();
+        let mut cfg = UnitConfig { interval_scale: eha_prognostics::INTERVAL_SCALE, ..UnitConfig::default() };
+        let mut population_scale = eha_prognostics::INTERVAL_SCALE_POPULATION;
         // `cross_talk=` given: those corrections for every line; else each line's own (the chain's).
         let mut cross_talk_given = false;
         let (mut debias_report, mut debias_faults): (Option<String>, Option<Vec<String>>) = (None, None);
@@ -131,6 +136,14 @@ impl Args {
                 };
                 continue;
             }
+            if k == "interval_scale" {
+                cfg.interval_scale = v.parse().unwrap_or_else(|_| panic!("interval_scale: `{v}` is not a number"));
+                continue;
+            }
+            if k == "interval_scale_population" {
+                population_scale = v.parse().unwrap_or_else(|_| panic!("interval_scale_population: `{v}`"));
+                continue;
+            }
             if k == "min_reports" {
                 cfg.min_reports = v.parse().unwrap_or_else(|_| panic!("min_reports: `{v}` is not a count"));
                 continue;
@@ -138,7 +151,7 @@ impl Args {
             common::set_trend_field(&mut cfg.trend, k, v).unwrap_or_else(|e| panic!("{e}"));
         }
         cfg.validate().expect("settings");
-        Args { path, cfg, cross_talk_given, debias_report, debias_faults, truth_faults, only_growing }
+        Args { path, cfg, population_scale, cross_talk_given, debias_report, debias_faults, truth_faults, only_growing }
     }
 }
 
@@ -181,6 +194,7 @@ fn prognosis(r: &serde_json::Value, eol: Option<f64>, args: &Args, report_table:
         unit: args.cfg.clone(),
         caution_cycles: CAUTION_CYCLES,
         warning_cycles: WARNING_CYCLES,
+        interval_scale_population: args.population_scale,
     }
 }
 
@@ -198,6 +212,10 @@ fn replay_checks(
     // The trace keeps no alerts: the replay's records read nominal, so its remaining lives raise none.
     let mut unit = Unit::new(BaselinePolicy::None, None);
     let mut predictions = Vec::new();
+    // The class's scoring start (the jump, the repair) and a recorded repair's cycle, in traces that have them.
+    let score_from = r["score_from"].as_f64().unwrap_or(0.0);
+    let repair = r["repair"].as_f64();
+    let class = r["class"].as_str().unwrap_or("smooth").to_owned();
     // Each prediction's faults (name, median remaining life, model weights), for the detail file only.
     let mut fault_lives: Vec<serde_json::Value> = Vec::new();
     for (i, c) in r["checks"].as_array().expect("checks").iter().enumerate() {
@@ -219,7 +237,7 @@ fn replay_checks(
         let record = CheckRecord {
             check: i as u64 + 1,
             cycle: t as u64,
-            life: 0,
+            life: u32::from(repair.is_some_and(|c| t >= c)),
             reference,
             baseline_check: c["baseline_check"].as_u64(),
             estimates,
@@ -235,7 +253,12 @@ fn replay_checks(
             continue;
         }
         let started = s.first().is_some_and(|f| f.obs.len() >= args.cfg.min_reports);
-        if started && (life.life.is_some() || !predictions.is_empty()) {
+        if started && t >= score_from && (life.life.is_some() || !predictions.is_empty()) {
+            if let (Some(l), Some(eol)) = (&life.life, eol) {
+                let c = tally.by_class.entry(class.clone()).or_default();
+                c.predictions += 1;
+                c.covered += usize::from(l.low <= eol - t && eol - t <= l.high);
+            }
             if detail {
                 fault_lives.push(serde_json::json!(life
                 .faults
@@ -284,6 +307,20 @@ struct Tally {
     healthy_checks: usize,
     /// See `healthy_checks`.
     healthy_low: usize,
+    /// By trajectory class (the trace's `class`).
+    by_class: std::collections::BTreeMap<String, ClassTally>,
+}
+
+/// One class's scores in the replay.
+#[derive(Default)]
+struct ClassTally {
+    /// Trajectories, and those passing α-λ at λ = 0.5 and 0.75.
+    n: usize,
+    pass5: usize,
+    pass75: usize,
+    /// Scored predictions with a remaining life, and those whose 90 % interval holds the true one.
+    predictions: usize,
+    covered: usize,
 }
 
 impl Tally {
@@ -320,6 +357,8 @@ impl Tally {
             writeln!(w, "{row}").expect("writing the detail file");
         }
         self.pass5 += a5;
+        let c = self.by_class.entry(r["class"].as_str().unwrap_or("smooth").to_owned()).or_default();
+        (c.n, c.pass5, c.pass75) = (c.n + 1, c.pass5 + a5, c.pass75 + a75);
         if let Some(a) = at_half {
             self.signed5.push((a.median - a.true_rul) / a.true_rul);
             if !a.pass_median {
@@ -394,6 +433,17 @@ impl Tally {
         }
         for (bucket, (k, a5)) in self.by_change {
             println!("  rate change {bucket} tested at lambda 0.5 ({k}): {a5} pass");
+        }
+        for (class, c) in &self.by_class {
+            let share = |k: usize, n: usize| k as f64 / n.max(1) as f64;
+            println!(
+                "  class {class} ({}): {:.3} / {:.3}, coverage {:.3} of {} predictions",
+                c.n,
+                share(c.pass5, c.n),
+                share(c.pass75, c.n),
+                share(c.covered, c.predictions),
+                c.predictions
+            );
         }
         println!(
             "healthy: {} of {} checks with a 5 % remaining life within {CAUTION_CYCLES} cycles \

@@ -13,6 +13,7 @@ pub fn set_trend_field(cfg: &mut TrendConfig, k: &str, v: &str) -> Result<(), St
     let v: f64 = v.parse().map_err(|_| format!("{k}: `{v}` is not a number"))?;
     match k {
         "memory" => cfg.memory = v,
+        "at_limit_high_quantile" => cfg.at_limit_high_quantile = v,
         "systematic_scale" => cfg.systematic_scale = v,
         "rate_prior_sd" => cfg.rate_prior_sd = v,
         "level_prior_sd" => cfg.level_prior_sd = v,

@@ -165,6 +165,10 @@ fn settings_name_the_bad_field_and_the_alert_rule_gates_on_wear() {
     assert_eq!(e.field, "rul.warning_cycles");
     let e = RulSettings { caution_cycles: f64::NAN, ..RulSettings::default() }.validate().unwrap_err();
     assert_eq!(e.field, "rul.caution_cycles");
+    let e = RulSettings { interval_scale_population: 0.5, ..RulSettings::default() }.validate().unwrap_err();
+    assert_eq!(e.field, "rul.interval_scale_population");
+    let e = RulSettings { interval_scale: f64::NAN, ..RulSettings::default() }.validate().unwrap_err();
+    assert!(e.reason.contains("interval_scale"), "{e}");
     let s: RulSettings = toml::from_str("min_reports = 8\ncross_talk = false").unwrap();
     assert_eq!((s.min_reports, s.cross_talk, s.caution_cycles), (8, false, 30.0));
     assert!(toml::from_str::<RulSettings>("min_report = 8").is_err(), "unknown fields are refused");
@@ -211,4 +215,19 @@ fn a_fault_whose_interval_reaches_the_limit_is_at_limit_with_no_life_left_and_a_
     assert_eq!((life.median, life.low), (0.0, 0.0));
     assert_eq!(a.driver, Some(Fault::JackFriction));
     assert_eq!(a.alert, Alert::Warning);
+}
+
+/// The same estimates read against the population get the wider interval of `interval_scale_population` (their
+/// per-unit offset is unseen by the trend), the same median.
+#[test]
+fn estimates_against_the_population_get_the_wider_interval() {
+    let life = |reference: Reference| {
+        let recs = growing(0, 20, reference, None);
+        let refs: Vec<&CheckRecord> = recs.iter().collect();
+        crate::assess(&refs, &prognosis()).life.unwrap().life.unwrap()
+    };
+    let (base, pop) = (life(Reference::Baseline), life(Reference::Population));
+    assert!(prognosis().interval_scale_population > prognosis().unit.interval_scale);
+    assert!((pop.median - base.median).abs() < 1e-3 * base.median, "{pop:?} vs {base:?}");
+    assert!(pop.low < base.low && pop.high > base.high, "{pop:?} vs {base:?}");
 }

@@ -18,7 +18,9 @@
 //! trajectories by their first fault to fail and by its growth law (a change of rate also by where it falls against the
 //! check tested at λ = 0.5: after it, or before it with fewer or more than `change_min_obs` checks after it), counts
 //! the misses at λ = 0.5 predicted early and late with the quartiles of the signed relative error, and counts the
-//! healthy checks whose remaining life comes within the caution threshold. With `RUL_REPLAY_DETAIL=FILE` it
+//! healthy checks whose remaining life comes within the caution threshold. By trajectory class it prints α-λ, the
+//! interval coverage, the peers' α-λ at the same checks (`eha_rul::peers`) and the estimator's error on the growing
+//! faults split into each unit's offset and the scatter about it. With `RUL_REPLAY_DETAIL=FILE` it
 //! also writes one JSON line per failing trajectory: its growth laws and, at λ = 0.5 and 0.75, the prediction tested
 //! with every fault's median remaining life, model weights and fitted level now. Diagnostics of where the misses come
 //! from: `truth=a+b` replaces those faults' estimates by their true level (interval ±0.02; `truth=all`: every fault's,
@@ -30,6 +32,7 @@ use eha_estimation::estimator::{LevelEstimate, Reference};
 use eha_model::Fault;
 use eha_prognostics::{BaselinePolicy, BiasCurves, CheckRecord, Prognosis, Unit};
 use eha_rul::metrics::{Prediction, Profile};
+use eha_rul::peers::Peer;
 use eha_rul::UnitConfig;
 use std::io::BufRead;
 
@@ -208,7 +211,7 @@ fn replay_checks(
     args: &Args,
     detail: bool,
     tally: &mut Tally,
-) -> (Vec<Prediction>, Vec<serde_json::Value>) {
+) -> Replayed {
     // The trace keeps no alerts: the replay's records read nominal, so its remaining lives raise none.
     let mut unit = Unit::new(BaselinePolicy::None, None);
     let mut predictions = Vec::new();
@@ -218,6 +221,7 @@ fn replay_checks(
     let class = r["class"].as_str().unwrap_or("smooth").to_owned();
     // Each prediction's faults (name, median remaining life, model weights), for the detail file only.
     let mut fault_lives: Vec<serde_json::Value> = Vec::new();
+    let mut peers: Vec<Vec<Prediction>> = vec![Vec::new(); Peer::ALL.len()];
     for (i, c) in r["checks"].as_array().expect("checks").iter().enumerate() {
         let t = c["cycle"].as_f64().expect("cycle");
         let mut estimates = [LevelEstimate { level: 0.0, low: 0.0, high: 0.0 }; 6];
@@ -272,9 +276,15 @@ fn replay_checks(
                 .collect::<Vec<_>>()));
             }
             predictions.push(Prediction { t, draws: if life.life.is_some() { life.draws } else { Vec::new() } });
+            // The peers on the trend's own input, as `evaluate-rul` scores them.
+            let series: Vec<&[eha_rul::Observation]> = s.iter().map(|f| f.obs.as_slice()).collect();
+            for (p, preds) in Peer::ALL.iter().zip(&mut peers) {
+                let draws = eha_rul::peers::unit_rul(*p, &series, args.cfg.trend.limit).map_or(Vec::new(), |r| vec![r]);
+                preds.push(Prediction { t, draws });
+            }
         }
     }
-    (predictions, fault_lives)
+    (predictions, fault_lives, peers)
 }
 
 /// The scores over the trajectories, as `evaluate-rul` scores them, and the diagnostics of the misses.
@@ -311,6 +321,10 @@ struct Tally {
     by_class: std::collections::BTreeMap<String, ClassTally>,
 }
 
+/// A trajectory's replayed predictions, each one's faults (for the detail file) and each peer's predictions at the
+/// same checks ([`Peer::ALL`] order).
+type Replayed = (Vec<Prediction>, Vec<serde_json::Value>, Vec<Vec<Prediction>>);
+
 /// One class's scores in the replay.
 #[derive(Default)]
 struct ClassTally {
@@ -321,6 +335,11 @@ struct ClassTally {
     /// Scored predictions with a remaining life, and those whose 90 % interval holds the true one.
     predictions: usize,
     covered: usize,
+    /// Each peer's passes at λ = 0.5 and 0.75 ([`Peer::ALL`] order).
+    peers: [(usize, usize); 3],
+    /// Each growing fault's mean estimate error over its trajectory (severity), and each estimate's error about it.
+    offsets: Vec<f64>,
+    scatter: Vec<f64>,
 }
 
 impl Tally {
@@ -332,7 +351,7 @@ impl Tally {
         index: usize,
         r: &serde_json::Value,
         eol: f64,
-        (predictions, fault_lives): (Vec<Prediction>, Vec<serde_json::Value>),
+        (predictions, fault_lives, peers): Replayed,
         change_min_obs: usize,
         detail: Option<&mut std::io::BufWriter<std::fs::File>>,
     ) {
@@ -359,6 +378,27 @@ impl Tally {
         self.pass5 += a5;
         let c = self.by_class.entry(r["class"].as_str().unwrap_or("smooth").to_owned()).or_default();
         (c.n, c.pass5, c.pass75) = (c.n + 1, c.pass5 + a5, c.pass75 + a75);
+        // The estimator's error on each growing fault over the trajectory: its mean (the unit's offset, which a
+        // trend cannot see) and the spread about it.
+        for g in r["growing"].as_array().expect("growing") {
+            let Some(f) = g["fault"].as_str().and_then(|f| f.parse::<Fault>().ok()) else { continue };
+            let errors: Vec<f64> = r["checks"]
+                .as_array()
+                .expect("checks")
+                .iter()
+                .filter_map(|k| Some(k["estimates"][f.as_str()][0].as_f64()? - k["truth"][f.index()].as_f64()?))
+                .collect();
+            if errors.len() > 5 {
+                let mean = errors.iter().sum::<f64>() / errors.len() as f64;
+                c.offsets.push(mean);
+                c.scatter.extend(errors.iter().map(|e| e - mean));
+            }
+        }
+        for (k, preds) in peers.into_iter().enumerate() {
+            let q = Profile { t_eol: eol, predictions: preds };
+            let pass = |l: f64| usize::from(q.alpha_lambda(l, 0.2, 0.5).is_some_and(|a| a.pass_median));
+            c.peers[k] = (c.peers[k].0 + pass(0.5), c.peers[k].1 + pass(0.75));
+        }
         if let Some(a) = at_half {
             self.signed5.push((a.median - a.true_rul) / a.true_rul);
             if !a.pass_median {
@@ -436,13 +476,25 @@ impl Tally {
         }
         for (class, c) in &self.by_class {
             let share = |k: usize, n: usize| k as f64 / n.max(1) as f64;
+            let peers: Vec<String> = Peer::ALL
+                .iter()
+                .zip(&c.peers)
+                .map(|(p, (a, b))| format!("{} {:.3} / {:.3}", p.as_str(), share(*a, c.n), share(*b, c.n)))
+                .collect();
             println!(
-                "  class {class} ({}): {:.3} / {:.3}, coverage {:.3} of {} predictions",
+                "  class {class} ({}): {:.3} / {:.3}, coverage {:.3} of {} predictions; peers {}",
                 c.n,
                 share(c.pass5, c.n),
                 share(c.pass75, c.n),
                 share(c.covered, c.predictions),
-                c.predictions
+                c.predictions,
+                peers.join(", ")
+            );
+            let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt();
+            println!(
+                "    estimate error of the growing faults: per-unit offset sd {:.3}, about it sd {:.3}",
+                rms(&c.offsets),
+                rms(&c.scatter)
             );
         }
         println!(

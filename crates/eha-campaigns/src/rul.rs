@@ -291,11 +291,9 @@ fn run_one(bench: &Bench, traj: Trajectory) -> Result<Run, CampaignError> {
             // From the first prediction on, a check without one counts as a prediction at +∞.
             predictions.push(Prediction { t, draws: if life.life.is_some() { life.draws } else { Vec::new() } });
             // The peers on the trend's own input: the followed faults' estimates over the current segment.
-            let series: Vec<&[eha_rul::Observation]> = assessment.series.iter().map(|s| s.obs.as_slice()).collect();
-            for (p, preds) in Peer::ALL.iter().zip(&mut peers) {
-                let draws =
-                    eha_rul::peers::unit_rul(*p, &series, prognosis.unit.trend.limit).map_or(Vec::new(), |r| vec![r]);
-                preds.push(Prediction { t, draws });
+            let limit = prognosis.unit.trend.limit;
+            for (preds, p) in peers.iter_mut().zip(eha_rul::peers::predictions(&assessment.series, limit, t)) {
+                preds.push(p);
             }
         }
         k += 1;

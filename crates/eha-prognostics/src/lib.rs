@@ -22,7 +22,7 @@ mod settings;
 #[cfg(test)]
 mod tests;
 
-pub use settings::{rul_alert, BaselinePolicy, RulSettings, SettingsError, INTERVAL_SCALE, INTERVAL_SCALE_POPULATION};
+pub use settings::{rul_alert, BaselinePolicy, RulSettings, SettingsError};
 
 use eha_estimation::alerts::{Alert, AlertThresholds};
 use eha_estimation::estimator::{correct_by_curve, Estimator, LevelEstimate, Reference};

@@ -31,12 +31,6 @@ pub enum BaselinePolicy {
     None,
 }
 
-/// Default [`RulSettings::interval_scale`].
-pub const INTERVAL_SCALE: f64 = 1.0;
-
-/// Default [`RulSettings::interval_scale_population`].
-pub const INTERVAL_SCALE_POPULATION: f64 = 1.3;
-
 /// Remaining-useful-life settings (a fleet file's `[rul]`), flight cycles.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -89,8 +83,8 @@ impl Default for RulSettings {
             cross_talk: true,
             level_breaks: u.breaks.enabled,
             break_min_jump: u.breaks.min_jump,
-            interval_scale: INTERVAL_SCALE,
-            interval_scale_population: INTERVAL_SCALE_POPULATION,
+            interval_scale: 1.0,
+            interval_scale_population: 1.3,
         }
     }
 }

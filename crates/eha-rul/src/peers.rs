@@ -16,7 +16,9 @@
 //!   The example sets the offset `φ` by hand below its signal; here it is the one of a grid below the lowest
 //!   estimate that fits the estimates best.
 
+use crate::metrics::Prediction;
 use crate::trend::Observation;
+use crate::unit::FaultSeries;
 use nalgebra::{Matrix2, Vector2};
 
 /// Estimates the [`Peer::LineLast`] line goes through.
@@ -62,8 +64,14 @@ impl Peer {
 
 /// The earliest of the peer's remaining lives over a unit's fault series (+∞ when none reaches the limit); None
 /// when no series has two estimates at different cycles.
-pub fn unit_rul(peer: Peer, series: &[&[Observation]], limit: f64) -> Option<f64> {
-    series.iter().filter_map(|obs| peer.rul(obs, limit)).reduce(f64::min)
+pub fn unit_rul(peer: Peer, series: &[FaultSeries], limit: f64) -> Option<f64> {
+    series.iter().filter_map(|s| peer.rul(&s.obs, limit)).reduce(f64::min)
+}
+
+/// Every peer's prediction at flight cycle `t` from a unit's fault series, in [`Peer::ALL`] order: its remaining
+/// life as the single draw (none: no prediction, which the Saxena metrics score as +∞).
+pub fn predictions(series: &[FaultSeries], limit: f64, t: f64) -> [Prediction; 3] {
+    Peer::ALL.map(|p| Prediction { t, draws: unit_rul(p, series, limit).map_or(Vec::new(), |r| vec![r]) })
 }
 
 /// Least-squares line through `pts` (cycle, level), extrapolated from `t_now` to `limit`.
@@ -199,7 +207,8 @@ mod tests {
         assert!(Peer::Exponential.rul(&line, 1.0).unwrap().is_finite());
         // The unit's is the earliest of its faults'.
         let slow = series(|c| 0.01 * c / 4.0, &cycles);
-        let both = unit_rul(Peer::LineAll, &[&obs, &slow], 1.0).unwrap();
+        let fs = |obs: &[Observation]| FaultSeries { name: String::new(), obs: obs.to_vec() };
+        let both = unit_rul(Peer::LineAll, &[fs(&obs), fs(&slow)], 1.0).unwrap();
         let each = [Peer::LineAll.rul(&obs, 1.0).unwrap(), Peer::LineAll.rul(&slow, 1.0).unwrap()];
         assert_eq!(both, each[0].min(each[1]));
     }

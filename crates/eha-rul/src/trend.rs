@@ -41,8 +41,9 @@
 //! below and a fitted trend of a fault already there stays a hair under it (some draws then never cross); near the
 //! top of the scale they also read low (a fault truly at 1 can read 0.85). A fault whose latest estimate cannot
 //! exclude its limit, the upper end of its 95 % interval within [`AT_LIMIT_MARGIN`] of `min(limit, LEVEL_CAP)` or
-//! above, is at its limit ([`at_limit`]): every draw's remaining life is 0,
-//! never a forecast of many cycles from an estimate known to read low there.
+//! above, is at its limit ([`at_limit`]): its remaining life's median and lower end are 0, never a forecast of many
+//! cycles from an estimate known to read low there, and the upper end is what the trend still allows
+//! ([`Trend::limit_crossings`]).
 
 use crate::RulError;
 use nalgebra::{DMatrix, DVector};
@@ -254,7 +255,6 @@ impl TrendConfig {
                 reason: format!("{} must be in [0, 1]", self.at_limit_high_quantile),
             });
         }
-
         if self.memory.is_nan() || self.memory <= 0.0 {
             return Err(RulError::Config { field: "memory", reason: format!("{} must be > 0", self.memory) });
         }
@@ -317,6 +317,24 @@ impl Draw {
             ModelKind::Exponential => (1.0 + self.beta * gap / self.b).ln() / self.beta,
             _ => gap / self.b,
         }
+    }
+}
+
+/// Spreads remaining-life draws (flight cycles, in draw order) about their median by `scale` in log cycles:
+/// `d → m·(d/m)^scale`. A monotone map of each draw, so quantiles map to quantiles and a draw-by-draw minimum over
+/// faults stays one; the median, 0 and +∞ stay where they are (a median of 0 or +∞ leaves every draw as it is).
+pub fn widen(draws: &mut [f64], scale: f64) {
+    if scale == 1.0 || draws.is_empty() {
+        return;
+    }
+    let mut sorted = draws.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let m = quantile(&sorted, 0.5);
+    if !(m.is_finite() && m > 0.0) {
+        return;
+    }
+    for d in draws.iter_mut().filter(|d| d.is_finite() && **d > 0.0) {
+        *d = m * (*d / m).powf(scale);
     }
 }
 
@@ -686,20 +704,9 @@ impl Trend {
             .collect()
     }
 
-    /// Sampled flight cycles from the last observation until the limit, in draw order (+∞ beyond the horizon).
-    /// Draw `j` of two trends fitted with the same settings are independent, so a draw-by-draw minimum samples the
-    /// earliest of two faults.
-    pub fn crossings(&self) -> Vec<f64> {
-        if self.at_limit {
-            return vec![0.0; self.draws.len()];
-        }
-        self.free_crossings()
-    }
-
-    /// The trend's own sampled crossings, in draw order, whether or not the latest estimate is at the limit: what
-    /// the trend says of a fault at its limit whose remaining life [`Trend::crossings`] gives as 0 (the upper end
-    /// of its interval).
-    pub fn free_crossings(&self) -> Vec<f64> {
+    /// Sampled flight cycles from the last observation until the limit, in draw order (+∞ beyond the horizon),
+    /// whether or not the latest estimate is at the limit.
+    fn free_crossings(&self) -> Vec<f64> {
         self.draws
             .iter()
             .map(|d| {
@@ -713,36 +720,40 @@ impl Trend {
             .collect()
     }
 
-    /// The remaining-life summary (median and 90 % interval). At the limit the median and the lower end are 0,
-    /// the upper end the trend's own ([`Trend::limit_crossings`] at `at_limit_high_quantile`): the estimates
-    /// there may read low, so the fault may have a few cycles left, no more than its trend gives.
+    /// The remaining-life summary (median and 90 % interval): [`Trend::summarise`] of [`Trend::life_draws`]
+    /// unwidened.
     pub fn life(&self) -> FaultLife {
-        if self.at_limit {
-            let mut c = self.limit_crossings();
-            c.sort_by(f64::total_cmp);
-            let high = quantile(&c, self.at_limit_high_quantile);
-            return FaultLife { median: 0.0, low: 0.0, high, models: self.model_weights() };
-        }
-        let mut c = self.free_crossings();
-        c.sort_by(f64::total_cmp);
-        FaultLife {
-            median: quantile(&c, 0.5),
-            low: quantile(&c, 0.05),
-            high: quantile(&c, 0.95),
-            models: self.model_weights(),
-        }
+        self.summarise(&self.life_draws(1.0))
     }
 
-    /// What the trend says of the remaining life of a fault at its limit, in draw order: its own crossings
-    /// ([`Trend::free_crossings`]), a draw that never reaches the limit taken as already there (a trend that does
+    /// The draws a remaining-life summary is made of, in draw order, spread about their median by `scale`
+    /// ([`widen`]): the trend's sampled crossings of the limit (+∞ beyond the horizon), or at the limit what the
+    /// trend still allows ([`Trend::limit_crossings`]). Draw `j` of two trends fitted with the same settings are
+    /// independent, so a draw-by-draw minimum samples the earliest of two faults.
+    pub fn life_draws(&self, scale: f64) -> Vec<f64> {
+        let mut c = if self.at_limit { self.limit_crossings() } else { self.free_crossings() };
+        widen(&mut c, scale);
+        c
+    }
+
+    /// The remaining-life summary of `draws` (from [`Trend::life_draws`]). At the limit the median and the lower
+    /// end are 0, the upper end their `at_limit_high_quantile`: the estimates there may read low, so the fault may
+    /// have a few cycles left, no more than its trend gives.
+    pub fn summarise(&self, draws: &[f64]) -> FaultLife {
+        let mut c = draws.to_vec();
+        c.sort_by(f64::total_cmp);
+        let models = self.model_weights();
+        if self.at_limit {
+            return FaultLife { median: 0.0, low: 0.0, high: quantile(&c, self.at_limit_high_quantile), models };
+        }
+        FaultLife { median: quantile(&c, 0.5), low: quantile(&c, 0.05), high: quantile(&c, 0.95), models }
+    }
+
+    /// What the trend says of the remaining life of a fault at its limit, in draw order: its own crossings of the
+    /// limit, a draw that never reaches the limit taken as already there (a trend that does
     /// not move at the top of the scale is a fault sitting at its limit, its estimates reading low).
     pub fn limit_crossings(&self) -> Vec<f64> {
         self.free_crossings().into_iter().map(|c| if c.is_finite() { c } else { 0.0 }).collect()
-    }
-
-    /// Whether the latest estimate is at the limit ([`at_limit`]).
-    pub fn is_at_limit(&self) -> bool {
-        self.at_limit
     }
 
     /// Quantiles `qs` of the mean level `tau` cycles after the last observation, clamped to [0, limit·1.2]: the

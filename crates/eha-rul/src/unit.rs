@@ -1,6 +1,7 @@
 //! A unit's remaining useful life: the earliest, draw by draw, over its faults' trends.
 
 use crate::breaks::{self, BreakConfig, LevelBreak};
+pub use crate::trend::widen;
 use crate::trend::{at_limit, quantile, FaultLife, Observation, Trend, TrendConfig};
 use crate::RulError;
 use serde::{Deserialize, Serialize};
@@ -234,11 +235,13 @@ pub fn assess(series: &[FaultSeries], cfg: &UnitConfig) -> Result<UnitLife, RulE
             corrected.iter().zip(&segments).filter_map(|(s, g)| restarting_now(&s.obs, g, &s.name)).collect();
         let reason = std::iter::once(reason).chain(restarting).collect::<Vec<_>>().join("; ");
         return Ok(dressed(match limits.first() {
-            Some(f) => zero_life(f, Vec::new(), cfg),
+            Some(f) => zero_life(f, Vec::new(), &[], cfg),
             None => not_yet(reason),
         }));
     }
     let mut faults = Vec::with_capacity(series.len());
+    // Each fault's remaining-life draws, widened, in draw order (the unit's is their earliest, draw by draw).
+    let mut fault_draws = Vec::with_capacity(series.len());
     let mut restarting = Vec::new();
     for (s, g) in corrected.iter().zip(&segments) {
         if let Some(why) = restarting_now(&s.obs, g, &s.name) {
@@ -248,33 +251,29 @@ pub fn assess(series: &[FaultSeries], cfg: &UnitConfig) -> Result<UnitLife, RulE
         let obs = g.current(&s.obs);
         let trend = Trend::fit(&obs, &cfg.trend)?;
         let since_cycle = obs.first().map_or(f64::NAN, |o| o.cycle);
+        let draws = trend.life_draws(cfg.interval_scale);
         faults.push(FaultOutcome {
             name: s.name.clone(),
-            life: trend.life(),
+            life: trend.summarise(&draws),
             trend,
             since_cycle,
             outliers: g.outliers.len(),
         });
+        fault_draws.push(draws);
     }
+    let mut draws: Vec<f64> = vec![f64::INFINITY; cfg.trend.draws];
+    for fd in &fault_draws {
+        for (d, c) in draws.iter_mut().zip(fd) {
+            *d = d.min(*c);
+        }
+    }
+    draws.sort_by(f64::total_cmp);
     if let Some(f) = limits.first() {
-        return Ok(dressed(zero_life(f, faults, cfg)));
+        return Ok(dressed(zero_life(f, faults, &draws, cfg)));
     }
     if !restarting.is_empty() {
         return Ok(dressed(UnitLife { reason: Some(restarting.join("; ")), faults, ..not_yet(String::new()) }));
     }
-    let mut draws: Vec<f64> = vec![f64::INFINITY; cfg.trend.draws];
-    for f in &mut faults {
-        let mut crossings = f.trend.crossings();
-        widen(&mut crossings, cfg.interval_scale);
-        for (d, c) in draws.iter_mut().zip(&crossings) {
-            *d = d.min(*c);
-        }
-        crossings.sort_by(f64::total_cmp);
-        f.life.low = quantile(&crossings, 0.05);
-        f.life.median = quantile(&crossings, 0.5);
-        f.life.high = quantile(&crossings, 0.95);
-    }
-    draws.sort_by(f64::total_cmp);
     let median = quantile(&draws, 0.5);
     let driver = faults
         .iter()
@@ -298,24 +297,6 @@ pub fn assess(series: &[FaultSeries], cfg: &UnitConfig) -> Result<UnitLife, RulE
     Ok(dressed(UnitLife { life: Some(life), reason: None, faults, draws, breaks: Vec::new(), at_limit: Vec::new() }))
 }
 
-/// Spreads remaining-life draws (flight cycles, in draw order) about their median by `scale` in log cycles:
-/// `d → m·(d/m)^scale`. A monotone map of each draw, so quantiles map to quantiles and a draw-by-draw minimum over
-/// faults stays one; the median, 0 and +∞ stay where they are (a median of 0 or +∞ leaves every draw as it is).
-pub fn widen(draws: &mut [f64], scale: f64) {
-    if scale == 1.0 || draws.is_empty() {
-        return;
-    }
-    let mut sorted = draws.to_vec();
-    sorted.sort_by(f64::total_cmp);
-    let m = quantile(&sorted, 0.5);
-    if !(m.is_finite() && m > 0.0) {
-        return;
-    }
-    for d in draws.iter_mut().filter(|d| d.is_finite() && **d > 0.0) {
-        *d = m * (*d / m).powf(scale);
-    }
-}
-
 /// Flight cycles between the first and the last of `obs`.
 fn span_of(obs: &[Observation]) -> f64 {
     let (lo, hi) = obs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), o| (l.min(o.cycle), h.max(o.cycle)));
@@ -326,26 +307,12 @@ fn span_of(obs: &[Observation]) -> f64 {
     }
 }
 
-/// No life left: `fault` is at its limit. The upper end of the interval is what the fitted trends give (their own
-/// crossings, earliest draw by draw, widened as the unit's, at `at_limit_high_quantile`; 0 without a trend).
-fn zero_life(fault: &str, mut faults: Vec<FaultOutcome>, cfg: &UnitConfig) -> UnitLife {
-    let mut free: Vec<f64> = vec![f64::INFINITY; cfg.trend.draws];
-    for f in &mut faults {
-        let mut crossings = f.trend.free_crossings();
-        if f.trend.is_at_limit() {
-            crossings = f.trend.limit_crossings();
-        }
-        widen(&mut crossings, cfg.interval_scale);
-        for (d, c) in free.iter_mut().zip(&crossings) {
-            *d = d.min(*c);
-        }
-        crossings.sort_by(f64::total_cmp);
-        f.life.high = quantile(&crossings, if f.trend.is_at_limit() { cfg.trend.at_limit_high_quantile } else { 0.95 });
-    }
-    free.sort_by(f64::total_cmp);
-    // The at-limit fault's trend may be absent (not enough history): no trend, nothing but 0 to say.
+/// No life left: `fault` is at its limit. The upper end of the interval is what the fitted trends give: the
+/// `at_limit_high_quantile` of `earliest`, their widened draws' earliest draw by draw, sorted (0 when the fault at
+/// its limit has no trend yet).
+fn zero_life(fault: &str, faults: Vec<FaultOutcome>, earliest: &[f64], cfg: &UnitConfig) -> UnitLife {
     let high =
-        if faults.iter().any(|f| f.name == fault) { quantile(&free, cfg.trend.at_limit_high_quantile) } else { 0.0 };
+        if faults.iter().any(|f| f.name == fault) { quantile(earliest, cfg.trend.at_limit_high_quantile) } else { 0.0 };
     UnitLife {
         life: Some(Life { median: 0.0, low: 0.0, high, driver: fault.to_owned() }),
         reason: None,

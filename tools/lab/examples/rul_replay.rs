@@ -89,8 +89,9 @@ impl Args {
     fn parse() -> Args {
         let usage = "usage: rul_replay TRACE [FIELD=VALUE]...";
         let path = std::env::args().nth(1).expect(usage);
-        let mut cfg = UnitConfig { interval_scale: eha_prognostics::INTERVAL_SCALE, ..UnitConfig::default() };
-        let mut population_scale = eha_prognostics::INTERVAL_SCALE_POPULATION;
+        let chain = eha_prognostics::RulSettings::default();
+        let mut cfg = UnitConfig { interval_scale: chain.interval_scale, ..UnitConfig::default() };
+        let mut population_scale = chain.interval_scale_population;
         // `cross_talk=` given: those corrections for every line; else each line's own (the chain's).
         let mut cross_talk_given = false;
         let (mut debias_report, mut debias_faults): (Option<String>, Option<Vec<String>>) = (None, None);
@@ -277,10 +278,8 @@ fn replay_checks(
             }
             predictions.push(Prediction { t, draws: if life.life.is_some() { life.draws } else { Vec::new() } });
             // The peers on the trend's own input, as `evaluate-rul` scores them.
-            let series: Vec<&[eha_rul::Observation]> = s.iter().map(|f| f.obs.as_slice()).collect();
-            for (p, preds) in Peer::ALL.iter().zip(&mut peers) {
-                let draws = eha_rul::peers::unit_rul(*p, &series, args.cfg.trend.limit).map_or(Vec::new(), |r| vec![r]);
-                preds.push(Prediction { t, draws });
+            for (preds, p) in peers.iter_mut().zip(eha_rul::peers::predictions(&s, args.cfg.trend.limit, t)) {
+                preds.push(p);
             }
         }
     }

@@ -3,20 +3,25 @@
 //! - [`identification`] (`eha evaluate`): the paper's map method and the six-fault estimator on the same simulated
 //!   preflights of random fault pairs, six-fault combinations and healthy units: accuracy, interval coverage,
 //!   alarms, speed;
+//! - [`conditions`] (`eha evaluate --conditions`): the same across the operating envelope, scored per band of oil
+//!   temperature and supply;
 //! - [`rul`] (`eha evaluate-rul`): run-to-failure trajectories through the product's remaining-life chain
 //!   (`eha_prognostics`), scored with the Saxena metrics, and the operational scenarios;
 //! - [`maps_report`] (`eha maps`): the failure maps' usability as JSON or a table, every pair's figures, the
 //!   sensitivity study's table;
-//! - [`plot`]: the failure maps, the sensitivity study and a unit's history as SVG.
+//! - [`plot`]: the failure maps, the sensitivity study and a unit's history as SVG;
+//! - [`trace_out`] (`eha sim`): one simulated trace as CSV or JSON.
 //!
 //! Not a pure core: the campaigns run on rayon's pool and time their identifications, the figures are written to
 //! files. They print nothing: each returns its report (JSON for `--format json`) and writes its tables or its
 //! per-case lines to the writer it is given; the command prints.
 
+pub mod conditions;
 pub mod identification;
 pub mod maps_report;
 pub mod plot;
 pub mod rul;
+pub mod trace_out;
 
 use std::path::PathBuf;
 use thiserror::Error;

@@ -49,7 +49,18 @@ pub fn identify(
     p: &Precursors,
     baseline: Option<&Precursors>,
 ) -> Result<Identification, EstimationError> {
-    let (estimate, reference) = est.estimate_with(p, baseline)?;
+    identify_at(est, thresholds, p, baseline, None)
+}
+
+/// As [`identify`], for a check (and its baseline) measured at the conditions `at` (None: the reference).
+pub fn identify_at(
+    est: &Estimator,
+    thresholds: &AlertThresholds,
+    p: &Precursors,
+    baseline: Option<&Precursors>,
+    at: Option<&estimator::At>,
+) -> Result<Identification, EstimationError> {
+    let (estimate, reference) = est.estimate_at(p, baseline, at)?;
     let alerts: [Alert; 6] = std::array::from_fn(|d| {
         thresholds.classify(&estimate[d], est.healthy_reach(eha_model::Fault::ALL[d], reference))
     });

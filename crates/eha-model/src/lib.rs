@@ -6,11 +6,13 @@
 //!   friction, hard stops, sensors with offset, noise and ADC, and six progressive [`Fault`]s;
 //! - [`MonitorModel`]: the simplified nominal model the precursors compare against;
 //! - [`TestSequence`] and [`Preflight`]: the preflight checks as data;
+//! - [`Operating`]: a check's oil temperature and supply ([`Conditions`]) and what they do to the parameters;
 //! - [`simulate`] and [`simulate_batch`]: run a sequence and record a [`Trace`].
 //!
 //! **Pure**: no I/O, no clock, no global state. Time is the step count times `dt`; randomness comes from seeds.
 //! SI units everywhere; each public field says its unit.
 
+pub mod conditions;
 pub mod detailed;
 pub mod error;
 pub mod faults;
@@ -20,6 +22,7 @@ pub mod params;
 pub mod sequence;
 mod sim;
 
+pub use conditions::{Conditions, Envelope, Operating};
 pub use detailed::DetailedModel;
 pub use error::ModelError;
 pub use faults::{Fault, FaultLevels};

@@ -166,7 +166,7 @@ pub struct Tolerances {
 }
 
 #[derive(Clone, Copy)]
-enum Range {
+pub(crate) enum Range {
     Positive,
     NonNegative,
     Any,
@@ -198,12 +198,12 @@ impl Range {
 }
 
 /// One expected entry of a parameter file: `section.key` in `unit`, with its range and where it goes.
-struct Spec<T> {
-    section: &'static str,
-    key: &'static str,
-    unit: &'static str,
-    range: Range,
-    slot: fn(&mut T) -> &mut f64,
+pub(crate) struct Spec<T> {
+    pub(crate) section: &'static str,
+    pub(crate) key: &'static str,
+    pub(crate) unit: &'static str,
+    pub(crate) range: Range,
+    pub(crate) slot: fn(&mut T) -> &mut f64,
 }
 
 macro_rules! spec {
@@ -214,6 +214,7 @@ macro_rules! spec {
         Spec { section: $section, key: stringify!($key), unit: $unit, range: Range::$range, slot: |p| &mut p.$($field).+ }
     };
 }
+pub(crate) use spec;
 
 const NOMINAL_SPECS: &[Spec<Params>] = &[
     spec!("simulation", dt, "s", Positive),
@@ -286,7 +287,7 @@ const TOLERANCE_SPECS: &[Spec<Tolerances>] = &[
 ];
 
 /// Parses `text` and fills `target` from `specs`, rejecting unknown keys, wrong units and out-of-range values.
-fn load<T>(text: &str, specs: &[Spec<T>], target: &mut T) -> Result<(), ModelError> {
+pub(crate) fn load<T>(text: &str, specs: &[Spec<T>], target: &mut T) -> Result<(), ModelError> {
     let doc: toml::Table = text.parse().map_err(|e: toml::de::Error| ModelError::Toml { message: e.to_string() })?;
     for (section, entries) in &doc {
         let table = entries.as_table().ok_or_else(|| ModelError::MalformedField {

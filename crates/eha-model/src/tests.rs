@@ -509,12 +509,13 @@ fn every_file_in_configs_loads() {
             "faults.toml" => FaultMapping::from_toml_str(&text).map(|_| ()),
             "variability.toml" => Tolerances::from_toml_str(&text).map(|_| ()),
             "preflight.toml" => Preflight::from_toml_str(&text).map(|_| ()),
+            "conditions.toml" => crate::Operating::from_toml_str(&text).map(|_| ()),
             other => panic!("configs/{other} has no loader in this test"),
         };
         result.unwrap_or_else(|e| panic!("configs/{name}: {e}"));
         seen += 1;
     }
-    assert!(seen >= 4, "found {seen} config files in {}", dir.display());
+    assert!(seen >= 5, "found {seen} config files in {}", dir.display());
 }
 
 #[test]

@@ -58,6 +58,10 @@ pub struct ArtifactArgs {
     /// estimate), for the remaining-life trend's correction (`rul.cross_talk`); 0 for none.
     #[arg(long, default_value_t = DEFAULT_CROSS_TALK_CASES)]
     pub cross_talk_cases: usize,
+    /// Simulated checks across the operating envelope (configs/conditions.toml) the conditions' model is fitted
+    /// on; 0 for none (every check then read as at the reference conditions).
+    #[arg(long, default_value_t = eha_estimation::estimator::DEFAULT_CONDITION_CASES)]
+    pub condition_cases: usize,
     /// Healthy units that measure the precursors' scatter for the maps.
     #[arg(long, default_value_t = 200)]
     pub healthy_scatter: usize,
@@ -82,6 +86,7 @@ impl ArtifactArgs {
             bias_cases: self.bias_cases,
             plane_units: self.plane_units,
             cross_talk_cases: self.cross_talk_cases,
+            condition_cases: self.condition_cases,
         }
     }
 

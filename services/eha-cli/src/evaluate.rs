@@ -33,6 +33,18 @@ pub struct EvaluateArgs {
     /// identification against the population and against the unit's baseline (names, levels, intervals, alerts).
     #[arg(long, value_name = "FILE")]
     cases_out: Option<std::path::PathBuf>,
+    /// Check at oil temperatures and supplies drawn over the envelope (configs/conditions.toml), scored per band.
+    #[arg(long)]
+    conditions: bool,
+    /// With --conditions: every check at this oil temperature, °C.
+    #[arg(long, requires = "conditions", allow_negative_numbers = true)]
+    oil_temperature: Option<f64>,
+    /// With --conditions: the oil temperature of each unit's baseline, °C.
+    #[arg(long, requires = "conditions", default_value_t = 20.0, allow_negative_numbers = true)]
+    baseline_temperature: f64,
+    /// With --conditions: the monitoring model at the reference conditions, not the measured ones (as before).
+    #[arg(long, requires = "conditions")]
+    monitor_at_reference: bool,
     #[command(flatten)]
     artifacts: ArtifactArgs,
 }
@@ -48,6 +60,9 @@ pub(crate) fn bar(quiet: bool, units: usize) -> indicatif::ProgressBar {
 
 /// Runs `eha evaluate`.
 pub fn run(args: EvaluateArgs) -> Result<()> {
+    if args.conditions {
+        return across_the_envelope(&args);
+    }
     let campaign = Campaign { cases: args.cases, healthy: args.healthy, seed: args.seed };
     campaign.validate()?;
     // Opened first, so that a bad path fails before the campaign, not after it.
@@ -68,6 +83,28 @@ pub fn run(args: EvaluateArgs) -> Result<()> {
     match args.format {
         Format::Json => println!("{}", serde_json::to_string_pretty(&evaluation.report)?),
         Format::Text => identification::write_text(&evaluation.report, &mut std::io::stdout().lock())?,
+    }
+    Ok(())
+}
+
+/// `eha evaluate --conditions`.
+fn across_the_envelope(args: &EvaluateArgs) -> Result<()> {
+    let c = eha_campaigns::conditions::ConditionsCampaign {
+        cases: args.cases,
+        healthy: args.healthy,
+        seed: args.seed,
+        oil_temperature_c: args.oil_temperature,
+        baseline_temperature_c: args.baseline_temperature,
+        monitor_at_reference: args.monitor_at_reference,
+    };
+    let est = artifacts::estimator(&args.artifacts)?;
+    let pb = bar(args.artifacts.quiet, c.cases + c.healthy);
+    let report = eha_campaigns::conditions::run(&c, &est, &|| pb.inc(1));
+    pb.finish_and_clear();
+    let report = report?;
+    match args.format {
+        Format::Json => println!("{}", serde_json::to_string_pretty(&report)?),
+        Format::Text => eha_campaigns::conditions::write_text(&report, &mut std::io::stdout().lock())?,
     }
     Ok(())
 }

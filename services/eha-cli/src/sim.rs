@@ -2,10 +2,11 @@
 
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
+use eha_campaigns::trace_out;
 use eha_model::{
     simulate, DetailedModel, Excitation, FaultLevels, FaultMapping, MonitorModel, Params, TestSequence, Tolerances,
-    Trace,
 };
+use eha_model::{Conditions, Operating};
 use std::io::{BufWriter, Write};
 
 /// Which test to run.
@@ -69,6 +70,9 @@ pub struct SimArgs {
     /// Supply pressure as a fraction of the unit's nominal, dimensionless (the preflight's last ramp pair runs at 0.5).
     #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     supply: f64,
+    /// Oil temperature, °C [default: 40, the temperature the parameter file holds at; configs/conditions.toml].
+    #[arg(long, allow_negative_numbers = true)]
+    oil_temperature: Option<f64>,
     /// A fault and its severity in [0, 1], e.g. `--fault spool_friction=0.5`; repeatable.
     #[arg(long = "fault", value_name = "NAME=LEVEL")]
     faults: Vec<String>,
@@ -169,6 +173,13 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
     if args.unit_variability {
         params = params.with_variability(&Tolerances::default(), args.seed);
     }
+    let operating = Operating::default();
+    let t = args.oil_temperature.unwrap_or(operating.fluid.reference_temperature_c);
+    params = operating
+        .params_at(&params, &Conditions { oil_temperature_c: t, supply_ratio: 1.0 })
+        .context("--oil-temperature")?;
+    // The check's supply is the sequence's (`--supply`).
+    let conditions = Conditions { oil_temperature_c: t, supply_ratio: seq.supply.mean };
     let max_rate = match args.model {
         ModelKind::Detailed => 1.0 / params.dt,
         ModelKind::Monitor => 1.0 / eha_model::monitor::MONITOR_DT,
@@ -188,55 +199,21 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
     let stdout = std::io::stdout().lock();
     let mut out = BufWriter::new(stdout);
     match args.format {
-        Format::Csv => write_csv(&mut out, &trace)?,
-        Format::Json => write_json(&mut out, &trace, &args, &faults, &seq)?,
+        Format::Csv => trace_out::write_csv(&mut out, &trace)?,
+        Format::Json => {
+            let (test, model) = (format!("{:?}", args.test).to_lowercase(), format!("{:?}", args.model).to_lowercase());
+            let info = trace_out::TraceInfo {
+                test: &test,
+                model: &model,
+                seed: args.seed,
+                rate_hz: args.rate,
+                duration_s: seq.duration,
+                faults: &faults,
+                conditions,
+            };
+            trace_out::write_json(&mut out, &trace, &info)?
+        }
     }
     out.flush()?;
-    Ok(())
-}
-
-fn write_csv(out: &mut impl Write, trace: &Trace) -> anyhow::Result<()> {
-    let names: Vec<&str> = Trace::COLUMNS.iter().map(|(n, _)| *n).collect();
-    writeln!(out, "{}", names.join(","))?;
-    let cols = trace.columns();
-    for i in 0..trace.len() {
-        for (j, c) in cols.iter().enumerate() {
-            if j > 0 {
-                out.write_all(b",")?;
-            }
-            write!(out, "{:e}", c[i])?;
-        }
-        out.write_all(b"\n")?;
-    }
-    Ok(())
-}
-
-fn write_json(
-    out: &mut impl Write,
-    trace: &Trace,
-    args: &SimArgs,
-    faults: &FaultLevels,
-    seq: &TestSequence,
-) -> anyhow::Result<()> {
-    let mut columns = serde_json::Map::new();
-    let mut units = serde_json::Map::new();
-    for ((name, unit), col) in Trace::COLUMNS.iter().zip(trace.columns()) {
-        columns.insert((*name).into(), serde_json::json!(col));
-        units.insert((*name).into(), serde_json::json!(unit));
-    }
-    let fault_map: serde_json::Map<String, serde_json::Value> =
-        eha_model::Fault::ALL.iter().map(|f| (f.as_str().to_owned(), serde_json::json!(faults.get(*f)))).collect();
-    let doc = serde_json::json!({
-        "test": format!("{:?}", args.test).to_lowercase(),
-        "model": format!("{:?}", args.model).to_lowercase(),
-        "seed": args.seed,
-        "rate_hz": args.rate,
-        "duration_s": seq.duration,
-        "faults": fault_map,
-        "units": units,
-        "columns": columns,
-    });
-    serde_json::to_writer(&mut *out, &doc)?;
-    out.write_all(b"\n")?;
     Ok(())
 }

@@ -29,8 +29,9 @@ pub struct TrainArgs {
 /// The plan in words.
 fn describe(p: &TrainingPlan) -> String {
     format!(
-        "{} training, {} calibration ({} healthy), {} monitored, {} per plane node, {} cross-talk units; degree {}",
-        p.training, p.calibration, p.healthy, p.bias_cases, p.plane_units, p.cross_talk_cases, p.degree
+        "{} training, {} calibration ({} healthy), {} monitored, {} per plane node, {} cross-talk units, {} across the \
+         envelope; degree {}",
+        p.training, p.calibration, p.healthy, p.bias_cases, p.plane_units, p.cross_talk_cases, p.condition_cases, p.degree
     )
 }
 

@@ -81,6 +81,8 @@ pub struct ArtifactOptions {
     pub plane_units: usize,
     /// Simulated units of the cross-talk measurement (0: none).
     pub cross_talk_cases: usize,
+    /// Checks across the operating envelope the conditions' model is fitted on (0: none).
+    pub condition_cases: usize,
 }
 
 impl ArtifactOptions {
@@ -107,6 +109,12 @@ impl ArtifactOptions {
             self.bias_cases,
             estimator::MIN_BIAS_CASES
         );
+        let min_conditions = 4 * estimator::BASIS * estimator_terms(estimator::CONDITION_DEGREE);
+        anyhow::ensure!(
+            self.condition_cases == 0 || self.condition_cases >= min_conditions,
+            "--condition-cases {}: 0 (every check taken at the reference conditions) or at least {min_conditions}",
+            self.condition_cases
+        );
         anyhow::ensure!(self.plane_units != 1, "--plane-units 1: 0 (no plane correction) or at least 2 units per node");
         let per_pair = cross_talk::CROSS_TALK_MIN_CASES * cross_talk::CROSS_TALK_PAIRS.len();
         anyhow::ensure!(
@@ -127,11 +135,17 @@ impl ArtifactOptions {
             bias_cases: self.bias_cases,
             plane_units: self.plane_units as u64,
             cross_talk_cases: self.cross_talk_cases as u64,
+            condition_cases: self.condition_cases as u64,
             degree: self.surrogate_degree,
             absent_share: ABSENT_SHARE,
             seeds: SEEDS,
         }
     }
+}
+
+/// The monomials of total degree up to `degree` in the six levels.
+fn estimator_terms(degree: u32) -> usize {
+    (1..=6).fold(1, |acc, i| acc * (degree as usize + i) / i)
 }
 
 /// Where a build of the maps or a training shows its progress (a command's progress bar). Without one, a training

@@ -259,7 +259,7 @@ impl Estimator {
         let errors: Vec<f64> = cases
             .par_iter()
             .map(|(_, c)| {
-                let (lik, reference) = self.uncorrected_likelihood(&c.precursors, Some(&c.baseline))?;
+                let (lik, reference) = self.uncorrected_likelihood(&c.precursors, Some(&c.baseline), None)?;
                 if reference != Reference::Baseline {
                     return Err(EstimationError::Incompatible {
                         what: "surrogate",

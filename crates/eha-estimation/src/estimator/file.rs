@@ -26,6 +26,7 @@ use super::{transformed, Estimator, Surrogate, TrainingPlan, SURROGATE_FORMAT};
 use crate::error::{EstimationError, EstimatorFileError};
 use crate::precursors;
 use crate::preflight::{self, PreflightTraces};
+use eha_model::conditions::CONDITIONS_TOML;
 use eha_model::params::{FAULTS_TOML, NOMINAL_TOML, VARIABILITY_TOML};
 use eha_model::sequence::PREFLIGHT_TOML;
 use eha_model::{FaultLevels, Params, Preflight, Tolerances};
@@ -70,6 +71,7 @@ pub fn input_digests() -> Vec<InputDigest> {
         file("configs/faults.toml", FAULTS_TOML),
         file("configs/variability.toml", VARIABILITY_TOML),
         file("configs/preflight.toml", PREFLIGHT_TOML),
+        file("configs/conditions.toml", CONDITIONS_TOML),
     ]
 }
 
@@ -90,6 +92,7 @@ pub fn input_hash(kind: &str, options: &str) -> String {
         FAULTS_TOML.as_bytes(),
         VARIABILITY_TOML.as_bytes(),
         PREFLIGHT_TOML.as_bytes(),
+        CONDITIONS_TOML.as_bytes(),
     ]);
     format!("{h:016x}")
 }

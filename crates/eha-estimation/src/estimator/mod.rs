@@ -46,6 +46,7 @@
 //! `eha_estimation::estimator::X` names all of them.
 
 mod calibration;
+mod conditions;
 mod corrections;
 pub mod file;
 mod noise;
@@ -56,6 +57,7 @@ mod surrogate;
 mod training;
 
 pub use calibration::{COVERAGE, MIN_BIAS_CASES, MIN_CALIBRATION_CASES};
+pub use conditions::{ConditionModel, BASIS, CONDITION_DEGREE, DEFAULT_CONDITION_CASES, TEMPERATURE_POWERS};
 pub use corrections::{
     correct_by_curve, curve_at, LevelBias, PlaneCorrection, BIAS_BINS, BIAS_MIN_CASES, PLANE_AXES, PLANE_FADE,
     PLANE_FAULTS,
@@ -71,19 +73,23 @@ pub use surrogate::{
     hinge, hinged, min_training_cases, transform, transformed, uses, Surrogate, HINGE_KNOTS, HINGE_WIDTH, MAX_DEGREE,
     SURROGATE_FORMAT,
 };
-pub(crate) use training::{quiescent_levels, Simulation};
 pub use training::{
-    random_levels, simulate_cases, simulate_monitored_cases, simulate_plane_cases, Case, MonitoredCase, TrainingSet,
+    check_at_conditions, random_levels, simulate_cases, simulate_condition_cases, simulate_monitored_cases,
+    simulate_plane_cases, Case, ConditionCase, MonitoredCase, TrainingSet,
 };
+pub(crate) use training::{quiescent_levels, Simulation};
 
 use crate::error::EstimationError;
 use crate::precursors::Precursors;
+use conditions::PreparedConditions;
+use eha_model::Conditions;
 use eha_model::Fault;
 use nalgebra::{DMatrix, DVector};
 use noise::PreparedNoise;
 use relative::PreparedRelative;
 use sampler::{posterior, Likelihood};
 use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
 use surrogate::HINGE_CODE;
 
 /// What an estimate is relative to.
@@ -131,12 +137,22 @@ pub struct LevelEstimate {
     pub high: f64,
 }
 
+/// Where a check and its baseline were measured: the conditions an estimate corrects for.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct At {
+    /// The check's measured conditions.
+    pub check: Conditions,
+    /// The baseline's measured conditions; None: the reference conditions.
+    pub baseline: Option<Conditions>,
+}
+
 /// The estimator ready to run: surrogate plus the factorised noise models.
 pub struct Estimator {
     s: Surrogate,
     noise: PreparedNoise,
     coef: DMatrix<f64>,
     relative: Option<PreparedRelative>,
+    conditions: Option<PreparedConditions>,
 }
 
 impl Estimator {
@@ -165,12 +181,18 @@ impl Estimator {
         let noise = PreparedNoise::new(&s.noise, &s.terms, k)?;
         let coef = DMatrix::from_fn(k, t, |j, c| s.coef[j][c]);
         let relative = s.relative.as_ref().map(|r| PreparedRelative::new(r, &s.terms, k)).transpose()?;
-        Ok(Estimator { s, noise, coef, relative })
+        let conditions = s.conditions.as_ref().map(|c| PreparedConditions::new(c, &s.terms, k)).transpose()?;
+        Ok(Estimator { s, noise, coef, relative, conditions })
     }
 
     /// The surrogate in use.
     pub fn surrogate(&self) -> &Surrogate {
         &self.s
+    }
+
+    /// Whether the estimates correct for the check's operating conditions (the surrogate has a conditions' model).
+    pub fn knows_conditions(&self) -> bool {
+        self.conditions.is_some()
     }
 
     /// Whether estimates relative to a unit's baseline are available (the surrogate has a relative model).
@@ -237,7 +259,18 @@ impl Estimator {
         p: &Precursors,
         baseline: Option<&Precursors>,
     ) -> Result<([LevelEstimate; 6], Reference), EstimationError> {
-        let (lik, reference) = self.likelihood(p, baseline)?;
+        self.estimate_at(p, baseline, None)
+    }
+
+    /// As [`Estimator::estimate_with`], for a check (and a baseline) measured at the conditions `at` (None: the
+    /// reference conditions). An estimator without a conditions' model takes every check as at the reference.
+    pub fn estimate_at(
+        &self,
+        p: &Precursors,
+        baseline: Option<&Precursors>,
+        at: Option<&At>,
+    ) -> Result<([LevelEstimate; 6], Reference), EstimationError> {
+        let (lik, reference) = self.likelihood(p, baseline, at)?;
         let interval_scale = match (reference, &self.s.relative) {
             (Reference::Baseline, Some(model)) => &model.interval_scale,
             _ => &self.s.interval_scale,
@@ -255,7 +288,7 @@ impl Estimator {
         baseline: Option<&Precursors>,
         levels: &[f64; 6],
     ) -> Result<(Vec<f64>, f64, Reference), EstimationError> {
-        let (lik, reference) = self.likelihood(p, baseline)?;
+        let (lik, reference) = self.likelihood(p, baseline, None)?;
         let mut scratch = lik.scratch();
         let ll = lik.log_lik(levels, &mut scratch);
         let (t, k) = (self.s.terms.len(), self.s.precursors.len());
@@ -268,8 +301,9 @@ impl Estimator {
         &self,
         p: &Precursors,
         baseline: Option<&Precursors>,
+        at: Option<&At>,
     ) -> Result<(Likelihood<'_>, Reference), EstimationError> {
-        let (mut lik, reference) = self.uncorrected_likelihood(p, baseline)?;
+        let (mut lik, reference) = self.uncorrected_likelihood(p, baseline, at)?;
         if reference == Reference::Baseline {
             lik.plane = self.s.relative.as_ref().and_then(|m| m.plane.as_ref());
         }
@@ -281,15 +315,43 @@ impl Estimator {
         &self,
         p: &Precursors,
         baseline: Option<&Precursors>,
+        at: Option<&At>,
     ) -> Result<(Likelihood<'_>, Reference), EstimationError> {
         let y = self.scaled(p, "precursors")?;
+        let cond = self.conditions.as_ref().zip(at);
         match (baseline, &self.relative, &self.s.relative) {
             (Some(b), Some(rel), Some(model)) => {
-                let yb = self.scaled(b, "baseline precursors")?;
-                let coef = rel.unit_coef(&yb, self.s.terms.len(), model.components);
-                Ok((Likelihood::new(&self.s.terms, &coef, &rel.noise, &(y - yb)), Reference::Baseline))
+                let mut yb = self.scaled(b, "baseline precursors")?;
+                let reference = self.conditions.as_ref().map(|c| c.model().reference());
+                if let Some((pc, at)) = cond {
+                    // The baseline brought to the reference conditions, where the relative model reads the build.
+                    if let Some(cb) = &at.baseline {
+                        yb -= pc.healthy_shift(cb);
+                    }
+                }
+                let mut coef = rel.unit_coef(&yb, self.s.terms.len(), model.components);
+                let noise = match cond {
+                    Some((pc, at)) => {
+                        pc.add_mean(&at.check, &mut coef);
+                        let cb = at.baseline.or(reference).expect("a conditions' model has a reference");
+                        Cow::Owned(pc.widen(&rel.noise, &at.check, Some(&cb)))
+                    }
+                    None => Cow::Borrowed(&rel.noise),
+                };
+                Ok((Likelihood::new(&self.s.terms, &coef, noise, &(y - yb)), Reference::Baseline))
             }
-            _ => Ok((Likelihood::new(&self.s.terms, &self.coef, &self.noise, &y), Reference::Population)),
+            _ => match cond {
+                Some((pc, at)) => {
+                    let mut coef = self.coef.clone();
+                    pc.add_mean(&at.check, &mut coef);
+                    let noise = Cow::Owned(pc.widen(&self.noise, &at.check, None));
+                    Ok((Likelihood::new(&self.s.terms, &coef, noise, &y), Reference::Population))
+                }
+                None => Ok((
+                    Likelihood::new(&self.s.terms, &self.coef, Cow::Borrowed(&self.noise), &y),
+                    Reference::Population,
+                )),
+            },
         }
     }
 }

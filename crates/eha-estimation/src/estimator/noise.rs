@@ -116,6 +116,7 @@ fn whitening(k: usize, cov: &[f64]) -> Result<DMatrix<f64>, EstimationError> {
 }
 
 /// A [`NoiseModel`] ready for the likelihood.
+#[derive(Debug, Clone)]
 pub(super) struct PreparedNoise {
     /// Column of the surrogate's terms that each of the noise model's terms is.
     pub(super) position: Vec<usize>,
@@ -125,6 +126,8 @@ pub(super) struct PreparedNoise {
     pub(super) range: Vec<[f64; 2]>,
     /// Inverse Cholesky factor of the standardised residuals' covariance, row-major `k x k`, lower triangular.
     pub(super) whiten: Vec<f64>,
+    /// The noise model's index of its constant term (every noise model has one).
+    constant: usize,
 }
 
 impl PreparedNoise {
@@ -150,6 +153,36 @@ impl PreparedNoise {
         }
         let w = whitening(k, &m.standardised_cov)?;
         let whiten = (0..k * k).map(|i| w[(i / k, i % k)]).collect();
-        Ok(PreparedNoise { position, g, range: m.log_sd_range.clone(), whiten })
+        let constant = m.terms.iter().position(|t| *t == [0; 6]).ok_or(EstimationError::Incompatible {
+            what: "surrogate",
+            reason: "the noise model has no constant term".into(),
+        })?;
+        Ok(PreparedNoise { position, g, range: m.log_sd_range.clone(), whiten, constant })
+    }
+
+    /// Each precursor's `ln sd` at the levels whose surrogate design row is `row`, into `out`.
+    pub(super) fn log_sd(&self, row: &[f64], out: &mut [f64]) {
+        let k = out.len();
+        out.fill(0.0);
+        for (&pos, col) in self.position.iter().zip(self.g.chunks_exact(k)) {
+            for (o, gj) in out.iter_mut().zip(col) {
+                *o += gj * row[pos];
+            }
+        }
+        for (o, [lo, hi]) in out.iter_mut().zip(&self.range) {
+            *o = o.clamp(*lo, *hi);
+        }
+    }
+
+    /// The same noise with each precursor's `ln sd` shifted by `shift` (its clamp too).
+    pub(super) fn shifted(&self, shift: &[f64]) -> PreparedNoise {
+        let k = shift.len();
+        let mut n = self.clone();
+        for (j, d) in shift.iter().enumerate() {
+            n.g[self.constant * k + j] += d;
+            n.range[j][0] += d;
+            n.range[j][1] += d;
+        }
+        n
     }
 }

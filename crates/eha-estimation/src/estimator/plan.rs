@@ -6,7 +6,10 @@
 //! is evaluated on.
 
 use super::SURROGATE_FORMAT;
-use super::{simulate_cases, simulate_monitored_cases, simulate_plane_cases, Estimator, Surrogate, TrainingSet};
+use super::{
+    simulate_cases, simulate_condition_cases, simulate_monitored_cases, simulate_plane_cases, Estimator, Surrogate,
+    TrainingSet,
+};
 use crate::error::EstimationError;
 use crate::preflight::PreflightTraces;
 use eha_model::{Params, Preflight, Tolerances};
@@ -30,7 +33,8 @@ pub const ABSENT_SHARE: f64 = 0.4;
 
 /// The seed of each simulated set of a training: separate seeds, so no set shares a unit with another, and none
 /// with `eha evaluate`'s or `eha evaluate-rul`'s (docs/validation/identification.md, **Seeds**).
-pub const SEEDS: PlanSeeds = PlanSeeds { training: 1, calibration: 2, healthy: 3, monitored: 4, plane: 5, drift: 6 };
+pub const SEEDS: PlanSeeds =
+    PlanSeeds { training: 1, calibration: 2, healthy: 3, monitored: 4, plane: 5, drift: 6, conditions: 7 };
 
 /// The seeds of a training's simulated sets ([`SEEDS`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -47,6 +51,8 @@ pub struct PlanSeeds {
     pub plane: u64,
     /// The cross-talk's drifting units'.
     pub drift: u64,
+    /// The conditions' model's cases (checks across the operating envelope).
+    pub conditions: u64,
 }
 
 /// What a training simulates and fits: with the inputs ([`input_digests`](super::file::input_digests)) it
@@ -65,6 +71,9 @@ pub struct TrainingPlan {
     pub plane_units: u64,
     /// Units of the cross-talk measurement (`--cross-talk-cases`).
     pub cross_talk_cases: u64,
+    /// Checks across the operating envelope the conditions' model is fitted on (0: none, every check taken as at
+    /// the reference conditions).
+    pub condition_cases: u64,
     /// Polynomial degree of the surrogate (`--surrogate-degree`).
     pub degree: u32,
     /// Probability that a fault is absent from a training or calibration unit ([`ABSENT_SHARE`]).
@@ -83,6 +92,7 @@ impl TrainingPlan {
             bias_cases: DEFAULT_BIAS_CASES,
             plane_units: DEFAULT_PLANE_UNITS as u64,
             cross_talk_cases: DEFAULT_CROSS_TALK_CASES as u64,
+            condition_cases: super::DEFAULT_CONDITION_CASES as u64,
             degree: DEFAULT_DEGREE,
             absent_share: ABSENT_SHARE,
             seeds: SEEDS,
@@ -93,14 +103,15 @@ impl TrainingPlan {
     pub fn canonical(&self) -> String {
         let s = &self.seeds;
         format!(
-            "train={} calib={} healthy={} bias={} plane={} cross={} degree={} absent={} seeds={},{},{},{},{},{} \
-             format={}",
+            "train={} calib={} healthy={} bias={} plane={} cross={} conditions={} degree={} absent={} \
+             seeds={},{},{},{},{},{},{} format={}",
             self.training,
             self.calibration,
             self.healthy,
             self.bias_cases,
             self.plane_units,
             self.cross_talk_cases,
+            self.condition_cases,
             self.degree,
             self.absent_share,
             s.training,
@@ -109,6 +120,7 @@ impl TrainingPlan {
             s.monitored,
             s.plane,
             s.drift,
+            s.conditions,
             SURROGATE_FORMAT
         )
     }
@@ -123,6 +135,7 @@ impl TrainingPlan {
             ("--bias-cases", self.bias_cases.to_string()),
             ("--plane-units", self.plane_units.to_string()),
             ("--cross-talk-cases", self.cross_talk_cases.to_string()),
+            ("--condition-cases", self.condition_cases.to_string()),
             ("--surrogate-degree", self.degree.to_string()),
             ("share of absent faults", self.absent_share.to_string()),
             ("training seed", s.training.to_string()),
@@ -131,6 +144,7 @@ impl TrainingPlan {
             ("mean-error table's seed", s.monitored.to_string()),
             ("plane correction's seed", s.plane.to_string()),
             ("cross-talk's seed", s.drift.to_string()),
+            ("conditions' seed", s.conditions.to_string()),
         ]
     }
 
@@ -160,8 +174,9 @@ impl TrainingPlan {
     /// the cross-talk apply only to an estimator with a relative model, which is assumed here.
     pub fn work(&self) -> (u64, u64) {
         let plane = self.plane_units * (super::PLANE_AXES.0.len() * super::PLANE_AXES.1.len()) as u64;
-        let preflights =
-            2 * (self.training + self.calibration + self.healthy + self.bias_cases + plane) + 3 * self.cross_talk_cases;
+        let preflights = 2 * (self.training + self.calibration + self.healthy + self.bias_cases + plane)
+            + 3 * self.cross_talk_cases
+            + 2 * self.condition_cases;
         // calibrate: each reference twice over the calibration units, the healthy reach over the units' baselines
         // and the healthy units' checks; then the mean-error table, the plane and the cross-talk's two checks.
         let identifications = 4 * self.calibration
@@ -259,6 +274,15 @@ pub fn train(
             tracing::info!(fault = %c.fault, other = %c.other, slope = c.slope,
                 correlation = c.correlation, units = c.cases, "cross-talk measured");
         }
+    }
+    if plan.condition_cases > 0 {
+        progress.phase(SIMULATING);
+        let operating = eha_model::Operating::default();
+        let n_cond = n(plan.condition_cases);
+        let cases = simulate_condition_cases(nominal, tol, pf, &operating, n_cond, seeds.conditions, absent, &case)
+            .map_err(at("simulating the checks across the operating envelope"))?;
+        progress.phase("fitting the conditions' model");
+        est = est.fit_conditions(&operating, &cases).map_err(at("fitting the conditions' model"))?;
     }
     Ok(est)
 }

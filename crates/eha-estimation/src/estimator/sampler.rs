@@ -11,6 +11,7 @@ use super::{LevelEstimate, PlaneCorrection, INTERVAL_FLOOR, LEVEL_BOX_HIGH};
 use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
+use std::borrow::Cow;
 
 /// One posterior: the surrogate's prediction `coef * monomials(levels)` of the target `y`, residuals scaled by the
 /// noise model's spread at the levels, then whitened.
@@ -22,14 +23,19 @@ pub(super) struct Likelihood<'a> {
     /// `coef`, column-major: term `c`'s column is `a[c * k..(c + 1) * k]` (`k` precursors).
     a: Vec<f64>,
     y: Vec<f64>,
-    noise: &'a PreparedNoise,
+    noise: Cow<'a, PreparedNoise>,
     /// The relative model's grid correction of its mean, if any.
     pub(super) plane: Option<&'a PlaneCorrection>,
 }
 
 impl<'a> Likelihood<'a> {
     /// The likelihood of the levels given the scaled target `y`, with the mean `coef * design_row(levels)`.
-    pub(super) fn new(terms: &'a [[u8; 6]], coef: &DMatrix<f64>, noise: &'a PreparedNoise, y: &DVector<f64>) -> Self {
+    pub(super) fn new(
+        terms: &'a [[u8; 6]],
+        coef: &DMatrix<f64>,
+        noise: Cow<'a, PreparedNoise>,
+        y: &DVector<f64>,
+    ) -> Self {
         Likelihood { terms, a: coef.as_slice().to_vec(), y: y.as_slice().to_vec(), noise, plane: None }
     }
 

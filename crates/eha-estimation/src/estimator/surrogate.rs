@@ -4,6 +4,7 @@
 //! The detailed model is far too slow to run inside a posterior sampler; the surrogate is the smooth, cheap stand-in
 //! the likelihood evaluates at every step, fitted once on simulated preflights.
 
+use super::conditions::ConditionModel;
 use super::noise::NoiseModel;
 use super::relative::{RelativeModel, MAX_COMPONENTS};
 use super::training::TrainingSet;
@@ -18,7 +19,7 @@ use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 /// Current [`Surrogate::format`].
-pub const SURROGATE_FORMAT: u32 = 22;
+pub const SURROGATE_FORMAT: u32 = 23;
 
 /// Smooth, bounded scale on which precursor `name` is modelled.
 ///
@@ -119,6 +120,10 @@ pub struct Surrogate {
     /// until measured, or for a surrogate without a relative model.
     #[serde(default)]
     pub cross_talk: Option<Vec<CrossTalkSlope>>,
+    /// What the check's operating conditions add to the mean and the spread ([`ConditionModel`]); None until
+    /// fitted: the estimates are then of checks at the reference conditions.
+    #[serde(default)]
+    pub conditions: Option<ConditionModel>,
 }
 
 /// Whether the estimator uses precursor `name`. The paper's C and the ratios normalised by the actual response
@@ -287,6 +292,7 @@ impl Surrogate {
             relative,
             level_bias: None,
             cross_talk: None,
+            conditions: None,
         })
     }
 }

@@ -14,7 +14,7 @@ use super::{PLANE_FADE, PLANE_FAULTS};
 use crate::error::EstimationError;
 use crate::precursors::{self, Precursors};
 use crate::preflight::{self, PreflightTraces};
-use eha_model::{FaultLevels, Params, Preflight, Tolerances};
+use eha_model::{Conditions, FaultLevels, Operating, Params, Preflight, Tolerances};
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 
@@ -244,4 +244,72 @@ pub fn simulate_plane_cases(
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<(usize, Case)>, EstimationError> {
     Simulation { nominal, tol, preflight, expected }.plane_cases(units, seed, progress)
+}
+
+/// One simulated check across the operating envelope ([`simulate_condition_cases`]): the case (its check and its
+/// unit's healthy baseline, each against the monitoring model at what the conditions' sensors read) and the
+/// conditions both were measured at.
+#[derive(Debug, Clone)]
+pub struct ConditionCase {
+    /// The check, its levels and the unit's baseline.
+    pub case: Case,
+    /// The check's measured conditions.
+    pub at: Conditions,
+    /// The baseline's measured conditions.
+    pub baseline_at: Conditions,
+}
+
+/// The precursors of `unit` with `levels` checked at the true conditions `truth`: the plant at the truth, the
+/// monitoring model at what the conditions' sensors read (seeded by `noise`, as the sensor noise), which it returns.
+#[allow(clippy::too_many_arguments)]
+pub fn check_at_conditions(
+    operating: &Operating,
+    nominal: &Params,
+    unit: &Params,
+    levels: &FaultLevels,
+    truth: &Conditions,
+    noise: u64,
+    pf: &Preflight,
+) -> Result<(Precursors, Conditions), EstimationError> {
+    let traces = preflight::run_unit(&operating.params_at(unit, truth)?, levels, noise, pf)?;
+    let read = operating.measure(truth, noise);
+    let expected = preflight::run_monitor(&operating.params_at(nominal, &read)?, pf)?;
+    Ok((precursors::compute(&traces, &expected)?, read))
+}
+
+/// Simulates `n` checks of random units across the envelope of `operating` on all cores: levels from
+/// [`random_levels`] (absent with probability `p_zero`), the check's and the baseline's true conditions each
+/// uniform over the envelope, unit variability and noise drawn from `seed`. `progress` is called once per case.
+#[allow(clippy::too_many_arguments)]
+pub fn simulate_condition_cases(
+    nominal: &Params,
+    tol: &Tolerances,
+    preflight: &Preflight,
+    operating: &Operating,
+    n: usize,
+    seed: u64,
+    p_zero: f64,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Vec<ConditionCase>, EstimationError> {
+    let env = operating.envelope;
+    (0..n as u64)
+        .into_par_iter()
+        .map(|i| {
+            let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed.wrapping_mul(11_000_027).wrapping_add(i));
+            let levels = random_levels(&mut rng, p_zero);
+            let unit = nominal.with_variability(tol, rng.gen());
+            let mut draw = || Conditions {
+                oil_temperature_c: rng.gen_range(env.oil_temperature_min_c..=env.oil_temperature_max_c),
+                supply_ratio: rng.gen_range(env.supply_min..=env.supply_max),
+            };
+            let (c, cb) = (draw(), draw());
+            let (n1, n2) = (rng.gen(), rng.gen());
+            let faults = FaultLevels::from_array(levels)?;
+            let (precursors, at) = check_at_conditions(operating, nominal, &unit, &faults, &c, n1, preflight)?;
+            let (baseline, baseline_at) =
+                check_at_conditions(operating, nominal, &unit, &FaultLevels::default(), &cb, n2, preflight)?;
+            progress();
+            Ok(ConditionCase { case: Case { levels, precursors, baseline }, at, baseline_at })
+        })
+        .collect()
 }

@@ -33,6 +33,7 @@ fn genuine() -> Vec<Vec<u8>> {
                 unit: "u1".into(),
                 check: 1,
                 cycle: CYCLE,
+                conditions: eha_proto::Conditions { oil_temperature_c: 40.0, supply_ratio: 1.0 },
                 segment: segment as u16,
                 segments: SEGMENTS.len() as u16,
                 seq,

@@ -5,6 +5,7 @@
 //! | `<prefix>/<unit>/telemetry/plant` | [`crate::TelemetryBatch`] (postcard) | plant node | data |
 //! | `<prefix>/<unit>/telemetry/monitor` | [`crate::TelemetryBatch`] (postcard) | monitor node | data |
 //! | `<prefix>/<unit>/check/request` | [`crate::CheckRequest`] (postcard) | prognostics node | control |
+//! | `<prefix>/<unit>/check/conditions` | [`crate::CheckConditions`] (postcard) | plant node | control |
 //! | `<prefix>/<unit>/fault` | queryable: [`crate::FaultCommand`] in, [`crate::FaultState`] out (JSON) | plant node | operator |
 //! | `<prefix>/<unit>/health` | [`crate::HealthReport`] (JSON) | prognostics node | health |
 //! | `<prefix>/<unit>/health/history` | queryable: selector parameters ([`crate::HistoryQuery`]) in, JSON array of [`crate::HealthReport`] out, oldest first | prognostics node | operator |
@@ -84,6 +85,16 @@ pub fn check_request(prefix: &str, unit: &str) -> String {
 /// `<prefix>/*/check/request`.
 pub fn check_request_all(prefix: &str) -> String {
     format!("{prefix}/*/check/request")
+}
+
+/// `<prefix>/<unit>/check/conditions`.
+pub fn check_conditions(prefix: &str, unit: &str) -> String {
+    format!("{prefix}/{unit}/check/conditions")
+}
+
+/// `<prefix>/*/check/conditions`.
+pub fn check_conditions_all(prefix: &str) -> String {
+    format!("{prefix}/*/check/conditions")
 }
 
 /// `<prefix>/<unit>/fault`.

@@ -2,7 +2,8 @@
 //! expression. No other crate knows postcard, the JSON payload shapes or the key strings.
 //!
 //! - Data plane (postcard, [`encode`]/[`decode`]): [`TelemetryBatch`] on `<prefix>/<unit>/telemetry/plant` and
-//!   `.../telemetry/monitor`; control: [`CheckRequest`] on `<prefix>/<unit>/check/request`.
+//!   `.../telemetry/monitor`; control: [`CheckRequest`] on `<prefix>/<unit>/check/request`, [`CheckConditions`] on
+//!   `<prefix>/<unit>/check/conditions`.
 //! - Operator plane (JSON, `application/json`): [`FaultCommand`] / [`FaultState`] on the `<prefix>/<unit>/fault`
 //!   queryable, [`HealthReport`] on `<prefix>/<unit>/health` and as the reply of `<prefix>/<unit>/preflight`.
 //!
@@ -24,8 +25,9 @@ use thiserror::Error;
 /// Version stamped on every postcard message.
 ///
 /// History: 1 — first version (telemetry batches of f32 samples, check requests); 2 — a batch's samples are one
-/// byte string, 16 bytes per sample (the receiver reads them in place instead of decoding a sequence).
-pub const PROTOCOL_VERSION: u16 = 2;
+/// byte string, 16 bytes per sample (the receiver reads them in place instead of decoding a sequence); 3 — a check's
+/// operating conditions: [`CheckConditions`] on `<prefix>/<unit>/check/conditions`, and in every batch.
+pub const PROTOCOL_VERSION: u16 = 3;
 
 /// Why a payload was rejected.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -95,8 +97,18 @@ pub fn decode<'a, T: Deserialize<'a> + Versioned>(bytes: &'a [u8]) -> Result<T, 
 }
 
 /// Parses a JSON payload of the operator plane.
+///
+/// The error names the field it is about (`conditions.oil_temperature_c: invalid type: ...`), by
+/// `serde_path_to_error`: serde_json alone says where in the text, not which field.
 pub fn from_json<'a, T: Deserialize<'a>>(bytes: &'a [u8]) -> Result<T, ProtoError> {
-    serde_json::from_slice(bytes).map_err(|e| ProtoError::Json(e.to_string()))
+    let mut de = serde_json::Deserializer::from_slice(bytes);
+    let v: T = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner();
+        ProtoError::Json(if path == "." { inner.to_string() } else { format!("{path}: {inner}") })
+    })?;
+    de.end().map_err(|e| ProtoError::Json(e.to_string()))?;
+    Ok(v)
 }
 
 /// Serialises a JSON payload of the operator plane.

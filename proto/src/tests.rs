@@ -11,8 +11,8 @@ fn hex(b: &[u8]) -> String {
 #[test]
 fn check_request_bytes_are_pinned() {
     let b = encode(&CheckRequest::new("u1", 17));
-    // version 2 | string of 2 bytes "u1" | check 17 (varint)
-    assert_eq!(hex(&b), "02027531".to_owned() + "11");
+    // version 3 | string of 2 bytes "u1" | check 17 (varint)
+    assert_eq!(hex(&b), "03027531".to_owned() + "11");
 }
 
 #[test]
@@ -22,6 +22,7 @@ fn telemetry_batch_bytes_are_pinned() {
         unit: "u1".into(),
         check: 3,
         cycle: 300,
+        conditions: Conditions { oil_temperature_c: 20.0, supply_ratio: 1.0 },
         segment: 1,
         segments: 7,
         seq: 2,
@@ -32,11 +33,14 @@ fn telemetry_batch_bytes_are_pinned() {
     };
     assert_eq!(
         hex(&encode(&m)),
-        // version 2 | "u1" | check 3 | cycle 300 | segment 1 of 7 | batch 2 of 4 | t0 0.5 | dt 5e-4 | samples: a
-        // byte string of 16 bytes, 1 sample (com 0.005, cor -0.1, xs 1e-4, xj 0; f32 little-endian)
-        "02027531".to_owned()
+        // version 3 | "u1" | check 3 | cycle 300 | conditions 20 degC, supply 1 (f64 little-endian) | segment 1 of 7 |
+        // batch 2 of 4 | t0 0.5 | dt 5e-4 | samples: a byte string of 16 bytes, 1 sample (com 0.005, cor -0.1, xs
+        // 1e-4, xj 0; f32 little-endian)
+        "03027531".to_owned()
             + "03"
             + "ac02"
+            + "0000000000003440"
+            + "000000000000f03f"
             + "0107"
             + "0204"
             + "000000000000e03f"
@@ -56,6 +60,7 @@ fn a_batch_view_reads_the_same_bytes_in_place_and_refuses_partial_samples() {
         unit: "u1".into(),
         check: 3,
         cycle: 300,
+        conditions: Conditions { oil_temperature_c: -30.5, supply_ratio: 0.9 },
         segment: 1,
         segments: 7,
         seq: 2,
@@ -128,6 +133,46 @@ fn fault_command_json_is_validated_by_field() {
 }
 
 #[test]
+fn conditions_are_pinned_and_refused_when_not_finite() {
+    let m = CheckConditions::new("u1", 5, Conditions { oil_temperature_c: 20.0, supply_ratio: 1.0 });
+    // version 3 | "u1" | check 5 | 20 degC | supply 1 (f64 little-endian)
+    assert_eq!(hex(&encode(&m)), "03027531".to_owned() + "05" + "0000000000003440" + "000000000000f03f");
+    assert_eq!(decode::<CheckConditions>(&encode(&m)).unwrap(), m);
+    let bad = CheckConditions::new("u1", 5, Conditions { oil_temperature_c: f64::NAN, supply_ratio: 1.0 });
+    let e = decode::<CheckConditions>(&encode(&bad)).unwrap_err().to_string();
+    assert!(e.contains("conditions.oil_temperature_c"), "{e}");
+    assert_eq!(keys::check_conditions("eha", "u1"), "eha/u1/check/conditions");
+    assert_eq!(keys::unit_of("eha", "eha/u1/check/conditions").unwrap(), "u1");
+}
+
+#[test]
+fn weather_in_a_fault_command_is_validated_by_field() {
+    let c: FaultCommand = from_json(br#"{"conditions": {"oil_temperature_c": -30}}"#).unwrap();
+    c.validate().unwrap();
+    assert_eq!(c.conditions, Some(Weather::fixed(-30.0, 1.0)));
+    let c: FaultCommand =
+        from_json(br#"{"conditions": {"oil_temperature_c": 10, "daily_amplitude_k": 8, "spread_k": 3}}"#).unwrap();
+    let w = c.conditions.unwrap();
+    assert_eq!(w.extremes().0, 10.0 - 8.0 - 9.0);
+    for (bad, field) in [
+        (&br#"{"conditions": {"oil_temperature_c": 20, "spread_k": -1}}"#[..], "conditions.spread_k"),
+        (br#"{"conditions": {"oil_temperature_c": 20, "cycles_per_day": 0}}"#, "conditions.cycles_per_day"),
+        (br#"{"conditions": {"oil_temperature_c": 20, "supply_ratio": 0}}"#, "conditions.supply_ratio"),
+    ] {
+        let c: FaultCommand = from_json(bad).unwrap();
+        assert!(matches!(c.validate(), Err(ProtoError::Invalid { field: f, .. }) if f == field), "{field}");
+    }
+    // Shapes serde refuses name their field too.
+    for (bad, field) in [
+        (&br#"{"conditions": {"oil_temp": 20}}"#[..], "oil_temp"),
+        (br#"{"conditions": {"oil_temperature_c": "hot"}}"#, "conditions.oil_temperature_c"),
+    ] {
+        let e = from_json::<FaultCommand>(bad).unwrap_err();
+        assert!(matches!(&e, ProtoError::Json(m) if m.contains(field)), "{e}");
+    }
+}
+
+#[test]
 fn keys_and_units() {
     assert_eq!(keys::telemetry("eha", "u1", keys::Source::Plant), "eha/u1/telemetry/plant");
     assert_eq!(keys::unit_of("eha", "eha/u7/health").unwrap(), "u7");
@@ -151,7 +196,8 @@ proptest! {
     fn telemetry_round_trips(unit in "[a-z0-9_-]{1,8}", check in any::<u64>(), seq in any::<u32>(),
                              samples in proptest::collection::vec(proptest::array::uniform4(-1.0f32..1.0), 0..64)) {
         let m = TelemetryBatch {
-            version: PROTOCOL_VERSION, unit, check, cycle: check / 2, segment: 3, segments: 7, seq, batches: seq,
+            version: PROTOCOL_VERSION, unit, check, cycle: check / 2,
+            conditions: Conditions { oil_temperature_c: -12.5, supply_ratio: 0.93 }, segment: 3, segments: 7, seq, batches: seq,
             t0: 1.25, dt: 5e-4,
             samples: samples.iter().map(|s| Sample { com: s[0], cor: s[1], xs: s[2], xj: s[3] }).collect(),
         };

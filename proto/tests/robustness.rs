@@ -29,6 +29,9 @@ fn bytes(max: usize) -> impl Strategy<Value = Vec<u8>> {
 /// Decodes `b` as every postcard message; a view that decodes is read whole.
 fn decode_all(b: &[u8]) {
     let _ = decode::<CheckRequest>(b);
+    if let Ok(m) = decode::<eha_proto::CheckConditions>(b) {
+        assert!(m.conditions.oil_temperature_c.is_finite() && m.conditions.supply_ratio.is_finite());
+    }
     if let Ok(m) = decode::<TelemetryBatch>(b) {
         assert_eq!(m.version, PROTOCOL_VERSION);
     }
@@ -53,6 +56,10 @@ fn batch() -> impl Strategy<Value = TelemetryBatch> {
             unit,
             check,
             cycle,
+            conditions: eha_proto::Conditions {
+                oil_temperature_c: if t0.is_finite() { t0 % 100.0 } else { 20.0 },
+                supply_ratio: 0.9,
+            },
             segment,
             segments,
             seq,

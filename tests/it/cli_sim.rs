@@ -71,6 +71,25 @@ fn bad_arguments_fail_with_a_message_naming_them() {
     assert!(e.contains("warp"), "{e}");
     let e = eha_err(&["sim", "--supply", "0"]);
     assert!(e.contains("--supply"), "{e}");
+    let e = eha_err(&["sim", "--oil-temperature", "500"]);
+    assert!(e.contains("--oil-temperature") && e.contains("oil_temperature_c"), "{e}");
+}
+
+/// Cold oil: the spool's and the jack's damping and the seals' friction rise with the viscosity (configs/
+/// conditions.toml), and a 5 mm step at -40 degC is still short of the command 50 ms in, where at 40 degC it is done.
+#[test]
+fn a_step_in_cold_oil_is_slower() {
+    let _serial = crate::util::serial();
+    let at = |t: &str, when: f64| {
+        let out = eha_ok(&["sim", "--test", "step", "--rate", "1000", "--oil-temperature", t, "--format", "json"]);
+        let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+        assert_eq!(v["conditions"]["oil_temperature_c"].as_f64().unwrap(), t.parse::<f64>().unwrap());
+        let (ts, xj) = (v["columns"]["t"].as_array().unwrap(), v["columns"]["xj_true"].as_array().unwrap());
+        let i = ts.iter().position(|x| x.as_f64().unwrap() >= when).unwrap();
+        xj[i].as_f64().unwrap()
+    };
+    let (cold, warm) = (at("-40", 0.05), at("40", 0.05));
+    assert!(warm > 4.9e-3 && cold < 0.8 * warm, "jack at 50 ms: {cold} m at -40 degC, {warm} m at 40 degC");
 }
 
 /// Orifice flow: at half the supply the valve passes 1/sqrt(2) of the flow per opening, so a ramp at the same speed

@@ -67,7 +67,9 @@ fn outcome(r: &HealthReport) -> HealthReport {
 /// `batch` samples per batch), for an attacker to corrupt.
 fn template(unit: &str, check: u64, batch: usize) -> TelemetryBatch {
     let traces = preflight::run_monitor(&Params::nominal(), &Preflight::default()).unwrap();
-    let mut b = eha_nodes::telemetry::to_batches(unit, check, 0, &traces, batch).swap_remove(0);
+    let mut b =
+        eha_nodes::telemetry::to_batches(unit, check, (0, eha_nodes::wire::reference_conditions()), &traces, batch)
+            .swap_remove(0);
     b.cycle = 0;
     b
 }
@@ -214,9 +216,18 @@ async fn a_check_the_chain_cannot_assess_is_reported_incomplete_and_the_next_is_
     for n in 0..2 {
         let req: CheckRequest =
             eha_proto::decode(&ztimeout!(requests.recv_async()).unwrap().payload().to_bytes()).unwrap();
+        // As the plant does: the check's conditions first, for the monitor.
+        let at = eha_proto::CheckConditions::new("u1", req.check, eha_nodes::wire::reference_conditions());
+        fake.put(keys::check_conditions(&p, "u1"), eha_proto::encode(&at)).await.unwrap();
         let traces =
             preflight::run_unit(&params, &FaultLevels::NONE, cfg.units[0].seed.wrapping_add(req.check), &def).unwrap();
-        let mut batches = eha_nodes::telemetry::to_batches("u1", req.check, 0, &traces, cfg.batch_samples);
+        let mut batches = eha_nodes::telemetry::to_batches(
+            "u1",
+            req.check,
+            (0, eha_nodes::wire::reference_conditions()),
+            &traces,
+            cfg.batch_samples,
+        );
         if n == 0 {
             // The first ramp (the segment after the step, the open-loop step and the sines): command all zero.
             let ramp = 2 + def.ol_sines.len() as u16;

@@ -4,6 +4,7 @@ mod cli_identify;
 mod cli_recording;
 mod cli_sim;
 mod cli_train;
+mod conditions;
 mod dashboard;
 mod hostile;
 mod invariants;

@@ -81,6 +81,7 @@ pub(crate) fn fleet_cfg() -> FleetConfig {
             growth: Default::default(),
             baseline: None,
             replay: None,
+            conditions: None,
         }],
     }
 }
@@ -345,6 +346,7 @@ async fn malformed_payloads_are_rejected_counted_and_change_nothing() {
     // Garbage on every subscribed key.
     for key in [
         keys::check_request(p, "u1"),
+        keys::check_conditions(p, "u1"),
         keys::telemetry(p, "u1", keys::Source::Plant),
         keys::telemetry(p, "u1", keys::Source::Monitor),
     ] {

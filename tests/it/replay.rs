@@ -286,7 +286,7 @@ async fn the_recorder_drops_a_check_that_never_completes_and_records_the_next() 
     }
     let rejected = counters.rejected();
     plant.put(vec![0xffu8; 32]).await.unwrap();
-    for b in eha_nodes::telemetry::to_batches("u1", 1, 5, &traces, 2000) {
+    for b in eha_nodes::telemetry::to_batches("u1", 1, (5, eha_nodes::wire::reference_conditions()), &traces, 2000) {
         plant.put(eha_proto::encode(&b)).await.unwrap();
     }
     let dropped = next!();
@@ -297,7 +297,7 @@ async fn the_recorder_drops_a_check_that_never_completes_and_records_the_next() 
     );
     assert_eq!(counters.rejected(), rejected + 1, "the malformed batch is refused and counted");
     assert!(!out.path().join("u1").exists(), "nothing is written of a dropped check");
-    for b in eha_nodes::telemetry::to_batches("u1", 2, 6, &traces, 2000) {
+    for b in eha_nodes::telemetry::to_batches("u1", 2, (6, eha_nodes::wire::reference_conditions()), &traces, 2000) {
         plant.put(eha_proto::encode(&b)).await.unwrap();
         monitor.put(eha_proto::encode(&b)).await.unwrap();
     }

@@ -98,7 +98,7 @@ pub fn shared_cache() -> &'static str {
 /// The estimator of these options is trained into the cache the first time they are asked for, here, before the
 /// caller starts anything it times: a test's time limits are then those of a run that loads its estimator,
 /// whichever test of the run asks first (a first training takes minutes on a loaded 2-core machine in a debug build).
-pub fn small_estimator_args(training: &str) -> [&str; 13] {
+pub fn small_estimator_args(training: &str) -> [&str; 15] {
     let args = small_args(training);
     static TRAINED: std::sync::Mutex<Vec<String>> = std::sync::Mutex::new(Vec::new());
     let mut trained = TRAINED.lock().unwrap_or_else(|e| e.into_inner());
@@ -112,7 +112,7 @@ pub fn small_estimator_args(training: &str) -> [&str; 13] {
     args
 }
 
-fn small_args(training: &str) -> [&str; 13] {
+fn small_args(training: &str) -> [&str; 15] {
     [
         "--cache-dir",
         shared_cache(),
@@ -127,6 +127,9 @@ fn small_args(training: &str) -> [&str; 13] {
         // The default (degree 4) needs thousands of training preflights.
         "--surrogate-degree",
         "3",
+        // No conditions' model: the tests that need one use the shipped estimator.
+        "--condition-cases",
+        "0",
         "--quiet",
     ]
 }

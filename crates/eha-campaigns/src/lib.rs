@@ -19,6 +19,7 @@
 pub mod conditions;
 pub mod identification;
 pub mod maps_report;
+pub mod one_check;
 pub mod plot;
 pub mod rul;
 pub mod trace_out;

@@ -177,6 +177,7 @@ fn run_one(bench: &Bench, traj: Trajectory) -> Result<Run, CampaignError> {
                 check: 0,
                 cycle: 0,
                 precursors: eha_estimation::acceptance_precursors(&unit, traj.unit_seed, pf, expected)?,
+                conditions: None,
             }),
         ),
     };
@@ -223,8 +224,17 @@ fn run_one(bench: &Bench, traj: Trajectory) -> Result<Run, CampaignError> {
                 raw.push((*f, [level, low, high]));
             }
             let (alert, reference) = (AlertThresholds::unit(&alerts), Reference::Baseline);
-            let record =
-                CheckRecord { check, cycle, life: life_no, reference, baseline_check: None, estimates, alerts, alert };
+            let record = CheckRecord {
+                check,
+                cycle,
+                life: life_no,
+                reference,
+                baseline_check: None,
+                estimates,
+                alerts,
+                alert,
+                outside_envelope: false,
+            };
             t0 = Instant::now();
             (chain.push(record, prognosis), "oracle", false, None)
         } else {

@@ -62,7 +62,7 @@ pub fn identify_at(
 ) -> Result<Identification, EstimationError> {
     let (estimate, reference) = est.estimate_at(p, baseline, at)?;
     let alerts: [Alert; 6] = std::array::from_fn(|d| {
-        thresholds.classify(&estimate[d], est.healthy_reach(eha_model::Fault::ALL[d], reference))
+        thresholds.classify(&estimate[d], est.healthy_reach_at(eha_model::Fault::ALL[d], reference, at))
     });
     Ok(Identification { estimate, alerts, alert: AlertThresholds::unit(&alerts), reference })
 }
@@ -144,9 +144,21 @@ pub fn identify_checked(
     p: &Precursors,
     baseline: Option<(&Precursors, BaselineTrust)>,
 ) -> Result<(Identification, bool), EstimationError> {
-    let population = identify(est, thresholds, p, None)?;
+    identify_checked_at(est, thresholds, p, baseline, None)
+}
+
+/// As [`identify_checked`], for a check (and its baseline) measured at the conditions `at` (None: the reference).
+pub fn identify_checked_at(
+    est: &Estimator,
+    thresholds: &AlertThresholds,
+    p: &Precursors,
+    baseline: Option<(&Precursors, BaselineTrust)>,
+    at: Option<&estimator::At>,
+) -> Result<(Identification, bool), EstimationError> {
+    let alone = at.map(|a| estimator::At { check: a.check, baseline: None });
+    let population = identify_at(est, thresholds, p, None, alone.as_ref())?;
     let Some((b, trust)) = baseline.filter(|_| est.has_relative()) else { return Ok((population, false)) };
-    let relative = match identify(est, thresholds, p, Some(b)) {
+    let relative = match identify_at(est, thresholds, p, Some(b), at) {
         Ok(r) => r,
         Err(e) => {
             tracing::warn!(error = %e, "baseline unusable: estimating against the population");

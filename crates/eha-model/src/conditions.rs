@@ -139,6 +139,10 @@ pub struct Envelope {
     pub supply_min: f64,
     /// Highest supply, a fraction of the unit's nominal.
     pub supply_max: f64,
+    /// Lowest oil temperature of a check that may become a unit's baseline, °C.
+    pub baseline_temperature_min_c: f64,
+    /// Highest oil temperature of a check that may become a unit's baseline, °C.
+    pub baseline_temperature_max_c: f64,
 }
 
 impl Envelope {
@@ -161,6 +165,21 @@ impl Envelope {
         None
     }
 
+    /// Why a check at `c` may not become a unit's baseline (outside the envelope, or the baseline's temperatures),
+    /// or None.
+    pub fn not_a_baseline(&self, c: &Conditions) -> Option<String> {
+        if let Some(why) = self.outside(c) {
+            return Some(why);
+        }
+        let t = c.oil_temperature_c;
+        (!(self.baseline_temperature_min_c..=self.baseline_temperature_max_c).contains(&t)).then(|| {
+            format!(
+                "oil temperature {t:.1} degC is outside a baseline's [{}, {}] degC",
+                self.baseline_temperature_min_c, self.baseline_temperature_max_c
+            )
+        })
+    }
+
     /// Checks the envelope itself: finite, ordered, inside what the models run at.
     pub fn validate(&self) -> Result<(), ModelError> {
         let bad = |field: &str, value: f64, reason: &str| {
@@ -179,6 +198,10 @@ impl Envelope {
         }
         if self.supply_max > s1 {
             return bad("envelope.supply_max", self.supply_max, "must be <= 1.3");
+        }
+        let (b0, b1) = (self.baseline_temperature_min_c, self.baseline_temperature_max_c);
+        if !(self.oil_temperature_min_c <= b0 && b0 < b1 && b1 <= self.oil_temperature_max_c) {
+            return bad("envelope.baseline_temperature_min", b0, "must be inside the envelope and below the max");
         }
         Ok(())
     }
@@ -224,6 +247,8 @@ const OPERATING_SPECS: &[Spec<Operating>] = &[
     spec!("envelope", oil_temperature_max => envelope.oil_temperature_max_c, "degC", Any),
     spec!("envelope", supply_min => envelope.supply_min, "1", Positive),
     spec!("envelope", supply_max => envelope.supply_max, "1", Positive),
+    spec!("envelope", baseline_temperature_min => envelope.baseline_temperature_min_c, "degC", Any),
+    spec!("envelope", baseline_temperature_max => envelope.baseline_temperature_max_c, "degC", Any),
     spec!("sensors", oil_temperature_accuracy => sensors.oil_temperature_accuracy_k, "K", NonNegative),
     spec!("sensors", supply_accuracy => sensors.supply_accuracy, "1", NonNegative),
 ];
@@ -254,6 +279,8 @@ impl Operating {
                 oil_temperature_max_c: 0.0,
                 supply_min: 0.0,
                 supply_max: 0.0,
+                baseline_temperature_min_c: 0.0,
+                baseline_temperature_max_c: 0.0,
             },
             sensors: ConditionSensors { oil_temperature_accuracy_k: 0.0, supply_accuracy: 0.0 },
         };

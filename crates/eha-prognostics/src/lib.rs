@@ -25,10 +25,10 @@ mod tests;
 pub use settings::{rul_alert, BaselinePolicy, RulSettings, SettingsError};
 
 use eha_estimation::alerts::{Alert, AlertThresholds};
-use eha_estimation::estimator::{correct_by_curve, Estimator, LevelEstimate, Reference};
+use eha_estimation::estimator::{correct_by_curve, At, Estimator, LevelEstimate, Reference};
 use eha_estimation::precursors::Precursors;
 use eha_estimation::{BaselineTrust, EstimationError, Identification};
-use eha_model::Fault;
+use eha_model::{Conditions, Fault};
 use eha_rul::unit::current_life_start;
 use eha_rul::{FaultSeries, Observation, RulError, UnitConfig, UnitLife};
 
@@ -41,6 +41,8 @@ pub struct Baseline {
     pub cycle: u64,
     /// Its precursors.
     pub precursors: Precursors,
+    /// The conditions it was measured at (None: unknown, taken as the reference).
+    pub conditions: Option<Conditions>,
 }
 
 /// What the chain keeps of a complete check: what the trend and the alert rule read.
@@ -62,6 +64,9 @@ pub struct CheckRecord {
     pub alerts: [Alert; 6],
     /// The unit's alert from its estimates.
     pub alert: Alert,
+    /// The check was measured outside the estimator's operating envelope: its estimates are extrapolated, it
+    /// raises no alert and the trend leaves it out.
+    pub outside_envelope: bool,
 }
 
 /// One check to identify, and the unit's state it meets.
@@ -80,6 +85,8 @@ pub struct CheckInput<'a> {
     pub policy: BaselinePolicy,
     /// The unit's baseline, if it has one.
     pub baseline: Option<&'a Baseline>,
+    /// The check's measured operating conditions (None: unknown, taken as the reference).
+    pub conditions: Option<Conditions>,
 }
 
 /// What a check does to the unit's baseline.
@@ -105,6 +112,8 @@ pub struct Identified {
     pub change: BaselineChange,
     /// Why this check, which the policy would have made the unit's baseline, was refused as one ([`baseline_guard`]).
     pub baseline_refused: Option<String>,
+    /// Why the check is outside the estimator's operating envelope, if it is ([`CheckRecord::outside_envelope`]).
+    pub outside_envelope: Option<String>,
 }
 
 /// Why a check, read against the population (`id`), cannot be a unit's baseline whatever the policy says: a fault
@@ -123,6 +132,13 @@ pub fn baseline_guard(est: &Estimator, id: &Identification) -> Option<String> {
         })
         .collect();
     (!worn.is_empty()).then(|| format!("not taken as the unit's baseline: {}", worn.join(", ")))
+}
+
+/// The operating envelope of `configs/conditions.toml` (embedded): where checks are qualified when the estimator
+/// has no conditions' model of its own (which would carry the envelope it was fitted over).
+fn configured_envelope() -> eha_model::Envelope {
+    static ENVELOPE: std::sync::OnceLock<eha_model::Envelope> = std::sync::OnceLock::new();
+    *ENVELOPE.get_or_init(|| eha_model::Operating::default().envelope)
 }
 
 /// Why a check that the `first_healthy_check` policy considered does not qualify as the baseline
@@ -161,7 +177,16 @@ pub fn identify(
         BaselinePolicy::FirstCheck => BaselineTrust::Asserted,
         _ => BaselineTrust::CrossChecked,
     };
-    let (id, distrusted) = eha_estimation::identify_checked(est, thresholds, p, base.map(|b| (&b.precursors, trust)))?;
+    let at = input.conditions.map(|check| At { check, baseline: base.and_then(|b| b.conditions) });
+    let envelope = est.envelope().unwrap_or_else(configured_envelope);
+    let outside_envelope = input.conditions.and_then(|c| envelope.outside(&c));
+    let (mut id, distrusted) =
+        eha_estimation::identify_checked_at(est, thresholds, p, base.map(|b| (&b.precursors, trust)), at.as_ref())?;
+    if outside_envelope.is_some() {
+        // Extrapolated estimates raise nothing.
+        id.alerts = [Alert::Nominal; 6];
+        id.alert = Alert::Nominal;
+    }
     let mut change = if distrusted { BaselineChange::Dropped } else { BaselineChange::Unchanged };
     let mut baseline_check =
         if distrusted { None } else { base.filter(|_| id.reference == Reference::Baseline).map(|b| b.check) };
@@ -170,6 +195,7 @@ pub fn identify(
     // `first_healthy_check`, the check's own health) refuses it.
     let candidate = baseline_check.is_none()
         && !distrusted
+        && outside_envelope.is_none()
         && !input.before_maintenance
         && est.has_relative()
         && id.reference == Reference::Population
@@ -178,8 +204,10 @@ pub fn identify(
             BaselinePolicy::FirstCheck => first,
             BaselinePolicy::None => false,
         };
+    let cold_or_hot = input.conditions.and_then(|c| envelope.not_a_baseline(&c));
     let baseline_refused = candidate
         .then(|| match input.policy {
+            _ if cold_or_hot.is_some() => cold_or_hot.map(|why| format!("not taken as the unit's baseline: {why}")),
             BaselinePolicy::FirstHealthyCheck if !eha_estimation::qualifies_as_baseline(est, &id) => {
                 Some(not_healthy_enough(est, &id))
             }
@@ -188,7 +216,12 @@ pub fn identify(
         .flatten();
     let takes = candidate && baseline_refused.is_none();
     if takes {
-        change = BaselineChange::Taken(Baseline { check: input.check, cycle: input.cycle, precursors: p.clone() });
+        change = BaselineChange::Taken(Baseline {
+            check: input.check,
+            cycle: input.cycle,
+            precursors: p.clone(),
+            conditions: input.conditions,
+        });
         baseline_check = Some(input.check);
     }
     let record = CheckRecord {
@@ -200,8 +233,9 @@ pub fn identify(
         estimates: id.estimate,
         alerts: id.alerts,
         alert: id.alert,
+        outside_envelope: outside_envelope.is_some(),
     };
-    Ok(Identified { id, record, change, baseline_refused })
+    Ok(Identified { id, record, change, baseline_refused, outside_envelope })
 }
 
 /// A mean-error table the trend's input is corrected by: per fault, the estimator's mean error by level (bin
@@ -337,9 +371,11 @@ pub fn current_segment<'a>(records: &[&'a CheckRecord]) -> Vec<&'a CheckRecord> 
 }
 
 /// Step 2: the unit's remaining life and alerts from its `records` (complete checks, in check order, the latest
-/// last: the one being reported).
+/// last: the one being reported). Checks outside the operating envelope are left out: the assessment of a latest
+/// check outside it is that of the unit's last check inside.
 pub fn assess(records: &[&CheckRecord], prog: &Prognosis) -> Assessment {
-    let segment = current_segment(records);
+    let inside: Vec<&CheckRecord> = records.iter().copied().filter(|r| !r.outside_envelope).collect();
+    let segment = current_segment(&inside);
     let latest = segment.last().copied();
     let reference = latest.map_or(Reference::Population, |r| r.reference);
     let bias = prog.level_bias.as_ref().filter(|b| b.reference.is_none_or(|r| r == reference));
@@ -427,7 +463,22 @@ impl Unit {
         (check, cycle, life): (u64, u64, u32),
         before_maintenance: bool,
     ) -> Result<(Identified, Assessment), EstimationError> {
-        let step = self.identify(est, thresholds, p, (check, cycle, life), before_maintenance)?;
+        self.check_at(est, thresholds, prog, p, (check, cycle, life), before_maintenance, None)
+    }
+
+    /// [`Unit::check`] of a check measured at `conditions` (None: the reference).
+    #[allow(clippy::too_many_arguments)]
+    pub fn check_at(
+        &mut self,
+        est: &Estimator,
+        thresholds: &AlertThresholds,
+        prog: &Prognosis,
+        p: &Precursors,
+        (check, cycle, life): (u64, u64, u32),
+        before_maintenance: bool,
+        conditions: Option<Conditions>,
+    ) -> Result<(Identified, Assessment), EstimationError> {
+        let step = self.identify_at(est, thresholds, p, (check, cycle, life), before_maintenance, conditions)?;
         let assessment = self.apply(&step, prog);
         Ok((step, assessment))
     }
@@ -441,6 +492,19 @@ impl Unit {
         (check, cycle, life): (u64, u64, u32),
         before_maintenance: bool,
     ) -> Result<Identified, EstimationError> {
+        self.identify_at(est, thresholds, p, (check, cycle, life), before_maintenance, None)
+    }
+
+    /// [`Unit::identify`] of a check measured at `conditions` (None: the reference).
+    pub fn identify_at(
+        &self,
+        est: &Estimator,
+        thresholds: &AlertThresholds,
+        p: &Precursors,
+        (check, cycle, life): (u64, u64, u32),
+        before_maintenance: bool,
+        conditions: Option<Conditions>,
+    ) -> Result<Identified, EstimationError> {
         let earlier: Vec<&CheckRecord> = self.records.iter().collect();
         let input = CheckInput {
             check,
@@ -449,6 +513,7 @@ impl Unit {
             before_maintenance,
             policy: self.policy,
             baseline: self.baseline.as_ref(),
+            conditions,
         };
         identify(est, thresholds, p, &input, &earlier)
     }

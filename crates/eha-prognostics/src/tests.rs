@@ -21,6 +21,7 @@ fn record(check: u64, cycle: u64, reference: Reference, baseline_check: Option<u
         estimates,
         alerts,
         alert: alerts.iter().copied().max().unwrap_or(Alert::Nominal),
+        outside_envelope: false,
     }
 }
 

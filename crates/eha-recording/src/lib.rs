@@ -88,7 +88,8 @@ pub struct Manifest {
     pub segments: Vec<SegmentManifest>,
     /// The streams it holds: `plant`, optionally `monitor`.
     pub streams: Vec<String>,
-    /// Reserved for the check's operating conditions, once the protocol carries them (null today).
+    /// The check's operating conditions as the plant measured them (`{"oil_temperature_c", "supply_ratio"}`), or
+    /// null when unknown (read as the reference conditions).
     pub conditions: Option<serde_json::Value>,
 }
 

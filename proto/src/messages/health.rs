@@ -73,6 +73,19 @@ pub struct FaultRul {
     pub models: BTreeMap<String, f64>,
 }
 
+/// The operating conditions of a reported check, as measured, and whether the estimator is qualified there.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CheckConditionsReport {
+    /// Oil temperature, °C.
+    pub oil_temperature_c: f64,
+    /// Supply pressure as a fraction of the unit's nominal, dimensionless.
+    pub supply_ratio: f64,
+    /// Why the check is outside the estimator's operating envelope, if it is: its estimates are extrapolated, it
+    /// raises no alert, and the trend leaves it out (the report's alert is the unit's last check's inside).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub outside_envelope: Option<String>,
+}
+
 /// Prognostics -> everyone (`<prefix>/<unit>/health`, JSON): one report per preflight check.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct HealthReport {
@@ -122,6 +135,10 @@ pub struct HealthReport {
     /// before this field existed read as none.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub level_breaks: Vec<LevelBreak>,
+    /// The check's operating conditions, as the plant measured them. Reports stored before this field existed, and
+    /// checks of a peer that sends none, read as null (taken at the reference conditions).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub conditions: Option<CheckConditionsReport>,
     /// The unit's life this check belongs to: 0 until the first recorded maintenance
     /// ([`MaintenanceRecord`](crate::MaintenanceRecord)), then the number of the last maintenance before the check.
     /// The trend and the remaining life use the reports of the current life only. Reports stored before this field

@@ -28,6 +28,63 @@ impl Versioned for CheckRequest {
     }
 }
 
+/// A check's operating conditions as the plant's sensors read them.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Conditions {
+    /// Oil temperature, °C.
+    pub oil_temperature_c: f64,
+    /// Supply pressure as a fraction of the unit's nominal, dimensionless.
+    pub supply_ratio: f64,
+}
+
+impl Conditions {
+    /// Checks that both values are finite, naming the first that is not (`<prefix>.oil_temperature_c`); their range
+    /// is the model's to judge.
+    pub fn check(&self, prefix: &str) -> Result<(), ProtoError> {
+        for (name, v) in [("oil_temperature_c", self.oil_temperature_c), ("supply_ratio", self.supply_ratio)] {
+            if !v.is_finite() {
+                return Err(ProtoError::Invalid {
+                    field: format!("{prefix}.{name}"),
+                    reason: format!("{v} is not finite"),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Plant -> monitor and prognostics (`<prefix>/<unit>/check/conditions`): check `check` of `unit` starts, at these
+/// measured conditions. The monitor runs the monitoring model at them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CheckConditions {
+    /// [`PROTOCOL_VERSION`].
+    pub version: u16,
+    /// Unit id.
+    pub unit: String,
+    /// Check id (from the [`CheckRequest`]).
+    pub check: u64,
+    /// The measured conditions.
+    pub conditions: Conditions,
+}
+
+impl CheckConditions {
+    /// A message of the current protocol version.
+    pub fn new(unit: impl Into<String>, check: u64, conditions: Conditions) -> Self {
+        CheckConditions { version: PROTOCOL_VERSION, unit: unit.into(), check, conditions }
+    }
+}
+
+impl Versioned for CheckConditions {
+    fn version(&self) -> u16 {
+        self.version
+    }
+
+    fn check(&self) -> Result<(), ProtoError> {
+        self.conditions.check("conditions")
+    }
+}
+
 /// One sample of a preflight segment. SI units: `com` m (closed loop) or A (open loop), `cor` A, `xs` and `xj` m.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sample {
@@ -160,6 +217,8 @@ pub struct TelemetryBatch {
     pub check: u64,
     /// The unit's flight-cycle count when the check ran (0 from the monitor).
     pub cycle: u64,
+    /// The conditions the check ran at, as measured (the monitor's: those it was given).
+    pub conditions: Conditions,
     /// Segment index in the preflight.
     pub segment: u16,
     /// Number of segments of the check.
@@ -181,6 +240,10 @@ impl Versioned for TelemetryBatch {
     fn version(&self) -> u16 {
         self.version
     }
+
+    fn check(&self) -> Result<(), ProtoError> {
+        self.conditions.check("conditions")
+    }
 }
 
 /// A received [`TelemetryBatch`], borrowed from the payload's bytes: the same fields, the samples read in place.
@@ -194,6 +257,8 @@ pub struct TelemetryBatchView<'a> {
     pub check: u64,
     /// The unit's flight-cycle count when the check ran (0 from the monitor).
     pub cycle: u64,
+    /// The conditions the check ran at, as measured (the monitor's: those it was given).
+    pub conditions: Conditions,
     /// Segment index in the preflight.
     pub segment: u16,
     /// Number of segments of the check.
@@ -217,6 +282,7 @@ impl Versioned for TelemetryBatchView<'_> {
     }
 
     fn check(&self) -> Result<(), ProtoError> {
+        self.conditions.check("conditions")?;
         if !self.samples.0.len().is_multiple_of(SAMPLE_BYTES) {
             return Err(ProtoError::Invalid {
                 field: "samples".into(),

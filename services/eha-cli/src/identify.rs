@@ -3,10 +3,10 @@
 use crate::artifacts::{self, ArtifactArgs};
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
+use eha_campaigns::one_check;
 use eha_estimation::alerts::AlertThresholds;
 use eha_estimation::{identify, precursors, preflight};
 use eha_model::{Fault, FaultLevels, Params, Preflight, Tolerances};
-use serde_json::{json, Map, Value};
 use std::path::{Path, PathBuf};
 
 /// Output format.
@@ -96,76 +96,12 @@ pub fn run(args: IdentifyArgs) -> Result<()> {
     let id = identify(&est, &AlertThresholds::default(), &p, baseline.as_ref()).context("identifying")?;
     let elapsed_ms = t0.elapsed().as_secs_f64() * 1e3;
 
-    let mut truth_json = Map::new();
-    let mut estimate_json = Map::new();
-    let mut alerts_json = Map::new();
-    for f in Fault::ALL {
-        let e = id.estimate[f.index()];
-        truth_json.insert(f.as_str().into(), json!(truth.get(f)));
-        estimate_json.insert(
-            f.as_str().into(),
-            json!({"level": e.level, "low": e.low, "high": e.high, "identifiable": est.identifiable_with(f, id.reference)}),
-        );
-        alerts_json.insert(f.as_str().into(), json!(id.alerts[f.index()].as_str()));
-    }
-    let precursors_json: Map<String, Value> = p.names.iter().cloned().zip(p.values.iter().map(|v| json!(v))).collect();
-    let mut doc = json!({
-        "seed": args.seed,
-        "truth": truth_json,
-        "estimate": estimate_json,
-        "alerts": alerts_json,
-        "alert": id.alert.as_str(),
-        "reference": id.reference.as_str(),
-        "precursors": precursors_json,
-        "e_tau_raw": p.e_raw.iter().map(|(f, e)| json!({"frequency_hz": f, "e_m2": e})).collect::<Vec<_>>(),
-        "identification_ms": elapsed_ms,
-    });
-    if let (Some((a, b)), Some(set)) = (pair, &map_set) {
-        let (map, swapped) = set.pair(a, b).expect("all 15 pairs are built");
-        let pe = map.identify(set, &p.values, 0.05, 2.5, 101);
-        doc["map_method"] = match pe {
-            Ok(pe) => {
-                let ((l1, h1), (l2, h2)) = pe.interval;
-                let (e1, e2) = (
-                    json!({"level": pe.level.0, "low": l1, "high": h1}),
-                    json!({"level": pe.level.1, "low": l2, "high": h2}),
-                );
-                let (ea, eb) = if swapped { (e2, e1) } else { (e1, e2) };
-                json!({"pair": [a.as_str(), b.as_str()], "estimate": {a.as_str(): ea, b.as_str(): eb},
-                       "maps_used": pe.maps_used, "widenings": pe.widenings})
-            }
-            Err(e) => json!({"pair": [a.as_str(), b.as_str()], "error": e.to_string()}),
-        };
-    }
+    let map = pair.zip(map_set.as_ref()).map(|((a, b), set)| (a, b, set));
+    let check = one_check::OneCheck { seed: args.seed, truth: &truth, est: &est, id: &id, p: &p, elapsed_ms, map };
+    let doc = one_check::json(&check);
     match args.format {
         Format::Json => println!("{}", serde_json::to_string_pretty(&doc)?),
-        Format::Text => {
-            println!(
-                "unit seed {}  alert {}  relative to the {}  ({:.1} ms)",
-                args.seed,
-                id.alert.as_str(),
-                id.reference.as_str(),
-                elapsed_ms
-            );
-            println!("{:18} {:>6} {:>8} {:>16} {:>9}", "fault", "truth", "estimate", "95% interval", "alert");
-            for f in Fault::ALL {
-                let e = id.estimate[f.index()];
-                let note =
-                    if est.identifiable_with(f, id.reference) { "" } else { "  (not resolvable by these checks)" };
-                println!(
-                    "{:18} {:6.2} {:8.2}     [{:.2}, {:.2}] {:>9}{note}",
-                    f.as_str(),
-                    truth.get(f),
-                    e.level,
-                    e.low,
-                    e.high,
-                    id.alerts[f.index()].as_str()
-                );
-            }
-            if let Some(m) = doc.get("map_method") {
-                println!("map method (paper): {}", serde_json::to_string(m)?);
-            }
-        }
+        Format::Text => one_check::write_text(&check, &doc, &mut std::io::stdout().lock())?,
     }
     Ok(())
 }

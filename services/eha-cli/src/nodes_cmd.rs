@@ -289,6 +289,10 @@ pub struct InjectArgs {
     /// A growth rate to set, `NAME=RATE` (severity per flight cycle); repeatable.
     #[arg(long = "growth", value_name = "NAME=RATE")]
     growth: Vec<String>,
+    /// The operating conditions of the unit's checks from now on, JSON (`{"oil_temperature_c": -30}`, with
+    /// `supply_ratio`, `daily_amplitude_k`, `spread_k`, ...: proto/PROTOCOL.md).
+    #[arg(long, value_name = "JSON")]
+    conditions: Option<String>,
     #[command(flatten)]
     client: ClientArgs,
 }
@@ -312,15 +316,18 @@ pub(crate) async fn query_json(session: &zenoh::Session, key: &str, payload: Opt
 /// `eha inject`.
 pub fn inject(args: InjectArgs) -> Result<()> {
     keys::validate_id("--unit", &args.unit)?;
+    let conditions = args.conditions.as_deref().map(|j| eha_proto::from_json(j.as_bytes())).transpose();
     let cmd = eha_proto::FaultCommand {
         set: assignments("fault", &args.faults)?,
         growth: assignments("growth", &args.growth)?,
+        conditions: conditions.context("--conditions")?,
     };
     cmd.validate().context("invalid fault command")?;
     runtime()?.block_on(async {
         let session = eha_nodes::open(args.client.zenoh.config()?).await?;
         let key = keys::fault(&args.client.prefix, &args.unit);
-        let payload = (!cmd.set.is_empty() || !cmd.growth.is_empty()).then(|| eha_proto::to_json(&cmd));
+        let command = !cmd.set.is_empty() || !cmd.growth.is_empty() || cmd.conditions.is_some();
+        let payload = command.then(|| eha_proto::to_json(&cmd));
         println!("{}", query_json(&session, &key, payload).await?);
         Ok(())
     })

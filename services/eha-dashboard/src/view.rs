@@ -284,6 +284,7 @@ mod tests {
             baseline_check: None,
             baseline_refused: None,
             level_breaks: Vec::new(),
+            conditions: None,
             life: 0,
             freshness: Freshness::default(),
         }

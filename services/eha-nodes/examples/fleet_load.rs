@@ -70,6 +70,7 @@ async fn main() {
                 growth: Default::default(),
                 baseline: None,
                 replay: None,
+                conditions: None,
             })
             .collect(),
     };

@@ -189,6 +189,7 @@ fn fleet(units: &[&str]) -> FleetConfig {
                 growth: Default::default(),
                 baseline: None,
                 replay: None,
+                conditions: None,
             })
             .collect(),
         ..FleetConfig::default()
@@ -239,6 +240,7 @@ fn junk_batches(
             unit: "u2".into(),
             check: 1,
             cycle: 0,
+            conditions: eha_proto::Conditions { oil_temperature_c: 40.0, supply_ratio: 1.0 },
             segment: 0,
             segments: u16::MAX,
             seq: 0,

@@ -203,6 +203,7 @@ async fn throughput(bus: &Bus, samples: u64, batches: u64) -> Throughput {
         unit: "u1".into(),
         check: 1,
         cycle: 1,
+        conditions: eha_proto::Conditions { oil_temperature_c: 40.0, supply_ratio: 1.0 },
         segment: 0,
         segments: 7,
         seq: 0,
@@ -262,6 +263,7 @@ fn fleet(units: usize) -> FleetConfig {
                 growth: Default::default(),
                 baseline: None,
                 replay: None,
+                conditions: None,
             })
             .collect(),
     }

@@ -66,6 +66,7 @@ async fn main() {
         unit: "u1".into(),
         check: 1,
         cycle: 1,
+        conditions: eha_proto::Conditions { oil_temperature_c: 40.0, supply_ratio: 1.0 },
         segment: 0,
         segments: 7,
         seq: 0,

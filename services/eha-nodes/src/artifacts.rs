@@ -109,7 +109,8 @@ impl ArtifactOptions {
             self.bias_cases,
             estimator::MIN_BIAS_CASES
         );
-        let min_conditions = 4 * estimator::BASIS * estimator_terms(estimator::CONDITION_DEGREE);
+        let spec = estimator::ConditionSpec::over(&eha_model::Operating::default().envelope);
+        let min_conditions = 4 * spec.basis_len() * estimator_terms(spec.degree);
         anyhow::ensure!(
             self.condition_cases == 0 || self.condition_cases >= min_conditions,
             "--condition-cases {}: 0 (every check taken at the reference conditions) or at least {min_conditions}",

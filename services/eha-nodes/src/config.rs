@@ -33,6 +33,11 @@ pub struct UnitConfig {
     /// unit stops answering and its token goes. Fault commands on it are refused. Relative to the working directory.
     #[serde(default)]
     pub replay: Option<std::path::PathBuf>,
+    /// The operating conditions of the unit's checks ([`eha_proto::Weather`]: a mean oil temperature and supply,
+    /// a daily and a seasonal cycle, a random spread); by default fixed at the reference conditions
+    /// (configs/conditions.toml). A replayed unit's are its recordings'.
+    #[serde(default)]
+    pub conditions: Option<eha_proto::Weather>,
 }
 
 pub use eha_prognostics::{BaselinePolicy, RulSettings};
@@ -247,9 +252,13 @@ impl FleetConfig {
             }
             levels(&format!("units.{}.faults", u.id), &u.faults)?;
             levels(&format!("units.{}.growth", u.id), &u.growth)?;
-            if u.replay.is_some() && (!u.faults.is_empty() || !u.growth.is_empty()) {
+            if let Some(w) = &u.conditions {
+                crate::weather::validate(&format!("units.{}.conditions", u.id), w).map_err(ConfigError)?;
+            }
+            if u.replay.is_some() && (!u.faults.is_empty() || !u.growth.is_empty() || u.conditions.is_some()) {
                 return Err(ConfigError(format!(
-                    "units.{}.replay: a replayed unit's faults are in its recordings (no `faults` or `growth`)",
+                    "units.{}.replay: a replayed unit's faults and conditions are in its recordings (no `faults`, \
+                     `growth` or `conditions`)",
                     u.id
                 )));
             }

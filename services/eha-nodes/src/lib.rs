@@ -28,6 +28,7 @@ pub mod report;
 pub mod slots;
 pub mod store;
 pub mod telemetry;
+pub mod weather;
 pub mod wire;
 
 use std::collections::BTreeMap;

@@ -1,21 +1,53 @@
-//! The monitor node: the monitoring model (the nominal actuator) answers every check request with the expected
-//! responses on `<prefix>/<unit>/telemetry/monitor`.
+//! The monitor node: the monitoring model (the nominal actuator) runs each check at the conditions the plant
+//! measured (`<prefix>/<unit>/check/conditions`) and answers with the expected responses on
+//! `<prefix>/<unit>/telemetry/monitor`, stamped with those conditions.
 
 use crate::config::FleetConfig;
-use crate::plant::{check_request, CHECK_QUEUE};
+use crate::plant::CHECK_QUEUE;
 use crate::slots::{self, Slots};
-use crate::{lock, telemetry, zerr, Counters};
-use eha_estimation::preflight;
-use eha_model::{Params, Preflight};
-use eha_proto::keys;
+use crate::{lock, telemetry, wire, zerr, Counters};
+use eha_estimation::preflight::{self, PreflightTraces};
+use eha_model::{Operating, Params, Preflight};
+use eha_proto::{keys, CheckConditions};
 use std::future::Future;
 use std::sync::{Arc, Mutex};
 
+/// The conditions message of a sample on `<prefix>/<unit>/check/conditions`, or None once it is refused and
+/// counted: it must decode, name the unit of its key, and be conditions the model runs at.
+fn conditions_message(prefix: &str, counters: &Counters, sample: &zenoh::sample::Sample) -> Option<CheckConditions> {
+    let key = sample.key_expr().as_str();
+    let m: CheckConditions = match eha_proto::decode(&sample.payload().to_bytes()) {
+        Ok(m) => m,
+        Err(e) => {
+            counters.refuse("malformed", format_args!("check conditions on `{key}`: {e}"));
+            return None;
+        }
+    };
+    match keys::unit_of(prefix, key) {
+        Ok(u) if u == m.unit => {}
+        Ok(u) => {
+            counters.refuse(
+                "unit_mismatch",
+                format_args!("check conditions on `{key}`: `unit` = `{}` is not `{u}`", m.unit),
+            );
+            return None;
+        }
+        Err(e) => {
+            counters.refuse("malformed", format_args!("check conditions on `{key}`: {e}"));
+            return None;
+        }
+    }
+    if let Err(e) = wire::conditions(m.conditions).validate() {
+        counters.refuse("bad_conditions", format_args!("check conditions on `{key}`: `conditions.{e}"));
+        return None;
+    }
+    Some(m)
+}
+
 /// Runs the monitor node until `shutdown` completes.
 ///
-/// A check request is answered only for a unit of the fleet file (any valid unit with `discover`, up to
-/// `max_units` at a time) named by its key; one that comes while the unit's answer streams waits for it (see
-/// [`crate::slots`]).
+/// A check is answered only for a unit of the fleet file (any valid unit with `discover`, up to `max_units` at a
+/// time) named by its key; one that comes while the unit's answer streams waits for it (see [`crate::slots`]).
 pub async fn run(
     session: zenoh::Session,
     cfg: FleetConfig,
@@ -23,16 +55,18 @@ pub async fn run(
     shutdown: impl Future<Output = ()>,
 ) -> anyhow::Result<()> {
     let prefix = cfg.prefix.clone();
-    // The monitoring model is deterministic and nominal: its responses to the preflight are the same for every
-    // check, so they are computed once.
-    let expected = Arc::new(
+    let operating = Arc::new(Operating::default());
+    // The responses at the reference conditions, computed once: the common case, and a check that the monitoring
+    // model runs before the node says it is ready.
+    let reference = operating.reference();
+    let at_reference = Arc::new(
         tokio::task::spawn_blocking(|| preflight::run_monitor(&Params::nominal(), &Preflight::default())).await??,
     );
     let status_q = session.declare_queryable(keys::status(&prefix, "monitor")).await.map_err(zerr)?;
-    let (_checks_sub, mut checks) =
-        crate::bounded_subscriber(&session, keys::check_request_all(&prefix), CHECK_QUEUE, counters.clone()).await?;
-    let slots = Arc::new(Mutex::new(Slots::new(cfg.max_units)));
-    // The token last: a node that is alive is ready (the model computed, the requests subscribed).
+    let (_sub, mut checks) =
+        crate::bounded_subscriber(&session, keys::check_conditions_all(&prefix), CHECK_QUEUE, counters.clone()).await?;
+    let slots = Arc::new(Mutex::new(Slots::<CheckConditions>::new(cfg.max_units)));
+    // The token last: a node that is alive is ready (the model computed, the conditions subscribed).
     let _token = session.liveliness().declare_token(keys::node_token(&prefix, "monitor")).await.map_err(zerr)?;
     tokio::pin!(shutdown);
     tracing::info!(%prefix, "monitor node running");
@@ -46,20 +80,22 @@ pub async fn run(
             }
             s = checks.recv() => {
                 let Some(sample) = s else { break };
-                let Some(req) = check_request(&prefix, &counters, &sample) else { continue };
-                if !cfg.discover && !cfg.lists(&req.unit) {
-                    counters.refuse("unknown_unit", format_args!("check request for unit `{}` not in the fleet", req.unit));
+                let Some(m) = conditions_message(&prefix, &counters, &sample) else { continue };
+                if !cfg.discover && !cfg.lists(&m.unit) {
+                    counters.refuse("unknown_unit", format_args!("check conditions for unit `{}` not in the fleet", m.unit));
                     continue;
                 }
                 counters.ok();
-                let Some(req) = slots::admit(&slots, &counters, req) else { continue };
-                let (session, prefix, expected) = (session.clone(), prefix.clone(), expected.clone());
+                let Some(m) = slots::admit(&slots, &counters, m) else { continue };
+                let (session, prefix, at_reference, operating) =
+                    (session.clone(), prefix.clone(), at_reference.clone(), operating.clone());
                 let batch = cfg.batch_samples;
-                tokio::spawn(slots::run_in_turn(slots.clone(), req, move |req| {
-                    let (session, prefix, expected) = (session.clone(), prefix.clone(), expected.clone());
+                tokio::spawn(slots::run_in_turn(slots.clone(), m, move |m| {
+                    let (session, prefix, at_reference, operating) =
+                        (session.clone(), prefix.clone(), at_reference.clone(), operating.clone());
                     async move {
-                        if let Err(e) = stream(&session, &prefix, &req, &expected, batch).await {
-                            tracing::warn!(unit = %req.unit, check = req.check, error = %format!("{e:#}"), "monitor answer not streamed");
+                        if let Err(e) = answer(&session, &prefix, &m, &operating, reference, &at_reference, batch).await {
+                            tracing::warn!(unit = %m.unit, check = m.check, error = %format!("{e:#}"), "monitor answer not streamed");
                         }
                     }
                 }));
@@ -69,20 +105,34 @@ pub async fn run(
     Ok(())
 }
 
-/// Streams the expected responses of one check.
-async fn stream(
+/// Runs the monitoring model at the check's conditions (on a blocking thread) and streams its responses.
+async fn answer(
     session: &zenoh::Session,
     prefix: &str,
-    req: &eha_proto::CheckRequest,
-    expected: &preflight::PreflightTraces,
+    m: &CheckConditions,
+    operating: &Arc<Operating>,
+    reference: eha_model::Conditions,
+    at_reference: &Arc<PreflightTraces>,
     batch: usize,
 ) -> anyhow::Result<()> {
+    let at = wire::conditions(m.conditions);
+    let expected = if at == reference {
+        at_reference.clone()
+    } else {
+        let operating = operating.clone();
+        Arc::new(
+            tokio::task::spawn_blocking(move || -> anyhow::Result<PreflightTraces> {
+                Ok(preflight::run_monitor(&operating.params_at(&Params::nominal(), &at)?, &Preflight::default())?)
+            })
+            .await??,
+        )
+    };
     let publisher = session
-        .declare_publisher(keys::telemetry(prefix, &req.unit, keys::Source::Monitor))
+        .declare_publisher(keys::telemetry(prefix, &m.unit, keys::Source::Monitor))
         .congestion_control(zenoh::qos::CongestionControl::Block)
         .await
         .map_err(zerr)?;
-    for b in telemetry::to_batches(&req.unit, req.check, 0, expected, batch) {
+    for b in telemetry::to_batches(&m.unit, m.check, (0, m.conditions), &expected, batch) {
         publisher.put(eha_proto::encode(&b)).await.map_err(zerr)?;
     }
     Ok(())

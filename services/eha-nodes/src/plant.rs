@@ -1,8 +1,10 @@
 //! The plant-simulator node: a fleet of actuators whose faults grow per flight cycle.
 //!
-//! Serves `<prefix>/*/fault` (fault commands, JSON; only with `fault_injection`, on by default), answers `<prefix>/*/check/request` by running the preflight on
-//! the unit's detailed model and publishing its LVDT spool and jack telemetry on `<prefix>/<unit>/telemetry/plant`
-//! in batches, and holds a liveliness token for itself and for each unit.
+//! Serves `<prefix>/*/fault` (fault commands, JSON; only with `fault_injection`, on by default), answers
+//! `<prefix>/*/check/request` by drawing the check's operating conditions from the unit's weather, publishing what
+//! its sensors read of them on `<prefix>/<unit>/check/conditions` (the monitor runs there), running the preflight on
+//! the unit's detailed model at them and publishing its LVDT spool and jack telemetry on
+//! `<prefix>/<unit>/telemetry/plant` in batches, and holds a liveliness token for itself and for each unit.
 //!
 //! A check request is run only for a unit of the fleet named by its key; one that comes while the unit's check is
 //! in flight waits for it, a newer one replacing it ([`crate::slots`]): a flood of requests makes the node simulate
@@ -41,6 +43,8 @@ pub struct Unit {
     pub cycle: u64,
     /// The recordings a replayed unit plays instead of being simulated (`units.<id>.replay`).
     pub replay: Option<Replay>,
+    /// The operating conditions of its checks.
+    pub weather: eha_proto::Weather,
 }
 
 /// What a check request makes the plant do for a unit.
@@ -61,6 +65,7 @@ impl Unit {
             cycle: self.cycle,
             levels: map(&|f| self.faults.get(f)),
             growth: map(&|f| self.growth[f.index()]),
+            conditions: Some(self.weather),
         }
     }
 
@@ -91,6 +96,9 @@ impl Unit {
 
     /// Applies a command atomically: all of it, or nothing and the first field that is wrong.
     fn apply(&mut self, c: &FaultCommand) -> Result<(), String> {
+        if let Some(w) = &c.conditions {
+            crate::weather::validate("conditions", w)?;
+        }
         let (mut faults, mut growth) = (self.faults, self.growth);
         for (name, v) in &c.set {
             let f: Fault = name.parse().map_err(|e| format!("set.{name}: {e}"))?;
@@ -104,6 +112,9 @@ impl Unit {
             growth[f.index()] = *v;
         }
         (self.faults, self.growth) = (faults, growth);
+        if let Some(w) = c.conditions {
+            self.weather = w;
+        }
         Ok(())
     }
 }
@@ -135,7 +146,8 @@ pub fn fleet(cfg: &FleetConfig) -> anyhow::Result<Fleet> {
             }
         };
         let params = nominal.with_variability(&tol, u.seed);
-        units.insert(u.id.clone(), Unit { params, seed: u.seed, faults, growth: g, cycle: 0, replay });
+        let weather = u.conditions.unwrap_or_else(crate::weather::reference);
+        units.insert(u.id.clone(), Unit { params, seed: u.seed, faults, growth: g, cycle: 0, replay, weather });
     }
     Ok(Arc::new(Mutex::new(units)))
 }
@@ -354,14 +366,30 @@ async fn run_check(
     time_scale: f64,
 ) -> anyhow::Result<()> {
     let check = req.check;
-    let (traces, cycle) = match job {
-        Job::Simulate(unit) => tokio::task::spawn_blocking(move || {
-            preflight::run_unit(&unit.params, &unit.faults, unit.seed.wrapping_add(check), &def)
-                .map(|t| (t, unit.cycle))
-        })
-        .await
-        .context("preflight task")??,
-        Job::Replay { recording, .. } => (recording.plant.clone(), recording.manifest.cycle),
+    let (traces, cycle, measured) = match job {
+        Job::Simulate(unit) => {
+            // The check's conditions and what the sensors read of them: the monitor runs at the reading, so it is
+            // published before the simulation starts.
+            let seed = unit.seed.wrapping_add(check);
+            let truth = crate::weather::at(&unit.weather, unit.cycle, seed);
+            let operating = eha_model::Operating::default();
+            let measured = crate::wire::conditions_wire(operating.measure(&truth, seed));
+            publish_conditions(&session, prefix, &req, measured).await?;
+            tokio::task::spawn_blocking(move || -> anyhow::Result<_> {
+                let params = operating.params_at(&unit.params, &truth).context("the check's conditions")?;
+                let t = preflight::run_unit(&params, &unit.faults, seed, &def)?;
+                Ok((t, unit.cycle, measured))
+            })
+            .await
+            .context("preflight task")??
+        }
+        Job::Replay { recording, .. } => {
+            let measured = crate::report::recorded_conditions(&recording)
+                .map_err(anyhow::Error::msg)?
+                .unwrap_or_else(crate::wire::reference_conditions);
+            publish_conditions(&session, prefix, &req, measured).await?;
+            (recording.plant.clone(), recording.manifest.cycle, measured)
+        }
     };
     // Block, not drop, under congestion: a check with a lost batch is wasted.
     let publisher = session
@@ -374,7 +402,7 @@ async fn run_check(
     let mut offset = 0.0;
     let mut segment = 0;
     let mut segment_end = 0.0;
-    for b in telemetry::to_batches(&req.unit, check, cycle, &traces, batch) {
+    for b in telemetry::to_batches(&req.unit, check, (cycle, measured), &traces, batch) {
         if time_scale > 0.0 {
             if b.segment != segment {
                 offset += segment_end;
@@ -388,6 +416,21 @@ async fn run_check(
     }
     tracing::debug!(unit = %req.unit, check, "plant telemetry published");
     Ok(())
+}
+
+/// Publishes the conditions check `req` runs at, for the monitor (which runs the monitoring model at them).
+async fn publish_conditions(
+    session: &zenoh::Session,
+    prefix: &str,
+    req: &CheckRequest,
+    measured: eha_proto::Conditions,
+) -> anyhow::Result<()> {
+    let msg = eha_proto::CheckConditions::new(req.unit.clone(), req.check, measured);
+    session
+        .put(keys::check_conditions(prefix, &req.unit), eha_proto::encode(&msg))
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .await
+        .map_err(zerr)
 }
 
 /// One reply of a queryable: its key and its body (Ok = the answer, Err = an error reply's JSON).

@@ -66,6 +66,9 @@ pub struct SavedUnit {
     pub levels: BTreeMap<String, f64>,
     /// Growth per flight cycle, by public fault name, each in [0, 1].
     pub growth: BTreeMap<String, f64>,
+    /// The operating conditions of its checks (a state saved before they existed: the fleet file's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub conditions: Option<eha_proto::Weather>,
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -130,7 +133,13 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> PlantStateError {
 
 fn saved(u: &Unit) -> SavedUnit {
     let map = |v: &dyn Fn(Fault) -> f64| Fault::ALL.iter().map(|f| (f.as_str().to_owned(), v(*f))).collect();
-    SavedUnit { seed: u.seed, cycle: u.cycle, levels: map(&|f| u.faults.get(f)), growth: map(&|f| u.growth[f.index()]) }
+    SavedUnit {
+        seed: u.seed,
+        cycle: u.cycle,
+        levels: map(&|f| u.faults.get(f)),
+        growth: map(&|f| u.growth[f.index()]),
+        conditions: Some(u.weather),
+    }
 }
 
 fn parse(path: &Path, bytes: &[u8]) -> Result<BTreeMap<String, SavedUnit>, PlantStateError> {
@@ -152,6 +161,9 @@ fn parse(path: &Path, bytes: &[u8]) -> Result<BTreeMap<String, SavedUnit>, Plant
                 }
             }
         }
+        if let Some(w) = &u.conditions {
+            crate::weather::validate(&format!("units.{id}.conditions"), w).map_err(|e| invalid(e.clone(), e))?;
+        }
     }
     Ok(file.units)
 }
@@ -171,6 +183,9 @@ pub fn resume(unit: &mut Unit, saved: &SavedUnit) -> bool {
         growth[f.index()] = saved.growth.get(f.as_str()).copied().unwrap_or(0.0);
     }
     (unit.cycle, unit.faults, unit.growth) = (saved.cycle, faults, growth);
+    if let Some(w) = saved.conditions {
+        unit.weather = w;
+    }
     true
 }
 
@@ -187,6 +202,7 @@ mod tests {
             growth: [0.0; 6],
             cycle: 0,
             replay: None,
+            weather: crate::weather::reference(),
         }
     }
 

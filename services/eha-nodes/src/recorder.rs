@@ -209,7 +209,9 @@ fn write(
     };
     let cycle = o.plant.cycle().unwrap_or(0);
     let at = humantime::format_rfc3339_millis(SystemTime::now()).to_string();
-    let rec = Recording::new(&k.0, k.1, cycle, &cfg.source, Some(at), def, PREFLIGHT_TOML, plant, Some(monitor))?;
+    let mut rec = Recording::new(&k.0, k.1, cycle, &cfg.source, Some(at), def, PREFLIGHT_TOML, plant, Some(monitor))?;
+    // The conditions the plant measured (the monitor's are the same for a check the node would assess).
+    rec.manifest.conditions = o.plant.conditions().map(|c| serde_json::to_value(c).expect("plain numbers"));
     Ok((cycle, recordings::write(&cfg.out, &rec)?))
 }
 

@@ -10,7 +10,7 @@ use eha_estimation::preflight::PreflightTraces;
 use eha_estimation::Identification;
 use eha_model::{Fault, Params, Preflight};
 use eha_prognostics::{Assessment, CheckRecord, Prognosis};
-use eha_proto::{FaultEstimate, FaultRul, Freshness, HealthReport, LevelBreak, Rul};
+use eha_proto::{CheckConditionsReport, FaultEstimate, FaultRul, Freshness, HealthReport, LevelBreak, Rul};
 use eha_recording::Recording;
 use std::collections::BTreeMap;
 
@@ -27,6 +27,8 @@ pub struct Check<'a> {
     pub life: u32,
     /// The report's time (RFC 3339 UTC).
     pub time: String,
+    /// The check's measured conditions (None: a peer sent none), and why they are outside the estimator's envelope.
+    pub conditions: Option<(eha_proto::Conditions, Option<String>)>,
 }
 
 /// The report of a complete check: its precursors `p`, the identification with the record the chain kept of it and
@@ -80,6 +82,11 @@ pub fn complete(
                 provisional: b.at.provisional,
             })
             .collect(),
+        conditions: c.conditions.map(|(m, outside_envelope)| CheckConditionsReport {
+            oil_temperature_c: m.oil_temperature_c,
+            supply_ratio: m.supply_ratio,
+            outside_envelope,
+        }),
         life: c.life,
         freshness: Freshness::default(),
     };
@@ -168,12 +175,33 @@ pub fn replay_recordings(
                 },
             };
             let p = precursors_of(&rec.plant, monitor)?;
+            let measured = recorded_conditions(rec)?;
             let (step, assessment) = chain
-                .check(est, &thresholds, &prognosis, &p, (m.check, m.cycle, 0), false)
+                .check_at(
+                    est,
+                    &thresholds,
+                    &prognosis,
+                    &p,
+                    (m.check, m.cycle, 0),
+                    false,
+                    measured.map(wire::conditions),
+                )
                 .map_err(|e| format!("identification: {e}"))?;
             let time = m.recorded_at.clone().unwrap_or_default();
-            let c = Check { unit, check: m.check, cycle: m.cycle, life: 0, time };
+            let conditions = measured.map(|c| (c, step.outside_envelope.clone()));
+            let c = Check { unit, check: m.check, cycle: m.cycle, life: 0, time, conditions };
             Ok(complete(est, c, &p, (&step.id, &step.record, step.baseline_refused.clone()), &assessment))
         })
         .collect()
+}
+
+/// A recording's measured conditions (`manifest.conditions`: `{"oil_temperature_c", "supply_ratio"}`, or null for
+/// none, read as the reference conditions), or why they cannot be read.
+pub fn recorded_conditions(rec: &Recording) -> Result<Option<eha_proto::Conditions>, String> {
+    let Some(v) = rec.manifest.conditions.as_ref().filter(|v| !v.is_null()) else { return Ok(None) };
+    let c: eha_proto::Conditions =
+        serde_json::from_value(v.clone()).map_err(|e| format!("manifest `conditions`: {e}"))?;
+    c.check("conditions").map_err(|e| format!("manifest: {e}"))?;
+    wire::conditions(c).validate().map_err(|e| format!("manifest `conditions`: {e}"))?;
+    Ok(Some(c))
 }

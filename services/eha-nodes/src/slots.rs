@@ -7,54 +7,54 @@
 //! length, and the last request of the flood is the one served.
 
 use crate::{lock, Counters};
-use eha_proto::CheckRequest;
+use eha_proto::{CheckConditions, CheckRequest};
 use std::collections::BTreeMap;
 use std::future::Future;
 use std::sync::{Arc, Mutex};
 
 /// What [`Slots::offer`] made of a request.
 #[derive(Debug, PartialEq)]
-pub enum Offer {
+pub enum Offer<T = CheckRequest> {
     /// No check was running for the unit: the caller runs this one now, then asks [`Slots::finish`] for the next.
-    Start(CheckRequest),
+    Start(T),
     /// A check is running: the request waits.
     Waiting {
         /// The waiting request it replaced, if any.
-        superseded: Option<CheckRequest>,
+        superseded: Option<T>,
     },
     /// The unit is new and `max_units` units already have a check: the request, given back, is dropped.
-    Full(CheckRequest),
+    Full(T),
 }
 
 /// The running and waiting checks of each unit (no I/O, no clock: the node owns the tasks).
 #[derive(Debug)]
-pub struct Slots {
+pub struct Slots<T = CheckRequest> {
     max_units: usize,
     /// Unit → its waiting request (None: only the running one).
-    units: BTreeMap<String, Option<CheckRequest>>,
+    units: BTreeMap<String, Option<T>>,
 }
 
-impl Slots {
+impl<T: Slotted> Slots<T> {
     /// At most `max_units` units with a check running at a time.
     pub fn new(max_units: usize) -> Self {
         Self { max_units, units: BTreeMap::new() }
     }
 
     /// Takes a request for its unit.
-    pub fn offer(&mut self, req: CheckRequest) -> Offer {
-        if let Some(waiting) = self.units.get_mut(&req.unit) {
+    pub fn offer(&mut self, req: T) -> Offer<T> {
+        if let Some(waiting) = self.units.get_mut(req.unit()) {
             return Offer::Waiting { superseded: waiting.replace(req) };
         }
         if self.units.len() >= self.max_units {
             return Offer::Full(req);
         }
-        self.units.insert(req.unit.clone(), None);
+        self.units.insert(req.unit().to_owned(), None);
         Offer::Start(req)
     }
 
     /// The unit's running check has ended: its waiting request, which the caller runs next, or None (the unit is
     /// then idle).
-    pub fn finish(&mut self, unit: &str) -> Option<CheckRequest> {
+    pub fn finish(&mut self, unit: &str) -> Option<T> {
         match self.units.get_mut(unit) {
             Some(waiting) => {
                 let next = waiting.take();
@@ -76,13 +76,15 @@ impl Slots {
 /// Takes a request the node accepted into `slots`, counting what does not start now: the waiting request it
 /// replaced (`superseded`), or the request itself when every unit slot is taken (`busy`). Some(request) when it is
 /// to run now, through [`run_in_turn`].
-pub(crate) fn admit(slots: &Mutex<Slots>, counters: &Counters, req: CheckRequest) -> Option<CheckRequest> {
+pub(crate) fn admit<T: Slotted>(slots: &Mutex<Slots<T>>, counters: &Counters, req: T) -> Option<T> {
     let mut s = lock(slots);
     match s.offer(req) {
         Offer::Start(req) => Some(req),
         Offer::Waiting { superseded: Some(old) } => {
-            counters
-                .refuse("superseded", format_args!("check request {} of `{}`: a newer one waits", old.check, old.unit));
+            counters.refuse(
+                "superseded",
+                format_args!("check request {} of `{}`: a newer one waits", old.check(), old.unit()),
+            );
             None
         }
         Offer::Waiting { superseded: None } => None,
@@ -90,7 +92,7 @@ pub(crate) fn admit(slots: &Mutex<Slots>, counters: &Counters, req: CheckRequest
             let max = s.max_units;
             counters.refuse(
                 "busy",
-                format_args!("check request {} of `{}`: {max} units have a check", req.check, req.unit),
+                format_args!("check request {} of `{}`: {max} units have a check", req.check(), req.unit()),
             );
             None
         }
@@ -98,16 +100,42 @@ pub(crate) fn admit(slots: &Mutex<Slots>, counters: &Counters, req: CheckRequest
 }
 
 /// Runs `first`, then each request that waited for the unit meanwhile, until none waits.
-pub(crate) async fn run_in_turn<F, Fut>(slots: Arc<Mutex<Slots>>, first: CheckRequest, mut run: F)
+pub(crate) async fn run_in_turn<T: Slotted, F, Fut>(slots: Arc<Mutex<Slots<T>>>, first: T, mut run: F)
 where
-    F: FnMut(CheckRequest) -> Fut,
+    F: FnMut(T) -> Fut,
     Fut: Future<Output = ()>,
 {
     let mut next = Some(first);
     while let Some(req) = next {
-        let unit = req.unit.clone();
+        let unit = req.unit().to_owned();
         run(req).await;
         next = lock(&slots).finish(&unit);
+    }
+}
+
+/// What a slot holds: a check of a unit (the plant's and the monitor's requests, the monitor's conditions).
+pub trait Slotted {
+    /// The unit.
+    fn unit(&self) -> &str;
+    /// The check id.
+    fn check(&self) -> u64;
+}
+
+impl Slotted for CheckRequest {
+    fn unit(&self) -> &str {
+        &self.unit
+    }
+    fn check(&self) -> u64 {
+        self.check
+    }
+}
+
+impl Slotted for CheckConditions {
+    fn unit(&self) -> &str {
+        &self.unit
+    }
+    fn check(&self) -> u64 {
+        self.check
     }
 }
 

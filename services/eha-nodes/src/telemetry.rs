@@ -8,7 +8,7 @@
 
 use eha_estimation::preflight::{from_segments, measured_trace, segment_count, segments, PreflightTraces};
 use eha_model::{Preflight, Trace};
-use eha_proto::{Sample, TelemetryBatch, TelemetryBatchView, PROTOCOL_VERSION};
+use eha_proto::{Conditions, Sample, TelemetryBatch, TelemetryBatchView, PROTOCOL_VERSION};
 
 /// The samples batch `seq` of `batches` holds in a segment of `len` samples: `seq * ceil(len / batches) ..`, up
 /// to that many. None if `seq` or `batches` cannot be a batch of such a segment.
@@ -22,8 +22,15 @@ pub fn batch_span(len: usize, batches: u32, seq: u32) -> Option<std::ops::Range<
     (lo < len || (len == 0 && s == 0)).then(|| lo..(lo + per).min(len))
 }
 
-/// Splits a check's responses into batches of at most `batch` samples, as evenly as [`batch_span`] places them.
-pub fn to_batches(unit: &str, check: u64, cycle: u64, traces: &PreflightTraces, batch: usize) -> Vec<TelemetryBatch> {
+/// Splits a check's responses, run at the measured `conditions`, into batches of at most `batch` samples, as evenly
+/// as [`batch_span`] places them.
+pub fn to_batches(
+    unit: &str,
+    check: u64,
+    (cycle, conditions): (u64, Conditions),
+    traces: &PreflightTraces,
+    batch: usize,
+) -> Vec<TelemetryBatch> {
     let segs = segments(traces);
     let n_seg = segs.len() as u16;
     let mut out = Vec::new();
@@ -37,6 +44,7 @@ pub fn to_batches(unit: &str, check: u64, cycle: u64, traces: &PreflightTraces, 
                 unit: unit.to_owned(),
                 check,
                 cycle,
+                conditions,
                 segment: si as u16,
                 segments: n_seg,
                 seq: b,
@@ -107,7 +115,8 @@ impl Shape {
     }
 }
 
-/// Why a batch was refused: a reason (a metric label: `shape`, `period`, `time`, `sample`, `duplicate`, `cycle`)
+/// Why a batch was refused: a reason (a metric label: `shape`, `period`, `time`, `sample`, `duplicate`, `cycle`,
+/// `conditions`)
 /// and what was wrong, naming the field.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Refusal {
@@ -141,6 +150,7 @@ struct Segment {
 pub struct Side {
     segments: Vec<Segment>,
     cycle: Option<u64>,
+    conditions: Option<Conditions>,
     refused: u64,
     last_refusal: Option<Refusal>,
 }
@@ -173,6 +183,7 @@ impl Side {
             seg.count += 1;
         }
         self.cycle = Some(b.cycle);
+        self.conditions = Some(b.conditions);
         Ok(())
     }
 
@@ -208,6 +219,9 @@ impl Side {
         if let Some(c) = self.cycle.filter(|c| *c != b.cycle) {
             return refuse("cycle", format!("`cycle` = {}, the check's batches say {c}", b.cycle));
         }
+        if let Some(c) = self.conditions.filter(|c| *c != b.conditions) {
+            return refuse("conditions", format!("`conditions` = {:?}, the check's batches say {c:?}", b.conditions));
+        }
         if let Some(held) = self.segments.get(b.segment as usize).filter(|s| !s.held.is_empty()) {
             if held.held[span.clone()].iter().any(|h| *h) {
                 return refuse(
@@ -228,6 +242,11 @@ impl Side {
     /// The check's flight cycle (from its accepted batches).
     pub fn cycle(&self) -> Option<u64> {
         self.cycle
+    }
+
+    /// The check's measured conditions (from its accepted batches).
+    pub fn conditions(&self) -> Option<Conditions> {
+        self.conditions
     }
 
     /// True when every sample of every segment of `shape` is held.
@@ -299,6 +318,7 @@ mod tests {
             unit: "u1".into(),
             check: 1,
             cycle,
+            conditions: eha_proto::Conditions { oil_temperature_c: 40.0, supply_ratio: 1.0 },
             segment,
             segments: 2,
             seq,
@@ -383,6 +403,12 @@ mod tests {
         assert_eq!(side.insert(&sh, &view(&batch(0, 2, 0, 4))).unwrap_err().reason, "duplicate");
         assert_eq!(side.insert(&sh, &view(&batch(0, 2, 1, 5))).unwrap_err().reason, "cycle");
         assert_eq!(side.cycle(), Some(4));
+        // One at other conditions than the check's batches: refused.
+        let mut other: TelemetryBatch = eha_proto::decode(&batch(0, 2, 1, 4)).unwrap();
+        other.conditions.oil_temperature_c = -30.0;
+        let other = eha_proto::encode(&other);
+        assert_eq!(side.insert(&sh, &view(&other)).unwrap_err().reason, "conditions");
+        assert_eq!(side.conditions().map(|c| c.oil_temperature_c), Some(40.0));
         assert!(!side.complete(&sh));
         assert!(side.missing(&sh).contains("segment 0: 5 of 10 samples"), "{}", side.missing(&sh));
     }
@@ -401,7 +427,10 @@ mod tests {
         let p = Preflight::default();
         let sent = eha_estimation::preflight::run_monitor(&eha_model::Params::nominal(), &p).unwrap();
         let shape = Shape::of(&sent);
-        let bytes: Vec<Vec<u8>> = to_batches("u1", 1, 3, &sent, 700).iter().map(eha_proto::encode).collect();
+        let bytes: Vec<Vec<u8>> = to_batches("u1", 1, (3, crate::wire::reference_conditions()), &sent, 700)
+            .iter()
+            .map(eha_proto::encode)
+            .collect();
         let mut side = Side::default();
         for b in bytes.iter().rev() {
             side.insert(&shape, &view(b)).unwrap();

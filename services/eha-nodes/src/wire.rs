@@ -77,7 +77,24 @@ pub fn record(r: &HealthReport) -> Option<CheckRecord> {
         estimates,
         alerts,
         alert: alert(r.alert),
+        outside_envelope: r.conditions.as_ref().is_some_and(|c| c.outside_envelope.is_some()),
     })
+}
+
+/// The model's conditions of their wire form.
+pub fn conditions(c: eha_proto::Conditions) -> eha_model::Conditions {
+    eha_model::Conditions { oil_temperature_c: c.oil_temperature_c, supply_ratio: c.supply_ratio }
+}
+
+/// The wire form of the model's conditions.
+pub fn conditions_wire(c: eha_model::Conditions) -> eha_proto::Conditions {
+    eha_proto::Conditions { oil_temperature_c: c.oil_temperature_c, supply_ratio: c.supply_ratio }
+}
+
+/// The reference conditions (configs/conditions.toml), on the wire: what a check of a unit whose conditions are
+/// not set runs at.
+pub fn reference_conditions() -> eha_proto::Conditions {
+    conditions_wire(eha_model::Operating::default().reference())
 }
 
 /// The baseline a stored report holds (its precursors, by name).
@@ -90,6 +107,10 @@ pub fn baseline(r: &HealthReport) -> Baseline {
             values: r.precursors.values().cloned().collect(),
             e_raw: Vec::new(),
         },
+        conditions: r
+            .conditions
+            .as_ref()
+            .map(|c| eha_model::Conditions { oil_temperature_c: c.oil_temperature_c, supply_ratio: c.supply_ratio }),
     }
 }
 

@@ -248,6 +248,7 @@ fn replay_checks(
             estimates,
             alerts: [Alert::Nominal; 6],
             alert: Alert::Nominal,
+            outside_envelope: false,
         };
         let assessment = unit.push(record, prognosis);
         let s = assessment.series;

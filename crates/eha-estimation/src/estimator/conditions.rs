@@ -8,14 +8,19 @@
 //!
 //! `y(levels, c) = surrogate(levels) + sum_j b_j(c) C_j terms(levels)`, `b(c) = basis(c) - basis(reference)`,
 //!
-//! with `terms` the monomials up to [`CONDITION_DEGREE`] in the levels and `basis` the powers up to
-//! [`TEMPERATURE_POWERS`] of the oil's viscosity (its log ratio to the reference, scaled to [-1, 1] over the
-//! envelope), the supply and their product. The correction is in the surrogate's own terms, so an estimate at
+//! with `terms` the monomials up to a degree ([`ConditionSpec`]) in the levels and `basis` piecewise linear in the
+//! oil temperature (hat functions at the spec's knots: the viscosity's effects are far from linear in it), the
+//! supply and the supply times the temperature. The correction is in the surrogate's own terms, so an estimate at
 //! conditions `c` is the same posterior with the coefficients `coef + sum_j b_j(c) C_j`: no cost per step.
 //! What the correction misses widens the noise model: each precursor's log spread is shifted by a polynomial in the
-//! same basis (never below its spread at the reference conditions), one for the population and one for estimates
-//! relative to a baseline taken at other conditions. A baseline's precursors are brought to the reference
-//! conditions (its zero-level correction taken out) before the relative model reads the unit's build from them.
+//! same basis (never below its spread at the reference conditions), and how high a healthy unit's intervals reach is
+//! measured per band of temperature, for the alerts.
+//!
+//! Against a unit's own baseline the conditions are not corrected: the relative model's noise is far below the
+//! fleet's, under what a correction fitted through the fleet's scatter, or fitted on pairs at other conditions, can
+//! reach (both were measured, docs/validation/conditions.md). So an estimate is relative to the baseline only for a
+//! check at the baseline's conditions ([`SAME_TEMPERATURE_K`], [`SAME_SUPPLY`]); any other is against the
+//! population, corrected.
 
 use super::noise::PreparedNoise;
 use super::surrogate::{design_row, monomials, ridge, term_positions};
@@ -25,14 +30,65 @@ use eha_model::{Conditions, Envelope, Operating};
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
-/// Highest total degree in the levels of the conditions' correction of the mean.
+/// Highest total degree in the levels of the conditions' correction of the mean, by default.
 pub const CONDITION_DEGREE: u32 = 2;
-/// Powers of the scaled log viscosity in the conditions' basis.
-pub const TEMPERATURE_POWERS: usize = 4;
-/// Functions of the conditions' basis: the viscosity's powers, the supply, the supply times the viscosity.
-pub const BASIS: usize = TEMPERATURE_POWERS + 2;
+/// Spacing of the temperature knots of the conditions' basis, by default, K.
+pub const KNOT_SPACING_K: f64 = 20.0;
 /// Cases of the conditions' model in the shipped plan.
 pub const DEFAULT_CONDITION_CASES: usize = 4000;
+/// Largest difference of oil temperature between a check and its baseline for an estimate relative to it, K.
+pub const SAME_TEMPERATURE_K: f64 = 10.0;
+/// Largest difference of supply (a fraction of the nominal) between a check and its baseline for the same.
+pub const SAME_SUPPLY: f64 = 0.05;
+
+/// Whether a check at `c` may be estimated relative to a baseline measured at `cb` (None: at the reference).
+pub fn same_conditions(c: &Conditions, cb: &Conditions) -> bool {
+    (c.oil_temperature_c - cb.oil_temperature_c).abs() <= SAME_TEMPERATURE_K
+        && (c.supply_ratio - cb.supply_ratio).abs() <= SAME_SUPPLY
+}
+
+/// The shape of a conditions' model: the levels' degree of its mean correction and its temperature knots.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ConditionSpec {
+    /// Highest total degree in the levels.
+    pub degree: u32,
+    /// Knots of the piecewise linear temperature basis, °C, increasing.
+    pub knots_c: Vec<f64>,
+}
+
+impl ConditionSpec {
+    /// The default over `envelope`: degree [`CONDITION_DEGREE`], a knot every [`KNOT_SPACING_K`] from the coldest
+    /// temperature, and one at the hottest.
+    pub fn over(envelope: &Envelope) -> Self {
+        let (lo, hi) = (envelope.oil_temperature_min_c, envelope.oil_temperature_max_c);
+        let mut knots: Vec<f64> = (0..).map(|i| lo + KNOT_SPACING_K * i as f64).take_while(|t| *t < hi).collect();
+        knots.push(hi);
+        ConditionSpec { degree: CONDITION_DEGREE, knots_c: knots }
+    }
+
+    /// Functions of the basis: a hat per knot but the one nearest the reference, the supply, the supply times the
+    /// temperature.
+    pub fn basis_len(&self) -> usize {
+        self.knots_c.len() - 1 + 2
+    }
+}
+
+/// The hat functions' weights at `t` (piecewise linear interpolation between the knots, constant past the ends).
+fn hats(knots: &[f64], t: f64) -> Vec<f64> {
+    let mut w = vec![0.0; knots.len()];
+    let n = knots.len();
+    if t <= knots[0] {
+        w[0] = 1.0;
+    } else if t >= knots[n - 1] {
+        w[n - 1] = 1.0;
+    } else {
+        let i = knots.windows(2).position(|k| t < k[1]).unwrap_or(n - 2);
+        let f = (t - knots[i]) / (knots[i + 1] - knots[i]);
+        w[i] = 1.0 - f;
+        w[i + 1] = f;
+    }
+    w
+}
 
 /// What the conditions add to the surrogate (module docs).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -41,18 +97,20 @@ pub struct ConditionModel {
     pub fluid: Fluid,
     /// The envelope the model was fitted over.
     pub envelope: Envelope,
-    /// Log viscosity ratio at the envelope's centre and its half span, for the scaling to [-1, 1].
-    pub log_viscosity: [f64; 2],
-    /// Level terms of the mean's correction (monomials up to [`CONDITION_DEGREE`]).
+    /// Its shape.
+    pub spec: ConditionSpec,
+    /// Level terms of the mean's correction (monomials up to the spec's degree).
     pub terms: Vec<[u8; 6]>,
     /// The mean's correction, `[precursor][basis function * terms + term]`, in scaled units.
     pub mean: Vec<Vec<f64>>,
-    /// Shift of each precursor's log spread against the population: `[precursor][1 + BASIS]` (constant, basis).
+    /// Shift of each precursor's log spread against the population: `[precursor][1 + basis]` (constant, basis).
     pub log_sd: Vec<Vec<f64>>,
-    /// The same relative to a baseline: `[precursor][1 + 2 BASIS]` (constant, the check's basis, the baseline's).
-    pub relative_log_sd: Vec<Vec<f64>>,
     /// Cases it was fitted on.
     pub cases: usize,
+    /// How high healthy units' intervals reach against the population, per band between two knots (checked at
+    /// conditions inside it), per fault: the checks are less precise in cold oil, and a healthy unit's upper bound
+    /// higher ([`super::Estimator::healthy_reach_at`]). Empty until measured.
+    pub healthy_high: Vec<[f64; 6]>,
 }
 
 impl ConditionModel {
@@ -62,60 +120,60 @@ impl ConditionModel {
     }
 
     /// The conditions' basis at `c`, relative to the reference (zero there).
-    pub fn basis(&self, c: &Conditions) -> [f64; BASIS] {
-        let raw = |c: &Conditions| {
-            let th = self.fluid.viscosity_ratio(c.oil_temperature_c).ln();
-            let u = (th - self.log_viscosity[0]) / self.log_viscosity[1];
-            let s = (c.supply_ratio - 1.0) / 0.1;
-            let mut b = [0.0; BASIS];
-            let mut p = 1.0;
-            for v in b.iter_mut().take(TEMPERATURE_POWERS) {
-                p *= u;
-                *v = p;
-            }
-            b[TEMPERATURE_POWERS] = s;
-            b[TEMPERATURE_POWERS + 1] = s * u;
-            b
-        };
-        let (x, r) = (raw(c), raw(&self.reference()));
-        std::array::from_fn(|j| x[j] - r[j])
+    pub fn basis(&self, c: &Conditions) -> Vec<f64> {
+        let knots = &self.spec.knots_c;
+        let r = self.reference();
+        let skip = (0..knots.len())
+            .min_by(|a, b| (knots[*a] - r.oil_temperature_c).abs().total_cmp(&(knots[*b] - r.oil_temperature_c).abs()))
+            .unwrap_or(0);
+        let (h, h0) = (hats(knots, c.oil_temperature_c), hats(knots, r.oil_temperature_c));
+        let mut b: Vec<f64> = (0..knots.len()).filter(|k| *k != skip).map(|k| h[k] - h0[k]).collect();
+        let s = (c.supply_ratio - 1.0) / 0.1;
+        b.push(s);
+        b.push(s * (c.oil_temperature_c - r.oil_temperature_c) / 50.0);
+        b
     }
 
     /// Fits the model on cases at measured conditions `at`: `levels`, the scaled precursors' residuals from the
     /// surrogate's mean `resid` (`n x k`), the population noise model's log spread at each case's levels
-    /// `base_log_sd` (`n x k`); and the same for the relative model, `rel` = (the baselines' conditions, residuals of
-    /// the change from the baseline after the mean's correction of both, the relative noise's log spread).
+    /// `base_log_sd` (`n x k`).
     #[allow(clippy::too_many_arguments)]
     pub(super) fn fit(
         operating: &Operating,
+        spec: &ConditionSpec,
         levels: &[[f64; 6]],
         at: &[Conditions],
         resid: &DMatrix<f64>,
         base_log_sd: &DMatrix<f64>,
     ) -> Result<Self, EstimationError> {
         let (n, k) = (resid.nrows(), resid.ncols());
-        let env = operating.envelope;
-        let th = |t: f64| operating.fluid.viscosity_ratio(t).ln();
-        let (a, b) = (th(env.oil_temperature_min_c), th(env.oil_temperature_max_c));
+        let nb = spec.basis_len();
+        if spec.knots_c.len() < 2 || spec.knots_c.windows(2).any(|w| !(w[1] > w[0])) {
+            return Err(EstimationError::OutOfRange {
+                field: "condition knots".into(),
+                value: spec.knots_c.len() as f64,
+                reason: "at least two, increasing".into(),
+            });
+        }
         let mut m = ConditionModel {
             fluid: operating.fluid.clone(),
-            envelope: env,
-            log_viscosity: [0.5 * (a + b), (0.5 * (a - b)).abs().max(1e-9)],
-            terms: monomials(CONDITION_DEGREE),
+            envelope: operating.envelope,
+            spec: spec.clone(),
+            terms: monomials(spec.degree),
             mean: Vec::new(),
             log_sd: Vec::new(),
-            relative_log_sd: vec![vec![0.0; 1 + 2 * BASIS]; k],
             cases: n,
+            healthy_high: Vec::new(),
         };
         let q = m.terms.len();
-        if n < 4 * BASIS * q {
+        if n < 4 * nb * q {
             return Err(EstimationError::OutOfRange {
                 field: "condition cases".into(),
                 value: n as f64,
-                reason: format!("at least {}", 4 * BASIS * q),
+                reason: format!("at least {}", 4 * nb * q),
             });
         }
-        let mut x = DMatrix::<f64>::zeros(n, BASIS * q);
+        let mut x = DMatrix::<f64>::zeros(n, nb * q);
         let mut row = vec![0.0; q];
         for (i, (l, c)) in levels.iter().zip(at).enumerate() {
             design_row(&m.terms, l, &mut row);
@@ -129,7 +187,7 @@ impl ConditionModel {
         m.mean = (0..k).map(|j| coef.column(j).iter().cloned().collect()).collect();
         // The spread: log of the squared standardised residual after the correction, on [1, basis].
         let left = resid - &x * &coef;
-        let mut z = DMatrix::<f64>::zeros(n, 1 + BASIS);
+        let mut z = DMatrix::<f64>::zeros(n, 1 + nb);
         for (i, c) in at.iter().enumerate() {
             z[(i, 0)] = 1.0;
             for (j, bj) in m.basis(c).iter().enumerate() {
@@ -145,43 +203,23 @@ impl ConditionModel {
         Ok(m)
     }
 
-    /// Fits the relative spread's shift on pairs: the check's and the baseline's conditions, the residuals of the
-    /// change from the baseline (both corrected), the relative noise's log spread at the check's levels.
-    pub(super) fn fit_relative(
-        &mut self,
-        at: &[(Conditions, Conditions)],
-        resid: &DMatrix<f64>,
-        base_log_sd: &DMatrix<f64>,
-    ) -> Result<(), EstimationError> {
-        let (n, k) = (resid.nrows(), resid.ncols());
-        let mut z = DMatrix::<f64>::zeros(n, 1 + 2 * BASIS);
-        for (i, (c, cb)) in at.iter().enumerate() {
-            z[(i, 0)] = 1.0;
-            for (j, (x, xb)) in self.basis(c).iter().zip(self.basis(cb)).enumerate() {
-                z[(i, 1 + j)] = *x;
-                z[(i, 1 + BASIS + j)] = xb;
-            }
-        }
-        let target = DMatrix::from_fn(n, k, |i, j| {
-            let u = resid[(i, j)] / base_log_sd[(i, j)].exp();
-            (u * u + 1e-6).ln()
-        });
-        let (g, _, _) = ridge(&z, &target)?;
-        self.relative_log_sd = (0..k).map(|j| g.column(j).iter().map(|v| 0.5 * v).collect()).collect();
-        Ok(())
+    /// The band between two knots that `c`'s temperature is in (the first or the last outside them).
+    pub fn band(&self, c: &Conditions) -> usize {
+        let k = &self.spec.knots_c;
+        k.windows(2).position(|w| c.oil_temperature_c < w[1]).unwrap_or(k.len() - 2)
     }
 
     /// Checks the model's shapes against a surrogate of `k` precursors.
     pub(super) fn check(&self, k: usize) -> Result<(), EstimationError> {
         let q = self.terms.len();
-        let ok = self.mean.len() == k
-            && self.mean.iter().all(|c| c.len() == BASIS * q)
+        let nb = self.spec.basis_len();
+        let ok = self.spec.knots_c.len() >= 2
+            && self.spec.knots_c.windows(2).all(|w| w[1] > w[0])
+            && self.mean.len() == k
+            && self.mean.iter().all(|c| c.len() == nb * q)
             && self.log_sd.len() == k
-            && self.log_sd.iter().all(|c| c.len() == 1 + BASIS)
-            && self.relative_log_sd.len() == k
-            && self.relative_log_sd.iter().all(|c| c.len() == 1 + 2 * BASIS)
-            && self.log_viscosity.iter().all(|v| v.is_finite())
-            && self.log_viscosity[1] > 0.0;
+            && self.log_sd.iter().all(|c| c.len() == 1 + nb)
+            && (self.healthy_high.is_empty() || self.healthy_high.len() == self.spec.knots_c.len() - 1);
         if ok {
             Ok(())
         } else {
@@ -196,19 +234,13 @@ pub(super) struct PreparedConditions {
     model: ConditionModel,
     /// The surrogate's column of each of the model's level terms.
     position: Vec<usize>,
-    /// The model's index of the constant term.
-    constant: usize,
 }
 
 impl PreparedConditions {
     pub(super) fn new(model: &ConditionModel, terms: &[[u8; 6]], k: usize) -> Result<Self, EstimationError> {
         model.check(k)?;
         let position = term_positions(&model.terms, terms, "a term of the conditions' model is not a surrogate's")?;
-        let constant = model.terms.iter().position(|t| *t == [0; 6]).ok_or(EstimationError::Incompatible {
-            what: "surrogate",
-            reason: "the conditions' model has no constant term".into(),
-        })?;
-        Ok(PreparedConditions { model: model.clone(), position, constant })
+        Ok(PreparedConditions { model: model.clone(), position })
     }
 
     /// The model.
@@ -218,63 +250,54 @@ impl PreparedConditions {
 
     /// Adds the mean's correction at `c` to `coef` (`k x t`, the surrogate's terms).
     pub(super) fn add_mean(&self, c: &Conditions, coef: &mut DMatrix<f64>) {
-        let b = self.model.basis(c);
-        let q = self.model.terms.len();
-        for (j, row) in self.model.mean.iter().enumerate() {
+        Self::add(&self.model.mean, &self.model.basis(c), self.model.terms.len(), &self.position, coef);
+    }
+
+    fn add(table: &[Vec<f64>], b: &[f64], q: usize, position: &[usize], coef: &mut DMatrix<f64>) {
+        for (j, row) in table.iter().enumerate() {
             for (f, bf) in b.iter().enumerate() {
-                for (t, pos) in self.position.iter().enumerate() {
+                for (t, pos) in position.iter().enumerate() {
                     coef[(j, *pos)] += bf * row[f * q + t];
                 }
             }
         }
     }
 
-    /// The mean's correction at `c` of a healthy unit (zero levels), per precursor.
-    pub(super) fn healthy_shift(&self, c: &Conditions) -> DVector<f64> {
+    /// The population's noise `noise` widened for a check at `c`: each precursor's log spread shifted by the
+    /// model's polynomial, never below the reference's.
+    pub(super) fn widen(&self, noise: &PreparedNoise, c: &Conditions) -> PreparedNoise {
         let b = self.model.basis(c);
-        let q = self.model.terms.len();
-        DVector::from_iterator(
-            self.model.mean.len(),
-            self.model.mean.iter().map(|row| b.iter().enumerate().map(|(f, bf)| bf * row[f * q + self.constant]).sum()),
-        )
-    }
-
-    /// The noise `noise` widened for a check at `c` (against a baseline at `baseline`, if any): each precursor's
-    /// log spread shifted by the model's polynomial, never below the reference's.
-    pub(super) fn widen(&self, noise: &PreparedNoise, c: &Conditions, baseline: Option<&Conditions>) -> PreparedNoise {
-        let b = self.model.basis(c);
-        let shift: Vec<f64> = match baseline {
-            None => self
-                .model
-                .log_sd
-                .iter()
-                .map(|g| b.iter().zip(&g[1..]).map(|(x, gi)| x * gi).sum::<f64>().max(0.0))
-                .collect(),
-            Some(cb) => {
-                let bb = self.model.basis(cb);
-                self.model
-                    .relative_log_sd
-                    .iter()
-                    .map(|g| {
-                        let s: f64 = b.iter().zip(&g[1..=BASIS]).map(|(x, gi)| x * gi).sum::<f64>()
-                            + bb.iter().zip(&g[1 + BASIS..]).map(|(x, gi)| x * gi).sum::<f64>();
-                        s.max(0.0)
-                    })
-                    .collect()
-            }
-        };
+        let shift: Vec<f64> = self
+            .model
+            .log_sd
+            .iter()
+            .map(|g| b.iter().zip(&g[1..]).map(|(x, gi)| x * gi).sum::<f64>().max(0.0))
+            .collect();
         noise.shifted(&shift)
     }
 }
 
 impl super::Estimator {
-    /// This estimator with a conditions' model fitted on `cases` (checks across the envelope of `operating`, each
-    /// with its baseline at other conditions): the correction of the mean, then the widening of each reference's
-    /// spread by what the correction leaves.
+    /// This estimator with a conditions' model fitted on `cases` (checks across the envelope of `operating`): the
+    /// correction of the mean, the widening of the spread by what the correction leaves, then how high the
+    /// intervals of the `healthy` units (checked across the envelope) reach, per band.
     pub fn fit_conditions(
         self,
         operating: &Operating,
         cases: &[super::ConditionCase],
+        healthy: &[super::ConditionCase],
+    ) -> Result<Self, EstimationError> {
+        let spec = ConditionSpec::over(&operating.envelope);
+        self.fit_conditions_with(operating, &spec, cases, healthy)
+    }
+
+    /// [`Estimator::fit_conditions`] with the model's shape `spec` (to compare shapes on the same cases).
+    pub fn fit_conditions_with(
+        self,
+        operating: &Operating,
+        spec: &ConditionSpec,
+        cases: &[super::ConditionCase],
+        healthy: &[super::ConditionCase],
     ) -> Result<Self, EstimationError> {
         let (k, t) = (self.s.precursors.len(), self.s.terms.len());
         let n = cases.len();
@@ -296,26 +319,42 @@ impl super::Estimator {
         }
         let levels: Vec<[f64; 6]> = cases.iter().map(|c| c.case.levels).collect();
         let at: Vec<Conditions> = cases.iter().map(|c| c.at).collect();
-        let mut model = ConditionModel::fit(operating, &levels, &at, &resid, &base)?;
-        if let (Some(rel), Some(rm)) = (&self.relative, &self.s.relative) {
-            let prepared = PreparedConditions::new(&model, &self.s.terms, k)?;
-            for (i, c) in cases.iter().enumerate() {
-                let y = self.scaled(&c.case.precursors, "precursors")?;
-                let yb = self.scaled(&c.case.baseline, "baseline precursors")? - prepared.healthy_shift(&c.baseline_at);
-                let mut coef = rel.unit_coef(&yb, t, rm.components);
-                prepared.add_mean(&c.at, &mut coef);
-                let mean = &coef * DVector::from_column_slice(&rows[i]);
-                rel.noise.log_sd(&rows[i], &mut ls);
-                for j in 0..k {
-                    resid[(i, j)] = y[j] - yb[j] - mean[j];
-                    base[(i, j)] = ls[j];
-                }
-            }
-            let pairs: Vec<(Conditions, Conditions)> = cases.iter().map(|c| (c.at, c.baseline_at)).collect();
-            model.fit_relative(&pairs, &resid, &base)?;
-        }
+        let model = ConditionModel::fit(operating, spec, &levels, &at, &resid, &base)?;
         let mut s = self.s;
         s.conditions = Some(model);
+        let est = super::Estimator::new(s)?;
+        est.measure_healthy_reach(healthy)
+    }
+
+    /// This estimator with its conditions' model's healthy reach measured on `healthy` (healthy units checked
+    /// across the envelope): the highest upper bound against the population per band and fault, never below the
+    /// reach at the reference conditions.
+    fn measure_healthy_reach(self, healthy: &[super::ConditionCase]) -> Result<Self, EstimationError> {
+        use rayon::prelude::*;
+        let Some(model) = self.s.conditions.as_ref() else { return Ok(self) };
+        if healthy.is_empty() {
+            return Ok(self);
+        }
+        let highs: Vec<(usize, [f64; 6])> = healthy
+            .par_iter()
+            .map(|c| {
+                let at = super::At { check: c.at, baseline: None };
+                let (p, _) = self.estimate_at(&c.case.precursors, None, Some(&at))?;
+                Ok((model.band(&c.at), std::array::from_fn(|d| p[d].high)))
+            })
+            .collect::<Result<_, EstimationError>>()?;
+        let base: [f64; 6] =
+            std::array::from_fn(|d| self.healthy_reach(eha_model::Fault::ALL[d], super::Reference::Population));
+        let mut reach = vec![base; model.spec.knots_c.len() - 1];
+        for (b, h) in &highs {
+            for d in 0..6 {
+                reach[*b][d] = reach[*b][d].max(h[d]);
+            }
+        }
+        let mut s = self.s;
+        if let Some(m) = s.conditions.as_mut() {
+            m.healthy_high = reach;
+        }
         super::Estimator::new(s)
     }
 }

@@ -57,7 +57,10 @@ mod surrogate;
 mod training;
 
 pub use calibration::{COVERAGE, MIN_BIAS_CASES, MIN_CALIBRATION_CASES};
-pub use conditions::{ConditionModel, BASIS, CONDITION_DEGREE, DEFAULT_CONDITION_CASES, TEMPERATURE_POWERS};
+pub use conditions::{
+    same_conditions, ConditionModel, ConditionSpec, CONDITION_DEGREE, DEFAULT_CONDITION_CASES, KNOT_SPACING_K,
+    SAME_SUPPLY, SAME_TEMPERATURE_K,
+};
 pub use corrections::{
     correct_by_curve, curve_at, LevelBias, PlaneCorrection, BIAS_BINS, BIAS_MIN_CASES, PLANE_AXES, PLANE_FADE,
     PLANE_FAULTS,
@@ -65,8 +68,8 @@ pub use corrections::{
 pub use noise::{NoiseModel, NOISE_CASES_PER_TERM, NOISE_DEGREE};
 pub use plan::{
     train, PlanSeeds, TrainingError, TrainingPlan, TrainingProgress, ABSENT_SHARE, DEFAULT_BIAS_CASES,
-    DEFAULT_CALIBRATION, DEFAULT_CROSS_TALK_CASES, DEFAULT_DEGREE, DEFAULT_PLANE_UNITS, DEFAULT_TRAINING, SEEDS,
-    SIMULATING,
+    DEFAULT_CALIBRATION, DEFAULT_CROSS_TALK_CASES, DEFAULT_DEGREE, DEFAULT_PLANE_UNITS, DEFAULT_TRAINING,
+    HEALTHY_ACROSS_THE_ENVELOPE, SEEDS, SIMULATING,
 };
 pub use relative::{RelativeModel, INTERACTION_DEGREE, MAX_COMPONENTS};
 pub use surrogate::{
@@ -195,6 +198,12 @@ impl Estimator {
         self.conditions.is_some()
     }
 
+    /// The operating envelope the conditions' model was fitted over, when the estimator has one: a check measured
+    /// outside it is extrapolated.
+    pub fn envelope(&self) -> Option<eha_model::Envelope> {
+        self.s.conditions.as_ref().map(|c| c.envelope)
+    }
+
     /// Whether estimates relative to a unit's baseline are available (the surrogate has a relative model).
     pub fn has_relative(&self) -> bool {
         self.relative.is_some()
@@ -208,6 +217,18 @@ impl Estimator {
             (Reference::Baseline, Some(r)) => r.healthy_high[fault.index()],
             (Reference::Baseline, None) => 1.0,
         }
+    }
+
+    /// [`Estimator::healthy_reach`] for a check measured at `at`: with a conditions' model whose reach is measured,
+    /// the highest of healthy units checked in the band of the check's temperature.
+    pub fn healthy_reach_at(&self, fault: Fault, reference: Reference, at: Option<&At>) -> f64 {
+        let base = self.healthy_reach(fault, reference);
+        let (Some(m), Some(at)) = (self.s.conditions.as_ref(), at) else { return base };
+        // Against a baseline the check is at the baseline's conditions: the reach measured there holds.
+        if reference == Reference::Baseline {
+            return base;
+        }
+        m.healthy_high.get(m.band(&at.check)).map_or(base, |h| h[fault.index()].max(base))
     }
 
     /// Whether the preflight signals resolve `fault` against the population (see [`Surrogate::median_width`]).
@@ -319,38 +340,29 @@ impl Estimator {
     ) -> Result<(Likelihood<'_>, Reference), EstimationError> {
         let y = self.scaled(p, "precursors")?;
         let cond = self.conditions.as_ref().zip(at);
-        match (baseline, &self.relative, &self.s.relative) {
+        // Relative to the baseline only at its conditions (the conditions' module docs); else the population's,
+        // corrected for the check's.
+        let at_baseline = |at: &At, pc: &PreparedConditions| {
+            conditions::same_conditions(&at.check, &at.baseline.unwrap_or_else(|| pc.model().reference()))
+        };
+        let use_baseline = cond.is_none_or(|(pc, at)| at_baseline(at, pc));
+        match (baseline.filter(|_| use_baseline), &self.relative, &self.s.relative) {
             (Some(b), Some(rel), Some(model)) => {
-                let mut yb = self.scaled(b, "baseline precursors")?;
-                let reference = self.conditions.as_ref().map(|c| c.model().reference());
-                if let Some((pc, at)) = cond {
-                    // The baseline brought to the reference conditions, where the relative model reads the build.
-                    if let Some(cb) = &at.baseline {
-                        yb -= pc.healthy_shift(cb);
-                    }
-                }
-                let mut coef = rel.unit_coef(&yb, self.s.terms.len(), model.components);
-                let noise = match cond {
-                    Some((pc, at)) => {
-                        pc.add_mean(&at.check, &mut coef);
-                        let cb = at.baseline.or(reference).expect("a conditions' model has a reference");
-                        Cow::Owned(pc.widen(&rel.noise, &at.check, Some(&cb)))
-                    }
-                    None => Cow::Borrowed(&rel.noise),
-                };
-                Ok((Likelihood::new(&self.s.terms, &coef, noise, &(y - yb)), Reference::Baseline))
+                let yb = self.scaled(b, "baseline precursors")?;
+                let coef = rel.unit_coef(&yb, self.s.terms.len(), model.components);
+                Ok((Likelihood::new(&self.s.terms, &coef, Cow::Borrowed(&rel.noise), &(y - yb)), Reference::Baseline))
             }
             _ => match cond {
                 Some((pc, at)) => {
                     let mut coef = self.coef.clone();
                     pc.add_mean(&at.check, &mut coef);
-                    let noise = Cow::Owned(pc.widen(&self.noise, &at.check, None));
+                    let noise = Cow::Owned(pc.widen(&self.noise, &at.check));
                     Ok((Likelihood::new(&self.s.terms, &coef, noise, &y), Reference::Population))
                 }
-                None => Ok((
-                    Likelihood::new(&self.s.terms, &self.coef, Cow::Borrowed(&self.noise), &y),
-                    Reference::Population,
-                )),
+                None => {
+                    let noise = Cow::Borrowed(&self.noise);
+                    Ok((Likelihood::new(&self.s.terms, &self.coef, noise, &y), Reference::Population))
+                }
             },
         }
     }

@@ -176,7 +176,7 @@ impl TrainingPlan {
         let plane = self.plane_units * (super::PLANE_AXES.0.len() * super::PLANE_AXES.1.len()) as u64;
         let preflights = 2 * (self.training + self.calibration + self.healthy + self.bias_cases + plane)
             + 3 * self.cross_talk_cases
-            + 2 * self.condition_cases;
+            + 2 * (self.condition_cases + self.condition_cases / 8);
         // calibrate: each reference twice over the calibration units, the healthy reach over the units' baselines
         // and the healthy units' checks; then the mean-error table, the plane and the cross-talk's two checks.
         let identifications = 4 * self.calibration
@@ -184,10 +184,15 @@ impl TrainingPlan {
             + 2 * self.healthy
             + self.bias_cases
             + plane
-            + 2 * self.cross_talk_cases;
+            + 2 * self.cross_talk_cases
+            + 2 * (self.condition_cases / 8);
         (preflights, identifications)
     }
 }
+
+/// Mixed into the conditions' seed for the healthy units across the envelope (an eighth of the conditions' cases),
+/// which measure how high a healthy unit's intervals reach there.
+pub const HEALTHY_ACROSS_THE_ENVELOPE: u64 = 0x4EA1_7487;
 
 /// The phase of a training that simulates preflights (the others fit and calibrate).
 pub const SIMULATING: &str = "simulating preflights";
@@ -281,8 +286,11 @@ pub fn train(
         let n_cond = n(plan.condition_cases);
         let cases = simulate_condition_cases(nominal, tol, pf, &operating, n_cond, seeds.conditions, absent, &case)
             .map_err(at("simulating the checks across the operating envelope"))?;
+        let healthy_seed = seeds.conditions ^ HEALTHY_ACROSS_THE_ENVELOPE;
+        let healthy = simulate_condition_cases(nominal, tol, pf, &operating, n_cond / 8, healthy_seed, 1.0, &case)
+            .map_err(at("simulating healthy units across the operating envelope"))?;
         progress.phase("fitting the conditions' model");
-        est = est.fit_conditions(&operating, &cases).map_err(at("fitting the conditions' model"))?;
+        est = est.fit_conditions(&operating, &cases, &healthy).map_err(at("fitting the conditions' model"))?;
     }
     Ok(est)
 }

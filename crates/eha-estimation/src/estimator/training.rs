@@ -278,8 +278,8 @@ pub fn check_at_conditions(
 }
 
 /// Simulates `n` checks of random units across the envelope of `operating` on all cores: levels from
-/// [`random_levels`] (absent with probability `p_zero`), the check's and the baseline's true conditions each
-/// uniform over the envelope, unit variability and noise drawn from `seed`. `progress` is called once per case.
+/// [`random_levels`] (absent with probability `p_zero`), the check's true conditions uniform over the envelope, the
+/// baseline's over the temperatures a baseline may be taken at (and the envelope's supplies), unit variability and noise drawn from `seed`. `progress` is called once per case.
 #[allow(clippy::too_many_arguments)]
 pub fn simulate_condition_cases(
     nominal: &Params,
@@ -298,11 +298,12 @@ pub fn simulate_condition_cases(
             let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed.wrapping_mul(11_000_027).wrapping_add(i));
             let levels = random_levels(&mut rng, p_zero);
             let unit = nominal.with_variability(tol, rng.gen());
-            let mut draw = || Conditions {
-                oil_temperature_c: rng.gen_range(env.oil_temperature_min_c..=env.oil_temperature_max_c),
+            let mut draw = |(lo, hi): (f64, f64)| Conditions {
+                oil_temperature_c: rng.gen_range(lo..=hi),
                 supply_ratio: rng.gen_range(env.supply_min..=env.supply_max),
             };
-            let (c, cb) = (draw(), draw());
+            let c = draw((env.oil_temperature_min_c, env.oil_temperature_max_c));
+            let cb = draw((env.baseline_temperature_min_c, env.baseline_temperature_max_c));
             let (n1, n2) = (rng.gen(), rng.gen());
             let faults = FaultLevels::from_array(levels)?;
             let (precursors, at) = check_at_conditions(operating, nominal, &unit, &faults, &c, n1, preflight)?;

@@ -6,7 +6,7 @@ use super::publish::{publish, publish_unreachable};
 use super::state::{Pending, Shared};
 use super::{now_rfc3339, Ctx};
 use crate::telemetry::Side;
-use crate::{lock, report};
+use crate::{lock, report, wire};
 use eha_prognostics::{BaselineChange, CheckInput, CheckRecord};
 use eha_proto::{keys, AlertLevel, CheckRequest, Freshness, HealthReport, TelemetryBatchView};
 use std::collections::BTreeMap;
@@ -200,6 +200,14 @@ fn assess(cx: &Ctx, unit: &str, check: u64, plant: &Side, monitor: &Side) -> Hea
     let (Some(actual), Some(expected)) = (plant.traces(&cx.shape, def), monitor.traces(&cx.shape, def)) else {
         return incomplete(state, unit, check, cycle, "telemetry does not match the preflight definition".into());
     };
+    let measured = plant.conditions();
+    if measured != monitor.conditions() {
+        let why = format!(
+            "the monitor ran at other conditions ({:?}) than the plant measured ({measured:?})",
+            monitor.conditions()
+        );
+        return incomplete(state, unit, check, cycle, why);
+    }
     let p = match report::precursors_of(&actual, &expected) {
         Ok(p) => p,
         Err(why) => return incomplete(state, unit, check, cycle, why),
@@ -212,7 +220,15 @@ fn assess(cx: &Ctx, unit: &str, check: u64, plant: &Side, monitor: &Side) -> Hea
         (st.baselines.get(unit).cloned(), st.baseline_policy(unit), st.life_of(unit, check), records)
     };
     let earlier: Vec<&CheckRecord> = records.iter().map(|r| &**r).collect();
-    let input = CheckInput { check, cycle, life, before_maintenance: stale, policy, baseline: base.as_deref() };
+    let input = CheckInput {
+        check,
+        cycle,
+        life,
+        before_maintenance: stale,
+        policy,
+        baseline: base.as_deref(),
+        conditions: measured.map(wire::conditions),
+    };
     let t0 = Instant::now();
     let step = match eha_prognostics::identify(&deps.estimator, &deps.thresholds, &p, &input, &earlier) {
         Ok(s) => s,
@@ -247,7 +263,14 @@ fn assess(cx: &Ctx, unit: &str, check: u64, plant: &Side, monitor: &Side) -> Hea
     cx.counters.metrics.rul_seconds.observe(t1.elapsed().as_secs_f64());
     let report = report::complete(
         &deps.estimator,
-        report::Check { unit, check, cycle, life, time: now_rfc3339() },
+        report::Check {
+            unit,
+            check,
+            cycle,
+            life,
+            time: now_rfc3339(),
+            conditions: measured.map(|c| (c, step.outside_envelope.clone())),
+        },
         &p,
         (&step.id, &record, step.baseline_refused),
         &assessment,
@@ -282,6 +305,7 @@ pub(super) fn incomplete(state: &Shared, unit: &str, check: u64, cycle: u64, rea
         baseline_check: None,
         baseline_refused: None,
         level_breaks: Vec::new(),
+        conditions: None,
         life,
         freshness: Freshness::default(),
     }

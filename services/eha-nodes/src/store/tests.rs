@@ -48,6 +48,7 @@ fn report(unit: &str, check: u64, sec: u32) -> HealthReport {
         baseline_check: check.is_multiple_of(3).then_some(1),
         baseline_refused: None,
         level_breaks: Vec::new(),
+        conditions: None,
         life: 0,
         freshness: match check % 5 == 3 {
             true => eha_proto::Freshness {

@@ -23,7 +23,7 @@ use eha_prognostics::scenario::{
 use eha_prognostics::{Baseline, BaselineChange, BaselinePolicy, CheckRecord, Prognosis, RulSettings};
 use eha_rul::metrics::{Prediction, Profile};
 use eha_rul::peers::Peer;
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 use serde::Serialize;
 use serde_json::{json, Value};
@@ -95,6 +95,9 @@ pub struct Campaign {
     pub scenarios: Vec<Class>,
     /// Trajectories of each scenario class.
     pub scenario_trajectories: usize,
+    /// Each check at an oil temperature and a supply drawn uniformly over the envelope (`configs/conditions.toml`):
+    /// the plant there, the monitoring model and the estimate at what the conditions' sensors read.
+    pub conditions: bool,
 }
 
 impl Campaign {
@@ -150,10 +153,35 @@ struct Bench<'a> {
     expected: &'a preflight::PreflightTraces,
     est: &'a Estimator,
     prognosis: &'a Prognosis,
+    /// With `--conditions`: the conditions' physics and envelope.
+    operating: Option<&'a eha_model::Operating>,
+}
+
+/// The precursors of `unit` with `levels` checked with the sensor noise `noise`: at the reference conditions, or
+/// (`operating`) at conditions drawn over the envelope from `noise`, with what the sensors read of them.
+fn check_precursors(
+    bench: &Bench,
+    unit: &Params,
+    levels: &FaultLevels,
+    noise: u64,
+) -> Result<(precursors::Precursors, Option<eha_model::Conditions>), CampaignError> {
+    let Some(o) = bench.operating else {
+        let traces = preflight::run_unit(unit, levels, noise, bench.pf)?;
+        return Ok((precursors::compute(&traces, bench.expected)?, None));
+    };
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(noise ^ 0xC0_4D17);
+    let env = o.envelope;
+    let truth = eha_model::Conditions {
+        oil_temperature_c: rng.gen_range(env.oil_temperature_min_c..=env.oil_temperature_max_c),
+        supply_ratio: rng.gen_range(env.supply_min..=env.supply_max),
+    };
+    let (p, read) =
+        eha_estimation::estimator::check_at_conditions(o, bench.nominal, unit, levels, &truth, noise, bench.pf)?;
+    Ok((p, Some(read)))
 }
 
 fn run_one(bench: &Bench, traj: Trajectory) -> Result<Run, CampaignError> {
-    let Bench { oracle, reference, cross_check_acceptance, nominal, pf, expected, est, prognosis } = *bench;
+    let Bench { oracle, reference, cross_check_acceptance, nominal, pf, expected, est, prognosis, .. } = *bench;
     let unit = nominal.with_variability(&Tolerances::default(), traj.unit_seed);
     // The faults of the trace and of the error table.
     let resolvable: Vec<Fault> = Fault::ALL.iter().copied().filter(|f| est.identifiable(*f)).collect();
@@ -239,9 +267,8 @@ fn run_one(bench: &Bench, traj: Trajectory) -> Result<Run, CampaignError> {
             (chain.push(record, prognosis), "oracle", false, None)
         } else {
             let levels = FaultLevels::from_array(seen)?;
-            let traces = preflight::run_unit(&unit, &levels, noise, pf)?;
-            let p = precursors::compute(&traces, expected)?;
-            let step = chain.identify(est, &thresholds, &p, (check, cycle, life_no), false)?;
+            let (p, read) = check_precursors(bench, &unit, &levels, noise)?;
+            let step = chain.identify_at(est, &thresholds, &p, (check, cycle, life_no), false, read)?;
             t0 = Instant::now();
             let assessment = chain.apply(&step, prognosis);
             // The estimates of the check that became the baseline are not part of the trend (nor of the trace).
@@ -490,6 +517,7 @@ pub fn run(c: &Campaign, est: &Estimator, tick: &(dyn Fn() + Sync)) -> Result<Ev
     for class in classes {
         trajs.extend((0..c.scenario_trajectories).map(|_| draw_scenario(&mut rng, est, *class, c.checks)));
     }
+    let operating = c.conditions.then(eha_model::Operating::default);
     let bench = Bench {
         oracle,
         reference: c.reference,
@@ -499,6 +527,7 @@ pub fn run(c: &Campaign, est: &Estimator, tick: &(dyn Fn() + Sync)) -> Result<Ev
         expected: &expected,
         est,
         prognosis: &prognosis,
+        operating: operating.as_ref(),
     };
     let t0 = Instant::now();
     let runs: Vec<Run> = trajs

@@ -102,6 +102,9 @@ pub struct EvaluateRulArgs {
     /// Trajectories of each scenario class.
     #[arg(long, default_value_t = 60)]
     scenario_trajectories: usize,
+    /// Each check at an oil temperature and a supply drawn over the envelope (configs/conditions.toml).
+    #[arg(long)]
+    conditions: bool,
     /// Output format.
     #[arg(long, value_enum, default_value = "text")]
     format: Format,
@@ -159,6 +162,7 @@ pub fn run(args: EvaluateRulArgs) -> Result<()> {
             None => Vec::new(),
         },
         scenario_trajectories: args.scenario_trajectories,
+        conditions: args.conditions,
     };
     campaign.validate()?;
     let est = artifacts::estimator(&args.artifacts)?;

@@ -320,13 +320,16 @@ async fn floods_are_bounded_and_the_genuine_unit_keeps_being_checked() {
     for i in 0..300 {
         tokens.push(attacker.liveliness().declare_token(keys::unit_token(&p, &format!("fake{i}"))).await.unwrap());
     }
-    // Check requests for the plant's unit, as fast as one client sends them.
+    // Check requests (and conditions) for the plant's unit, as fast as one client sends them.
     let handled_before = [status(&n, "plant").await.handled, status(&n, "monitor").await.handled];
+    // The plant's requests, and the monitor's: the conditions a plant would publish for each.
     for i in 0..200 {
         attacker
             .put(keys::check_request(&p, "u1"), eha_proto::encode(&CheckRequest::new("u1", 10_000 + i)))
             .await
             .unwrap();
+        let at = eha_proto::CheckConditions::new("u1", 10_000 + i, eha_nodes::wire::reference_conditions());
+        attacker.put(keys::check_conditions(&p, "u1"), eha_proto::encode(&at)).await.unwrap();
     }
     let deadline = std::time::Instant::now() + Duration::from_secs(20);
     let s = loop {

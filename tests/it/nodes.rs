@@ -793,10 +793,10 @@ async fn the_nodes_reports_are_what_the_chain_gives_for_the_same_checks() {
             values: r.precursors.values().copied().collect(),
             e_raw: Vec::new(),
         };
-        let at = r.conditions.as_ref().map(|c| eha_model::Conditions {
-            oil_temperature_c: c.oil_temperature_c,
-            supply_ratio: c.supply_ratio,
-        });
+        let at = r
+            .conditions
+            .as_ref()
+            .map(|c| eha_model::Conditions { oil_temperature_c: c.oil_temperature_c, supply_ratio: c.supply_ratio });
         assert!(at.is_some(), "check {}: the report carries its conditions", r.check);
         let th = AlertThresholds::default();
         let (step, a) = unit.check_at(&est, &th, &prognosis, &pre, (r.check, r.cycle, r.life), false, at).unwrap();

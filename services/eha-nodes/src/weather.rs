@@ -69,7 +69,7 @@ mod tests {
     fn weather_the_model_cannot_run_is_refused_by_field() {
         let e = validate("conditions", &Weather::fixed(500.0, 1.0)).unwrap_err();
         assert!(e.starts_with("conditions.oil_temperature_c"), "{e}");
-        let e = validate("conditions", &Weather { daily_amplitude_k: 80.0, ..Weather::fixed(20.0, 1.0) }).unwrap_err();
+        let e = validate("conditions", &Weather { daily_amplitude_k: 90.0, ..Weather::fixed(20.0, 1.0) }).unwrap_err();
         assert!(e.starts_with("conditions.oil_temperature_c"), "{e}");
         let e = validate("conditions", &Weather::fixed(20.0, 2.0)).unwrap_err();
         assert!(e.starts_with("conditions.supply_ratio"), "{e}");

@@ -154,7 +154,7 @@ struct Bench<'a> {
     est: &'a Estimator,
     prognosis: &'a Prognosis,
     /// With `--conditions`: the conditions' physics and envelope.
-    operating: Option<&'a eha_model::Operating>,
+    operating: Option<eha_model::Operating>,
 }
 
 /// The precursors of `unit` with `levels` checked with the sensor noise `noise`: at the reference conditions, or
@@ -165,7 +165,7 @@ fn check_precursors(
     levels: &FaultLevels,
     noise: u64,
 ) -> Result<(precursors::Precursors, Option<eha_model::Conditions>), CampaignError> {
-    let Some(o) = bench.operating else {
+    let Some(o) = bench.operating.as_ref() else {
         let traces = preflight::run_unit(unit, levels, noise, bench.pf)?;
         return Ok((precursors::compute(&traces, bench.expected)?, None));
     };
@@ -517,7 +517,6 @@ pub fn run(c: &Campaign, est: &Estimator, tick: &(dyn Fn() + Sync)) -> Result<Ev
     for class in classes {
         trajs.extend((0..c.scenario_trajectories).map(|_| draw_scenario(&mut rng, est, *class, c.checks)));
     }
-    let operating = c.conditions.then(eha_model::Operating::default);
     let bench = Bench {
         oracle,
         reference: c.reference,
@@ -527,7 +526,7 @@ pub fn run(c: &Campaign, est: &Estimator, tick: &(dyn Fn() + Sync)) -> Result<Ev
         expected: &expected,
         est,
         prognosis: &prognosis,
-        operating: operating.as_ref(),
+        operating: c.conditions.then(eha_model::Operating::default),
     };
     let t0 = Instant::now();
     let runs: Vec<Run> = trajs

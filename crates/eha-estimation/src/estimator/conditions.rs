@@ -148,7 +148,9 @@ impl ConditionModel {
     ) -> Result<Self, EstimationError> {
         let (n, k) = (resid.nrows(), resid.ncols());
         let nb = spec.basis_len();
-        if spec.knots_c.len() < 2 || spec.knots_c.windows(2).any(|w| !(w[1] > w[0])) {
+        if spec.knots_c.len() < 2
+            || spec.knots_c.windows(2).any(|w| w[1].partial_cmp(&w[0]) != Some(std::cmp::Ordering::Greater))
+        {
             return Err(EstimationError::OutOfRange {
                 field: "condition knots".into(),
                 value: spec.knots_c.len() as f64,

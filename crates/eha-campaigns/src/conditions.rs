@@ -46,6 +46,8 @@ enum Kind {
 }
 
 struct Outcome {
+    /// Time of the identification against the population, ms.
+    ms: f64,
     kind: Kind,
     truth: [f64; 6],
     /// The true conditions of the check.
@@ -123,7 +125,9 @@ pub fn run(c: &ConditionsCampaign, est: &Estimator, tick: &(dyn Fn() + Sync)) ->
             let (p, read) = check(&o, &nominal, &pf, &unit, &faults, at, *seed, c.monitor_at_reference)?;
             let th = AlertThresholds::default();
             let told = read.map(|check| At { check, baseline: None });
+            let t0 = std::time::Instant::now();
             let population = identify_at(est, &th, &p, None, told.as_ref())?;
+            let ms = t0.elapsed().as_secs_f64() * 1e3;
             let baseline = if est.has_relative() {
                 let noise = seed ^ 0xACCE_97ED;
                 let (b, read_b) =
@@ -134,7 +138,7 @@ pub fn run(c: &ConditionsCampaign, est: &Estimator, tick: &(dyn Fn() + Sync)) ->
                 None
             };
             tick();
-            Ok(Outcome { kind: *kind, truth: *truth, at: *at, population, baseline })
+            Ok(Outcome { ms, kind: *kind, truth: *truth, at: *at, population, baseline })
         })
         .collect::<Result<_, CampaignError>>()?;
     Ok(summarise(c, &o, est, &outcomes))
@@ -232,7 +236,9 @@ fn summarise(c: &ConditionsCampaign, o: &Operating, est: &Estimator, outcomes: &
             .collect();
         out.insert(name.into(), json!({"all": all.json(), "by_temperature": by_band, "by_supply": by_supply}));
     }
+    let mut ms: Vec<f64> = outcomes.iter().map(|o| o.ms).collect();
     json!({
+        "identification_ms": {"p50": crate::percentile(&mut ms.clone(), 0.5), "p95": crate::percentile(&mut ms, 0.95)},
         "cases": c.cases,
         "healthy": c.healthy,
         "seed": c.seed,
@@ -255,6 +261,12 @@ pub fn write_text(r: &Value, w: &mut dyn Write) -> std::io::Result<()> {
         r["healthy"],
         r["monitor_at"].as_str().unwrap_or("?"),
         r["baseline_temperature_c"]
+    )?;
+    writeln!(
+        w,
+        "identification against the population: p50 {} ms, p95 {} ms",
+        f(&r["identification_ms"]["p50"]),
+        f(&r["identification_ms"]["p95"])
     )?;
     for reference in ["population", "baseline"] {
         writeln!(w, "\nagainst the {reference}:")?;

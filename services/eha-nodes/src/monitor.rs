@@ -15,28 +15,8 @@ use std::sync::{Arc, Mutex};
 /// The conditions message of a sample on `<prefix>/<unit>/check/conditions`, or None once it is refused and
 /// counted: it must decode, name the unit of its key, and be conditions the model runs at.
 fn conditions_message(prefix: &str, counters: &Counters, sample: &zenoh::sample::Sample) -> Option<CheckConditions> {
+    let m: CheckConditions = slots::unit_message(prefix, counters, sample, "check conditions")?;
     let key = sample.key_expr().as_str();
-    let m: CheckConditions = match eha_proto::decode(&sample.payload().to_bytes()) {
-        Ok(m) => m,
-        Err(e) => {
-            counters.refuse("malformed", format_args!("check conditions on `{key}`: {e}"));
-            return None;
-        }
-    };
-    match keys::unit_of(prefix, key) {
-        Ok(u) if u == m.unit => {}
-        Ok(u) => {
-            counters.refuse(
-                "unit_mismatch",
-                format_args!("check conditions on `{key}`: `unit` = `{}` is not `{u}`", m.unit),
-            );
-            return None;
-        }
-        Err(e) => {
-            counters.refuse("malformed", format_args!("check conditions on `{key}`: {e}"));
-            return None;
-        }
-    }
     if let Err(e) = wire::conditions(m.conditions).validate() {
         counters.refuse("bad_conditions", format_args!("check conditions on `{key}`: `conditions.{e}"));
         return None;

@@ -183,33 +183,6 @@ pub fn open_fleet(cfg: &FleetConfig, dir: &std::path::Path) -> anyhow::Result<(F
 /// prognostics node sends at a time.
 pub(crate) const CHECK_QUEUE: usize = 1024;
 
-/// The check request of a sample on `<prefix>/<unit>/check/request`, or None once it is refused and counted: it
-/// must decode, and name the unit of its key.
-pub(crate) fn check_request(prefix: &str, counters: &Counters, sample: &zenoh::sample::Sample) -> Option<CheckRequest> {
-    let key = sample.key_expr().as_str();
-    let req: CheckRequest = match eha_proto::decode(&sample.payload().to_bytes()) {
-        Ok(r) => r,
-        Err(e) => {
-            counters.refuse("malformed", format_args!("check request on `{key}`: {e}"));
-            return None;
-        }
-    };
-    match keys::unit_of(prefix, key) {
-        Ok(u) if u == req.unit => Some(req),
-        Ok(u) => {
-            counters.refuse(
-                "unit_mismatch",
-                format_args!("check request on `{key}`: `unit` = `{}` is not `{u}`", req.unit),
-            );
-            None
-        }
-        Err(e) => {
-            counters.refuse("malformed", format_args!("check request on `{key}`: {e}"));
-            None
-        }
-    }
-}
-
 /// Runs the plant node until `shutdown` completes, keeping no state across restarts. `counters` counts rejected
 /// payloads.
 pub async fn run(
@@ -314,7 +287,7 @@ pub async fn run_with(
             }
             s = checks.recv() => {
                 let Some(sample) = s else { break };
-                let Some(req) = check_request(&prefix, &counters, &sample) else { continue };
+                let Some(req) = slots::unit_message::<CheckRequest>(&prefix, &counters, &sample, "check request") else { continue };
                 match lock(&fleet).get(&req.unit) {
                     None => {
                         counters.refuse("unknown_unit", format_args!("check request for unit `{}` not in the fleet", req.unit));

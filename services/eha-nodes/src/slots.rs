@@ -139,6 +139,38 @@ impl Slotted for CheckConditions {
     }
 }
 
+/// The message of a sample on a unit's key (`what`: `check request`, `check conditions`, for the refusals), or None
+/// once it is refused and counted: it must decode, and name the unit of its key.
+pub(crate) fn unit_message<T>(
+    prefix: &str,
+    counters: &Counters,
+    sample: &zenoh::sample::Sample,
+    what: &str,
+) -> Option<T>
+where
+    T: for<'de> serde::Deserialize<'de> + eha_proto::Versioned + Slotted,
+{
+    let key = sample.key_expr().as_str();
+    let m: T = match eha_proto::decode(&sample.payload().to_bytes()) {
+        Ok(m) => m,
+        Err(e) => {
+            counters.refuse("malformed", format_args!("{what} on `{key}`: {e}"));
+            return None;
+        }
+    };
+    match eha_proto::keys::unit_of(prefix, key) {
+        Ok(u) if u == m.unit() => Some(m),
+        Ok(u) => {
+            counters.refuse("unit_mismatch", format_args!("{what} on `{key}`: `unit` = `{}` is not `{u}`", m.unit()));
+            None
+        }
+        Err(e) => {
+            counters.refuse("malformed", format_args!("{what} on `{key}`: {e}"));
+            None
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

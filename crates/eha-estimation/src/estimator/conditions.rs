@@ -252,13 +252,10 @@ impl PreparedConditions {
 
     /// Adds the mean's correction at `c` to `coef` (`k x t`, the surrogate's terms).
     pub(super) fn add_mean(&self, c: &Conditions, coef: &mut DMatrix<f64>) {
-        Self::add(&self.model.mean, &self.model.basis(c), self.model.terms.len(), &self.position, coef);
-    }
-
-    fn add(table: &[Vec<f64>], b: &[f64], q: usize, position: &[usize], coef: &mut DMatrix<f64>) {
-        for (j, row) in table.iter().enumerate() {
+        let (b, q) = (self.model.basis(c), self.model.terms.len());
+        for (j, row) in self.model.mean.iter().enumerate() {
             for (f, bf) in b.iter().enumerate() {
-                for (t, pos) in position.iter().enumerate() {
+                for (t, pos) in self.position.iter().enumerate() {
                     coef[(j, *pos)] += bf * row[f * q + t];
                 }
             }
@@ -305,7 +302,6 @@ impl super::Estimator {
         let n = cases.len();
         let mut resid = DMatrix::<f64>::zeros(n, k);
         let mut base = DMatrix::<f64>::zeros(n, k);
-        let mut rows = Vec::with_capacity(n);
         let mut row = vec![0.0; t];
         let mut ls = vec![0.0; k];
         for (i, c) in cases.iter().enumerate() {
@@ -317,7 +313,6 @@ impl super::Estimator {
                 resid[(i, j)] = y[j] - mean[j];
                 base[(i, j)] = ls[j];
             }
-            rows.push(row.clone());
         }
         let levels: Vec<[f64; 6]> = cases.iter().map(|c| c.case.levels).collect();
         let at: Vec<Conditions> = cases.iter().map(|c| c.at).collect();
